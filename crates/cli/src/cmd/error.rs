@@ -1,0 +1,72 @@
+//! `l0flow error A B [--flow a2b.npz]`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use l0flow_core::{io::npy, kernels, Field4};
+
+use super::{load_pair, LoadArgs};
+
+#[derive(Debug, Args)]
+pub struct ErrorArgs {
+    /// First animation (the source when --flow is given).
+    pub a: PathBuf,
+    /// Second animation (the target).
+    pub b: PathBuf,
+    /// Measure W(A, u) against B, with u from this flow file.
+    #[arg(long, value_name = "FLOW.npz")]
+    pub flow: Option<PathBuf>,
+    #[command(flatten)]
+    pub load: LoadArgs,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
+    let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
+    let initial = kernels::metric::error(&fa.field, &fb.field);
+    let warped = match &a.flow {
+        Some(p) => {
+            let u = npy::read_flow(p)?;
+            if u.dims() != fa.field.dims() {
+                anyhow::bail!(
+                    "{}: flow is {} but the animations are {}",
+                    p.display(),
+                    u.dims(),
+                    fa.field.dims()
+                );
+            }
+            let mut w = Field4::zeros(u.dims());
+            kernels::warp::warp(&fa.field, &u, 1.0, &mut w);
+            Some(w)
+        }
+        None => None,
+    };
+    let after = warped
+        .as_ref()
+        .map(|w| kernels::metric::error(w, &fb.field));
+    let d = fa.field.dims();
+    if a.json {
+        let mut j = serde_json::json!({
+            "error": after.unwrap_or(initial),
+            "initial_error": initial,
+            "unit": "percent of the 4D domain",
+            "dims": {"x": d.nx, "y": d.ny, "z": d.nz, "t": d.nt},
+            "a": a.a, "b": a.b,
+        });
+        if let Some(p) = &a.flow {
+            j["flow"] = serde_json::json!(p);
+        }
+        println!("{}", serde_json::to_string_pretty(&j).context("json")?);
+    } else if let Some(e) = after {
+        println!(
+            "{e:.4} %  (W(A, u) vs B; A vs B: {initial:.4} %, {:.1}% of it)",
+            100.0 * e / initial.max(1e-300)
+        );
+    } else {
+        println!("{initial:.4} %");
+    }
+    Ok(())
+}

@@ -1,0 +1,147 @@
+//! `l0flow interpolate A B --flow-ab a2b.npz [--flow-ba b2a.npz] --alpha 0.5 -o out/`.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, ValueEnum};
+use l0flow_core::io::{anim, npy};
+use l0flow_core::{interpolate, Backend, Field4, VecField4};
+
+use super::{ensure_dir, load_pair, LoadArgs};
+use crate::backend::{with_backend, BackendChoice, Job};
+use crate::output::Verbosity;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// One phi_####.uni per frame, in a Blender cache layout: OUT/alpha_0.50/data/.
+    Uni,
+    /// One (T, Z, Y, X) float32 array per α: OUT/alpha_0.50.npy.
+    Npy,
+}
+
+#[derive(Debug, Args)]
+pub struct InterpolateArgs {
+    /// Animation A (α = 0).
+    pub a: PathBuf,
+    /// Animation B (α = 1).
+    pub b: PathBuf,
+    /// Deformation registering A onto B (from `l0flow register A B`).
+    #[arg(long, value_name = "a2b.npz")]
+    pub flow_ab: PathBuf,
+    /// Deformation registering B onto A: gives the two-way blend of SPEC §7.
+    #[arg(long, value_name = "b2a.npz")]
+    pub flow_ba: Option<PathBuf>,
+    /// Weights, comma-separated, each in [0, 1].
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub alpha: Vec<f32>,
+    /// Output folder.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Uni)]
+    pub format: Format,
+    /// Compute backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub load: LoadArgs,
+}
+
+struct InterpJob<'a> {
+    a: &'a Field4,
+    b: &'a Field4,
+    u12: &'a VecField4,
+    u21: Option<&'a VecField4>,
+    alphas: &'a [f32],
+}
+
+impl Job for InterpJob<'_> {
+    type Output = Vec<Field4>;
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<Vec<Field4>> {
+        self.alphas
+            .iter()
+            .map(|&al| {
+                Ok(interpolate::interpolate(
+                    be, self.a, self.b, self.u12, self.u21, al,
+                )?)
+            })
+            .collect()
+    }
+}
+
+/// Loads a flow and checks it against the animations' size.
+pub fn load_flow(path: &Path, dims: l0flow_core::Dims) -> anyhow::Result<VecField4> {
+    let u = npy::read_flow(path)?;
+    if u.dims() != dims {
+        anyhow::bail!(
+            "{}: flow is {} but the animations are {} (was it made from other inputs?)",
+            path.display(),
+            u.dims(),
+            dims
+        );
+    }
+    Ok(u)
+}
+
+/// The folder (uni) or file (npy) name of one α.
+pub fn alpha_name(alpha: f32) -> String {
+    format!("alpha_{alpha:.2}")
+}
+
+/// Writes one in-between animation; returns what was written.
+pub fn write_result(
+    out: &Path,
+    format: Format,
+    alpha: f32,
+    field: &Field4,
+    first_frame: u32,
+) -> anyhow::Result<PathBuf> {
+    Ok(match format {
+        Format::Uni => {
+            let dir = out.join(alpha_name(alpha)).join("data");
+            anim::write_uni_sequence(&dir, field, first_frame)?;
+            dir
+        }
+        Format::Npy => {
+            let p = out.join(format!("{}.npy", alpha_name(alpha)));
+            npy::write_field(&p, field)?;
+            p
+        }
+    })
+}
+
+pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
+    if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
+        anyhow::bail!("--alpha {bad} is outside [0, 1]");
+    }
+    let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
+    let d = fa.field.dims();
+    let u12 = load_flow(&a.flow_ab, d)?;
+    let u21 = a.flow_ba.as_deref().map(|p| load_flow(p, d)).transpose()?;
+    ensure_dir(&a.output)?;
+    let fields = with_backend(
+        a.backend,
+        InterpJob {
+            a: &fa.field,
+            b: &fb.field,
+            u12: &u12,
+            u21: u21.as_ref(),
+            alphas: &a.alpha,
+        },
+    )?;
+    let first = if fa.source.folder.is_some() {
+        fa.source.first_frame
+    } else {
+        1
+    };
+    for (al, f) in a.alpha.iter().zip(&fields) {
+        let p = write_result(&a.output, a.format, *al, f, first)?;
+        if v != Verbosity::Quiet {
+            println!(
+                "alpha {al:.2} ({}): {}",
+                if u21.is_some() { "two-way" } else { "one-way" },
+                p.display()
+            );
+        }
+    }
+    Ok(())
+}

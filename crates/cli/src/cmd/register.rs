@@ -1,0 +1,212 @@
+//! `l0flow register SRC TGT -o a2b.npz`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use l0flow_core::io::{atomic, npy};
+use l0flow_core::pipeline::{self, Registration};
+use l0flow_core::{Backend, Field4, GradientChoice, LinearSolver, Method, Params};
+
+use super::{load_pair, report_path, LoadArgs};
+use crate::backend::{with_backend, BackendChoice, Job};
+use crate::output::{progress, Verbosity};
+
+/// Solver parameters as flags; each one overrides `--config` and the defaults.
+#[derive(Debug, Args, Clone, Default)]
+pub struct ParamArgs {
+    /// Regulariser: l0 (the paper's) or l2 (Thuerey's baseline).
+    #[arg(long)]
+    pub method: Option<Method>,
+    /// Gradient of the data term: target, source or mean.
+    #[arg(long)]
+    pub gradient: Option<GradientChoice>,
+    /// Pyramid levels (default: halve until the shortest axis is about 16).
+    #[arg(long)]
+    pub levels: Option<usize>,
+    /// Narrow band half-width in cells.
+    #[arg(long)]
+    pub band: Option<f32>,
+    /// Smoothness weight β_S.
+    #[arg(long)]
+    pub beta_s: Option<f32>,
+    /// Tikhonov weight β_T.
+    #[arg(long)]
+    pub beta_t: Option<f32>,
+    /// First half-quadratic weight β_A0 (L0).
+    #[arg(long)]
+    pub beta_a0: Option<f32>,
+    /// Largest half-quadratic weight (L0).
+    #[arg(long)]
+    pub beta_max: Option<f32>,
+    /// Growth factor κ of β_A (L0).
+    #[arg(long)]
+    pub kappa: Option<f32>,
+    /// Linear solver: pcg or jacobi.
+    #[arg(long)]
+    pub solver: Option<LinearSolver>,
+    /// Residual iterations per level, at most.
+    #[arg(long)]
+    pub max_residual_iters: Option<usize>,
+    /// Run the projection step after the last level.
+    #[arg(long, overrides_with = "no_project")]
+    pub project: bool,
+    /// Skip the projection step.
+    #[arg(long)]
+    pub no_project: bool,
+    /// Parameters from a TOML file (flags override it).
+    #[arg(long, value_name = "params.toml")]
+    pub config: Option<PathBuf>,
+}
+
+impl ParamArgs {
+    /// Defaults, then `--config`, then flags.
+    pub fn resolve(&self) -> anyhow::Result<Params> {
+        let mut p = match &self.config {
+            Some(path) => Params::load(path)?,
+            None => Params::default(),
+        };
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { p.$f = v; } )* };
+        }
+        set!(
+            method,
+            gradient,
+            band,
+            beta_s,
+            beta_t,
+            beta_a0,
+            beta_max,
+            kappa,
+            solver,
+            max_residual_iters
+        );
+        if self.levels.is_some() {
+            p.levels = self.levels;
+        }
+        if self.project {
+            p.project = true;
+        }
+        if self.no_project {
+            p.project = false;
+        }
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RegisterArgs {
+    /// Source animation (folder of phi_####.uni, Blender cache folder, .npy or .npz).
+    pub src: PathBuf,
+    /// Target animation.
+    pub tgt: PathBuf,
+    /// Output flow file (.npz holding u, shape (4, T, Z, Y, X)); the report goes next to it as .json.
+    #[arg(short, long, value_name = "FLOW.npz")]
+    pub output: PathBuf,
+    /// Compute backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub params: ParamArgs,
+    #[command(flatten)]
+    pub load: LoadArgs,
+    /// Print the JSON report on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A registration as a backend-generic job.
+pub struct RegisterJob<'a> {
+    pub source: &'a Field4,
+    pub target: &'a Field4,
+    pub params: &'a Params,
+    pub verbosity: Verbosity,
+}
+
+impl Job for RegisterJob<'_> {
+    type Output = Registration;
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<Registration> {
+        if self.verbosity != Verbosity::Quiet {
+            eprintln!(
+                "registering on {} ({} method)",
+                be.describe(),
+                method_name(self.params.method)
+            );
+        }
+        let mut on_event = progress(self.verbosity);
+        Ok(pipeline::register(
+            be,
+            self.source,
+            self.target,
+            self.params,
+            &mut on_event,
+        )?)
+    }
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::L0 => "L0",
+        Method::L2 => "L2",
+    }
+}
+
+/// Checks that an output file can be written before any work is done.
+pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        anyhow::bail!(
+            "{}: output folder {} does not exist",
+            path.display(),
+            dir.display()
+        );
+    }
+    let probe = atomic::temp_path(&path.with_extension("probe"));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("{}: output folder is not writable", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Writes `u` and its report next to each other.
+pub fn write_registration(out: &Path, reg: &Registration) -> anyhow::Result<PathBuf> {
+    npy::write_flow(out, &reg.u)?;
+    let rp = report_path(out);
+    let json = serde_json::to_string_pretty(&reg.report)?;
+    atomic::write_bytes(&rp, json.as_bytes())?;
+    Ok(rp)
+}
+
+pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
+    let params = a.params.resolve()?;
+    if !npy::is_npz(&a.output) {
+        anyhow::bail!("{}: the flow file must end in .npz", a.output.display());
+    }
+    check_output_file(&a.output)?;
+    let (src, tgt) = load_pair(&a.load, &a.src, &a.tgt)?;
+    let mut reg = with_backend(
+        a.backend,
+        RegisterJob {
+            source: &src.field,
+            target: &tgt.field,
+            params: &params,
+            verbosity: v,
+        },
+    )?;
+    reg.report.source = Some(a.src.display().to_string());
+    reg.report.target = Some(a.tgt.display().to_string());
+    let rp = write_registration(&a.output, &reg)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&reg.report)?);
+    } else {
+        print!("{}", reg.report.table());
+        if v != Verbosity::Quiet {
+            println!("wrote {} and {}", a.output.display(), rp.display());
+        }
+    }
+    Ok(())
+}

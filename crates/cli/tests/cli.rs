@@ -1,0 +1,295 @@
+//! The `l0flow` binary as a user drives it: real data, and the bad-input suite (every bad
+//! input gives exit code ≠ 0, a one-line message naming the file and the problem, and no
+//! panic).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_l0flow"))
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn shared() -> Option<PathBuf> {
+    let p = repo().join("../shared/data/mantaflow");
+    if p.is_dir() {
+        Some(p)
+    } else {
+        eprintln!(
+            "!!!!! ../shared/data is absent: skipping the tests on the full shared data !!!!!"
+        );
+        None
+    }
+}
+
+fn run(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = bin();
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("run l0flow")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A failure a user can act on: exit 1, one `l0flow: error:` line naming `what`, no panic.
+fn assert_clean_failure(o: &Output, what: &str) {
+    let e = stderr(o);
+    assert!(
+        !o.status.success(),
+        "expected failure, got success; stderr: {e}"
+    );
+    assert!(!e.contains("panicked"), "panic: {e}");
+    let line = e
+        .lines()
+        .find(|l| l.starts_with("l0flow: error:"))
+        .unwrap_or_else(|| panic!("no error line in {e:?}"));
+    assert!(
+        line.contains(what),
+        "error line {line:?} should mention {what:?}"
+    );
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("l0flow-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Copies the bundled droplets A frames `first..=last` into a fresh folder.
+fn copy_frames(dst: &Path, first: u32, last: u32) {
+    std::fs::create_dir_all(dst).unwrap();
+    for f in first..=last {
+        let n = format!("phi_{f:04}.uni");
+        std::fs::copy(repo().join("data/droplets/A").join(&n), dst.join(&n)).unwrap();
+    }
+}
+
+#[test]
+fn info_on_bundled_data() {
+    let o = run(&[&"info", &repo().join("data/droplets/A")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("32 x 32 x 32 cells"), "{s}");
+    assert!(s.contains("frames     32 (1 .. 32)"), "{s}");
+    assert!(s.contains("-7 .. 5"), "{s}");
+    assert!(s.contains("Real | Levelset"), "{s}");
+    let o = run(&[
+        &"info",
+        &repo().join("data/droplets/A"),
+        &"--json",
+        &"--frames",
+        &"3..10",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["frames"]["count"], 8);
+    assert_eq!(j["frames"]["first"], 3);
+}
+
+#[test]
+fn error_matches_numpy_on_real_pairs() {
+    // Reference values from scripts/metric_check.py (numpy + shared/datagen/uni_reader.py).
+    let mut cases = vec![
+        (repo().join("data/droplets"), 1.685180),
+        (repo().join("data/dambreak"), 7.301521),
+    ];
+    if let Some(s) = shared() {
+        cases.push((s.join("droplets"), 2.173238));
+        cases.push((s.join("dambreak"), 7.220192));
+    }
+    for (dir, want) in cases {
+        let o = run(&[&"error", &dir.join("A"), &dir.join("B"), &"--json"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let got = j["error"].as_f64().unwrap();
+        assert!(
+            (got - want).abs() / want < 1e-4 * 0.5 + 1e-6,
+            "{}: {got} vs numpy {want}",
+            dir.display()
+        );
+    }
+}
+
+#[test]
+fn blender_cache_folder_with_data_subfolder_loads() {
+    let d = tmpdir("cache");
+    copy_frames(&d.join("data"), 1, 4);
+    let o = run(&[&"info", &d, &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["dims"]["t"], 4);
+}
+
+#[test]
+fn bad_inputs_fail_cleanly() {
+    let d = tmpdir("bad");
+    // Missing path.
+    assert_clean_failure(&run(&[&"info", &d.join("nope")]), "no such file");
+    // Truncated gzip.
+    let trunc = d.join("trunc");
+    copy_frames(&trunc, 1, 2);
+    let p = trunc.join("phi_0002.uni");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    assert_clean_failure(&run(&[&"info", &trunc]), "phi_0002.uni");
+    assert_clean_failure(&run(&[&"info", &trunc]), "gzip");
+    // Bad magic (uncompressed file with another magic).
+    let magic = d.join("magic");
+    std::fs::create_dir_all(&magic).unwrap();
+    std::fs::write(magic.join("phi_0001.uni"), b"XYZW and some more bytes").unwrap();
+    assert_clean_failure(&run(&[&"info", &magic]), "magic");
+    // Header dims that disagree with the payload.
+    let hdr = d.join("hdr");
+    std::fs::create_dir_all(&hdr).unwrap();
+    let mut raw = vec![0u8; 292 + 4 * 8];
+    raw[..4].copy_from_slice(b"MNT3");
+    for (k, v) in [2i32, 2, 3, 17, 1, 4].iter().enumerate() {
+        raw[4 + 4 * k..8 + 4 * k].copy_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(hdr.join("phi_0001.uni"), &raw).unwrap();
+    assert_clean_failure(&run(&[&"info", &hdr]), "payload");
+    // A missing frame in the middle.
+    let gap = d.join("gap");
+    copy_frames(&gap, 1, 5);
+    std::fs::remove_file(gap.join("phi_0003.uni")).unwrap();
+    assert_clean_failure(&run(&[&"info", &gap]), "phi_0003.uni");
+    // A and B of different sizes.
+    let (a4, a6) = (d.join("a4"), d.join("a6"));
+    copy_frames(&a4, 1, 4);
+    copy_frames(&a6, 1, 6);
+    assert_clean_failure(&run(&[&"error", &a4, &a6]), "same size");
+    // Empty folder, unknown file type, single .uni frame.
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert_clean_failure(&run(&[&"info", &empty]), "no phi_####.uni");
+    let txt = d.join("x.txt");
+    std::fs::write(&txt, "hi").unwrap();
+    assert_clean_failure(&run(&[&"info", &txt]), "unknown animation format");
+    assert_clean_failure(
+        &run(&[&"info", &a4.join("phi_0001.uni")]),
+        "single .uni frame",
+    );
+}
+
+fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) {
+    let shape_s = shape.iter().map(|s| format!("{s}, ")).collect::<String>();
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({shape_s}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut f = std::fs::File::create(path).unwrap();
+    f.write_all(b"\x93NUMPY\x01\x00").unwrap();
+    f.write_all(&(header.len() as u16).to_le_bytes()).unwrap();
+    f.write_all(header.as_bytes()).unwrap();
+    for v in data {
+        f.write_all(&v.to_le_bytes()).unwrap();
+    }
+}
+
+#[test]
+fn nan_values_are_refused_unless_sanitized() {
+    let d = tmpdir("nan");
+    let mut data: Vec<f32> = (0..4 * 4 * 4 * 2).map(|i| (i % 7) as f32 - 3.0).collect();
+    data[37] = f32::NAN;
+    let p = d.join("nan.npy");
+    write_npy_f32(&p, &[2, 4, 4, 4], &data);
+    let o = run(&[&"info", &p]);
+    assert_clean_failure(&o, "nan.npy");
+    assert!(stderr(&o).contains("NaN"), "{}", stderr(&o));
+    let o = run(&[&"info", &p, &"--sanitize"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("replaced 1 non-finite"));
+    // Wrong dimensionality.
+    let p3 = d.join("three.npy");
+    write_npy_f32(&p3, &[4, 4, 4], &data[..64]);
+    assert_clean_failure(&run(&[&"info", &p3]), "dimensions");
+}
+
+#[test]
+fn register_interpolate_roundtrip_small_synthetic() {
+    // Two balls in a 16⁴ box: B is A moved by +2 cells in x.
+    let d = tmpdir("reg");
+    let n = 16usize;
+    let ball = |cx: f32| -> Vec<f32> {
+        let mut v = Vec::with_capacity(n.pow(4));
+        for _t in 0..n {
+            for z in 0..n {
+                for y in 0..n {
+                    for x in 0..n {
+                        let r = ((x as f32 - cx).powi(2)
+                            + (y as f32 - 8.0).powi(2)
+                            + (z as f32 - 8.0).powi(2))
+                        .sqrt();
+                        v.push((r - 4.5).clamp(-7.0, 5.0));
+                    }
+                }
+            }
+        }
+        v
+    };
+    let (a, b) = (d.join("a.npy"), d.join("b.npy"));
+    write_npy_f32(&a, &[n, n, n, n], &ball(6.0));
+    write_npy_f32(&b, &[n, n, n, n], &ball(8.0));
+    let flow = d.join("a2b.npz");
+    let o = run(&[&"register", &a, &b, &"-o", &flow, &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("stdout is the JSON report");
+    assert!(
+        report["final_error"].as_f64().unwrap() < 0.25 * report["initial_error"].as_f64().unwrap()
+    );
+    assert!(d.join("a2b.json").is_file());
+    // error --flow reproduces the report's final error.
+    let o = run(&[&"error", &a, &b, &"--flow", &flow, &"--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!((j["error"].as_f64().unwrap() - report["final_error"].as_f64().unwrap()).abs() < 1e-9);
+    // interpolate writes a Blender-style .uni sequence that loads back.
+    let out = d.join("out");
+    let o = run(&[
+        &"interpolate",
+        &a,
+        &b,
+        &"--flow-ab",
+        &flow,
+        &"--alpha",
+        &"0,0.5",
+        &"-o",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[&"info", &out.join("alpha_0.50"), &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // α = 0 reproduces A exactly.
+    let o = run(&[&"error", &out.join("alpha_0.00"), &a, &"--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["error"].as_f64().unwrap(), 0.0);
+    // A flow of the wrong size is refused.
+    let small = d.join("s.npy");
+    write_npy_f32(&small, &[2, 2, 2, 2], &[1.0; 16]);
+    assert_clean_failure(
+        &run(&[&"error", &small, &small, &"--flow", &flow]),
+        "flow is",
+    );
+    // A flow that is not a flow.
+    assert_clean_failure(&run(&[&"error", &a, &b, &"--flow", &a]), "a.npy");
+    // Unwritable / missing output folder.
+    assert_clean_failure(
+        &run(&[&"register", &a, &b, &"-o", &d.join("no/such/dir/f.npz")]),
+        "does not exist",
+    );
+    // Bad parameters.
+    let cfg = d.join("p.toml");
+    std::fs::write(&cfg, "kapa = 2\n").unwrap();
+    assert_clean_failure(
+        &run(&[&"register", &a, &b, &"-o", &flow, &"--config", &cfg]),
+        "p.toml",
+    );
+}

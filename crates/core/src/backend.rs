@@ -1,0 +1,145 @@
+//! The [`Backend`] trait: the kernels the drivers need, as operations on buffers the
+//! backend owns. The drivers (solvers, pyramid, interpolation) are written once over it;
+//! [`crate::cpu::CpuBackend`] is the reference implementation and `l0flow-gpu`'s
+//! `GpuBackend` the second one.
+//!
+//! Each operation is one kernel (one WGSL shader entry point on the GPU) and is documented
+//! by its CPU twin in [`crate::kernels`]. Reductions return f64 scalars; they are the only
+//! values read back during a solve.
+
+use crate::error::Result;
+use crate::field::{Dims, Field4, VecField4};
+use crate::kernels::ustep::OpParams;
+
+/// A compute backend. Buffers are created once per level and reused across iterations.
+pub trait Backend {
+    /// A scalar field on the backend.
+    type Scalar;
+    /// A 4-component field on the backend (one buffer per component).
+    type Vector;
+    /// One flag per cell (the v-step's kept cells).
+    type Mask;
+
+    /// A short description, e.g. `cpu (rayon, 2 threads)`.
+    fn describe(&self) -> String;
+
+    /// A zeroed scalar field.
+    fn scalar(&self, dims: Dims) -> Result<Self::Scalar>;
+    /// A zeroed vector field.
+    fn vector(&self, dims: Dims) -> Result<Self::Vector>;
+    /// A cleared mask.
+    fn mask(&self, dims: Dims) -> Result<Self::Mask>;
+
+    /// Copies a host field to the backend.
+    fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar>;
+    /// Copies a host vector field to the backend.
+    fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector>;
+    /// Copies a scalar field back to the host.
+    fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4>;
+    /// Copies a vector field back to the host.
+    fn download_vector(&self, v: &Self::Vector) -> Result<VecField4>;
+
+    /// `dst = src`.
+    fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector);
+    /// `dst = 0`.
+    fn zero_vector(&self, dst: &mut Self::Vector);
+
+    /// `out = clamp(ψ, −b, b)` ([`crate::kernels::band`]).
+    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar);
+    /// `out = ∇ψ` ([`crate::kernels::grad`]).
+    fn gradient(&self, psi: &Self::Scalar, out: &mut Self::Vector);
+    /// `out = (a + b) / 2` (the mean gradient).
+    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector);
+    /// `out(p) = ψ(p − α u(p))` ([`crate::kernels::warp`]).
+    fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar);
+    /// `coarse = scale · mean of children` ([`crate::kernels::resample::restrict`]).
+    fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar);
+    /// `fine = 2 · quadrilinear(coarse)` ([`crate::kernels::resample::prolong`]).
+    fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector);
+    /// `out(p) = du(p) + u1(p − du(p))` ([`crate::kernels::compose`]).
+    fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector);
+    /// SPEC §6 error in percent ([`crate::kernels::metric`]).
+    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
+    /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).
+    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
+    /// The projection correction ([`crate::kernels::project`]).
+    fn project_step(
+        &self,
+        warped: &Self::Scalar,
+        target: &Self::Scalar,
+        band: f32,
+        max_step: f32,
+        out: &mut Self::Vector,
+    );
+
+    /// `b = g (ψs − ψt)` ([`crate::kernels::ustep::data_rhs`]).
+    fn data_rhs(
+        &self,
+        g: &Self::Vector,
+        psi_s: &Self::Scalar,
+        psi_t: &Self::Scalar,
+        b: &mut Self::Vector,
+    );
+    /// `out = A x`; returns `x·out`.
+    fn apply(&self, g: &Self::Vector, p: OpParams, x: &Self::Vector, out: &mut Self::Vector)
+        -> f64;
+    /// `r = b − A x`; returns `r·r`.
+    fn residual(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        r: &mut Self::Vector,
+    ) -> f64;
+    /// `z = M⁻¹ r`; returns `[r·z, r·r]`.
+    fn precondition(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        r: &Self::Vector,
+        z: &mut Self::Vector,
+    ) -> [f64; 2];
+    /// `x += α d`, `r −= α q`, `z = M⁻¹ r`; returns `[r·z, r·r]`.
+    #[allow(clippy::too_many_arguments)]
+    fn cg_update(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        alpha: f32,
+        d: &Self::Vector,
+        q: &Self::Vector,
+        x: &mut Self::Vector,
+        r: &mut Self::Vector,
+        z: &mut Self::Vector,
+    ) -> [f64; 2];
+    /// `d = z + β d`.
+    fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector);
+    /// `Σ a·b`.
+    fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64;
+    /// One damped block-Jacobi sweep `out = (1 − ω) x + ω M⁻¹ (b + β Σ_n x_n)`.
+    fn jacobi_sweep(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        omega: f32,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        out: &mut Self::Vector,
+    );
+    /// The v-step mask for `threshold = β_S/β_A`; returns the number of kept cells.
+    fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize;
+    /// `b += β_A Dᵀv`.
+    fn add_dtv(&self, u: &Self::Vector, mask: &Self::Mask, beta_a: f32, b: &mut Self::Vector);
+    /// True when every value of `v` is finite (a divergence guard).
+    fn all_finite(&self, v: &Self::Vector) -> bool;
+
+    /// Called by the drivers when a pyramid level's buffers are about to be dropped
+    /// (the GPU backend drops its cached bind groups).
+    fn end_level(&self) {}
+
+    /// Fails with the first asynchronous backend error (GPU validation, lost device).
+    fn check(&self) -> Result<()> {
+        Ok(())
+    }
+}

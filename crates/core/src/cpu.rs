@@ -1,0 +1,157 @@
+//! [`CpuBackend`]: the [`Backend`] trait over the rayon kernels of [`crate::kernels`].
+
+use rayon::prelude::*;
+
+use crate::backend::Backend;
+use crate::error::Result;
+use crate::field::{Dims, Field4, VecField4};
+use crate::kernels::{self, ustep::OpParams};
+
+/// The reference backend: host memory, rayon threads.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CpuBackend;
+
+impl Backend for CpuBackend {
+    type Scalar = Field4;
+    type Vector = VecField4;
+    type Mask = Vec<u8>;
+
+    fn describe(&self) -> String {
+        format!("cpu (rayon, {} threads)", rayon::current_num_threads())
+    }
+    fn scalar(&self, dims: Dims) -> Result<Field4> {
+        Ok(Field4::zeros(dims))
+    }
+    fn vector(&self, dims: Dims) -> Result<VecField4> {
+        Ok(VecField4::zeros(dims))
+    }
+    fn mask(&self, dims: Dims) -> Result<Vec<u8>> {
+        Ok(vec![0; dims.len()])
+    }
+    fn upload_scalar(&self, f: &Field4) -> Result<Field4> {
+        Ok(f.clone())
+    }
+    fn upload_vector(&self, f: &VecField4) -> Result<VecField4> {
+        Ok(f.clone())
+    }
+    fn download_scalar(&self, s: &Field4) -> Result<Field4> {
+        Ok(s.clone())
+    }
+    fn download_vector(&self, v: &VecField4) -> Result<VecField4> {
+        Ok(v.clone())
+    }
+    fn copy_vector(&self, src: &VecField4, dst: &mut VecField4) {
+        for c in 0..4 {
+            dst.comp_mut(c)
+                .par_chunks_mut(1 << 14)
+                .zip(src.comp(c).par_chunks(1 << 14))
+                .for_each(|(d, s)| d.copy_from_slice(s));
+        }
+    }
+    fn zero_vector(&self, dst: &mut VecField4) {
+        for c in 0..4 {
+            dst.comp_mut(c)
+                .par_chunks_mut(1 << 14)
+                .for_each(|d| d.fill(0.0));
+        }
+    }
+    fn clamp_band(&self, psi: &Field4, band: f32, out: &mut Field4) {
+        kernels::band::clamp_band(psi, band, out)
+    }
+    fn gradient(&self, psi: &Field4, out: &mut VecField4) {
+        kernels::grad::gradient(psi, out)
+    }
+    fn mean_vector(&self, a: &VecField4, b: &VecField4, out: &mut VecField4) {
+        for c in 0..4 {
+            out.comp_mut(c)
+                .par_iter_mut()
+                .zip(a.comp(c).par_iter().zip(b.comp(c).par_iter()))
+                .for_each(|(o, (x, y))| *o = 0.5 * (x + y));
+        }
+    }
+    fn warp(&self, psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
+        kernels::warp::warp(psi, u, alpha, out)
+    }
+    fn restrict(&self, fine: &Field4, scale: f32, coarse: &mut Field4) {
+        kernels::resample::restrict(fine, scale, coarse)
+    }
+    fn prolong(&self, coarse: &VecField4, fine: &mut VecField4) {
+        kernels::resample::prolong(coarse, fine)
+    }
+    fn compose(&self, u1: &VecField4, du: &VecField4, out: &mut VecField4) {
+        kernels::compose::compose(u1, du, out)
+    }
+    fn error(&self, a: &Field4, b: &Field4) -> f64 {
+        kernels::metric::error(a, b)
+    }
+    fn blend(&self, a: &Field4, b: &Field4, alpha: f32, out: &mut Field4) {
+        kernels::blend::blend(a, b, alpha, out)
+    }
+    fn project_step(&self, w: &Field4, t: &Field4, band: f32, max_step: f32, out: &mut VecField4) {
+        kernels::project::project_step(w, t, band, max_step, out)
+    }
+    fn data_rhs(&self, g: &VecField4, s: &Field4, t: &Field4, b: &mut VecField4) {
+        kernels::ustep::data_rhs(g, s, t, b)
+    }
+    fn apply(&self, g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
+        kernels::ustep::apply(g, p, x, out)
+    }
+    fn residual(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        b: &VecField4,
+        x: &VecField4,
+        r: &mut VecField4,
+    ) -> f64 {
+        kernels::ustep::residual(g, p, b, x, r)
+    }
+    fn precondition(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        r: &VecField4,
+        z: &mut VecField4,
+    ) -> [f64; 2] {
+        kernels::ustep::precondition(g, p, r, z)
+    }
+    fn cg_update(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        alpha: f32,
+        d: &VecField4,
+        q: &VecField4,
+        x: &mut VecField4,
+        r: &mut VecField4,
+        z: &mut VecField4,
+    ) -> [f64; 2] {
+        kernels::ustep::cg_update(g, p, alpha, d, q, x, r, z)
+    }
+    fn xpay(&self, z: &VecField4, beta: f32, d: &mut VecField4) {
+        kernels::ustep::xpay(z, beta, d)
+    }
+    fn dot(&self, a: &VecField4, b: &VecField4) -> f64 {
+        kernels::ustep::dot(a, b)
+    }
+    fn jacobi_sweep(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        omega: f32,
+        b: &VecField4,
+        x: &VecField4,
+        out: &mut VecField4,
+    ) {
+        kernels::ustep::jacobi_sweep(g, p, omega, b, x, out)
+    }
+    fn vstep_mask(&self, u: &VecField4, threshold: f32, mask: &mut Vec<u8>) -> usize {
+        kernels::vstep::vstep_mask(u, threshold, mask)
+    }
+    fn add_dtv(&self, u: &VecField4, mask: &Vec<u8>, beta_a: f32, b: &mut VecField4) {
+        kernels::vstep::add_dtv(u, mask, beta_a, b)
+    }
+    fn all_finite(&self, v: &VecField4) -> bool {
+        (0..4).all(|c| v.comp(c).par_iter().all(|x| x.is_finite()))
+    }
+}

@@ -1,0 +1,339 @@
+//! Animation arguments: a folder of per-frame grids or one 4D array file → a [`Field4`].
+//!
+//! Accepted forms (the CLI's `<ANIM>`):
+//! - a folder of `phi_####.uni` frames (Blender's UNI liquid cache `data/` folder), or the
+//!   cache folder that holds `data/`; frames sorted by number and required to be
+//!   consecutive;
+//! - a `.npy` file, or a `.npz` with an array `phi` (or a single array), float32
+//!   `(T, Z, Y, X)`.
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::field::{Dims, Field4};
+
+use super::{npy, uni};
+
+/// An inclusive range of frame numbers, `FIRST..LAST` on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct FrameRange {
+    pub first: u32,
+    pub last: u32,
+}
+
+impl std::str::FromStr for FrameRange {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let (a, b) = s
+            .split_once("..")
+            .ok_or_else(|| format!("frame range {s:?} is not FIRST..LAST (e.g. 1..32)"))?;
+        let p = |v: &str| {
+            v.trim()
+                .trim_start_matches('=')
+                .parse::<u32>()
+                .map_err(|_| format!("bad frame number {v:?} in {s:?}"))
+        };
+        let (first, last) = (p(a)?, p(b)?);
+        if last < first {
+            return Err(format!("frame range {s:?} is empty (LAST < FIRST)"));
+        }
+        Ok(FrameRange { first, last })
+    }
+}
+
+/// How to load an animation.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoadOptions {
+    /// Keep only these frames (frame numbers for sequences, 0-based indices for arrays).
+    pub frames: Option<FrameRange>,
+    /// Replace NaN/±Inf by the largest/smallest finite value instead of failing.
+    pub sanitize: bool,
+}
+
+/// Where an animation came from, for `l0flow info` and the reports.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AnimSource {
+    /// The path the user gave.
+    pub path: PathBuf,
+    /// e.g. `mantaflow .uni (MNT3)` or `NumPy .npy`.
+    pub format: String,
+    /// The folder the frames were read from (for sequences).
+    pub folder: Option<PathBuf>,
+    /// Frame numbers of the first and last frame (sequences), or array indices.
+    pub first_frame: u32,
+    pub last_frame: u32,
+    /// mantaflow gridType names of the first frame (sequences).
+    pub grid_type: Vec<String>,
+    /// Non-finite values replaced by `--sanitize`.
+    pub sanitized: usize,
+}
+
+/// A loaded animation: the 4D level set and where it came from.
+#[derive(Clone, Debug)]
+pub struct Animation {
+    pub field: Field4,
+    pub source: AnimSource,
+}
+
+/// Frame files `prefix_####.ext` in `dir`, sorted by number.
+pub fn list_frames(dir: &Path, prefix: &str, ext: &str) -> Result<Vec<(u32, PathBuf)>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut out = Vec::new();
+    for entry in rd {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let Some(rest) = name.strip_prefix(prefix).and_then(|r| r.strip_prefix('_')) else {
+            continue;
+        };
+        let Some(num) = rest.strip_suffix(ext) else {
+            continue;
+        };
+        if num.is_empty() || !num.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        if let Ok(n) = num.parse::<u32>() {
+            out.push((n, entry.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The folder holding the frames: `path` itself, or `path/data` for a Blender cache folder.
+fn frame_folder(path: &Path) -> Result<(PathBuf, Vec<(u32, PathBuf)>)> {
+    let here = list_frames(path, "phi", ".uni")?;
+    if !here.is_empty() {
+        return Ok((path.to_path_buf(), here));
+    }
+    let data = path.join("data");
+    if data.is_dir() {
+        let there = list_frames(&data, "phi", ".uni")?;
+        if !there.is_empty() {
+            return Ok((data, there));
+        }
+    }
+    Err(Error::file(
+        path,
+        "no phi_####.uni frames here or in data/ (expected a Blender/mantaflow UNI liquid cache)",
+    ))
+}
+
+/// Loads an animation from a folder of frames or a `.npy`/`.npz` file.
+pub fn load(path: &Path, opts: LoadOptions) -> Result<Animation> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    let mut anim = if meta.is_dir() {
+        load_sequence(path, opts.frames)?
+    } else if npy::is_npy(path) || npy::is_npz(path) {
+        load_array(path, opts.frames)?
+    } else if path.extension().is_some_and(|e| e == "uni") {
+        return Err(Error::file(
+            path,
+            "a single .uni frame is not an animation: pass the folder that holds phi_####.uni",
+        ));
+    } else {
+        return Err(Error::file(
+            path,
+            "unknown animation format (expected a folder of phi_####.uni, a .npy or a .npz)",
+        ));
+    };
+    let folder = anim
+        .source
+        .folder
+        .clone()
+        .unwrap_or_else(|| path.to_path_buf());
+    anim.source.sanitized = check_finite(&mut anim.field, &folder, opts.sanitize)?;
+    Ok(anim)
+}
+
+fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
+    let (folder, mut frames) = frame_folder(path)?;
+    if let Some(r) = range {
+        frames.retain(|(n, _)| (r.first..=r.last).contains(n));
+        if frames.is_empty() {
+            return Err(Error::file(
+                &folder,
+                format!("no frames in {}..{}", r.first, r.last),
+            ));
+        }
+        if frames[0].0 != r.first || frames.last().unwrap().0 != r.last {
+            let missing = if frames[0].0 != r.first {
+                r.first
+            } else {
+                r.last
+            };
+            return Err(Error::file(
+                folder.join(format!("phi_{missing:04}.uni")),
+                "frame requested by --frames is missing",
+            ));
+        }
+    }
+    for w in frames.windows(2) {
+        if w[1].0 != w[0].0 + 1 {
+            return Err(Error::file(
+                folder.join(format!("phi_{:04}.uni", w[0].0 + 1)),
+                format!(
+                    "missing frame: the sequence jumps from frame {} to {}",
+                    w[0].0, w[1].0
+                ),
+            ));
+        }
+    }
+    let grids: Vec<uni::UniGrid> = frames
+        .par_iter()
+        .map(|(_, p)| uni::read(p))
+        .collect::<Result<_>>()?;
+    let h0 = &grids[0].header;
+    for ((_, p), g) in frames.iter().zip(&grids).skip(1) {
+        let h = &g.header;
+        if (h.dim_x, h.dim_y, h.dim_z) != (h0.dim_x, h0.dim_y, h0.dim_z) {
+            return Err(Error::file(
+                p,
+                format!(
+                    "frame is {}x{}x{} but the first frame ({}) is {}x{}x{}",
+                    h.dim_x,
+                    h.dim_y,
+                    h.dim_z,
+                    frames[0].1.display(),
+                    h0.dim_x,
+                    h0.dim_y,
+                    h0.dim_z
+                ),
+            ));
+        }
+    }
+    let dims = Dims::new(h0.dim_x, h0.dim_y, h0.dim_z, grids.len());
+    let mut data = Vec::with_capacity(dims.len());
+    for g in &grids {
+        data.extend_from_slice(&g.data);
+    }
+    Ok(Animation {
+        field: Field4::from_vec(dims, data)?,
+        source: AnimSource {
+            path: path.to_path_buf(),
+            format: format!("mantaflow .uni ({})", h0.magic),
+            folder: Some(folder),
+            first_frame: frames[0].0,
+            last_frame: frames.last().unwrap().0,
+            grid_type: h0.grid_type_names().iter().map(|s| s.to_string()).collect(),
+            sanitized: 0,
+        },
+    })
+}
+
+fn load_array(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
+    let mut field = npy::read_field(path)?;
+    let nt = field.dims().nt as u32;
+    let (first, last) = match range {
+        Some(r) if r.last >= nt => {
+            return Err(Error::file(
+                path,
+                format!(
+                    "--frames {}..{} is outside the array's frames 0..{}",
+                    r.first,
+                    r.last,
+                    nt - 1
+                ),
+            ))
+        }
+        Some(r) => (r.first, r.last),
+        None => (0, nt - 1),
+    };
+    if (first, last) != (0, nt - 1) {
+        let d = field.dims();
+        let n = d.frame_len();
+        let data = field.data()[first as usize * n..(last as usize + 1) * n].to_vec();
+        field = Field4::from_vec(
+            Dims {
+                nt: (last - first + 1) as usize,
+                ..d
+            },
+            data,
+        )?;
+    }
+    Ok(Animation {
+        field,
+        source: AnimSource {
+            path: path.to_path_buf(),
+            format: if npy::is_npz(path) {
+                "NumPy .npz".into()
+            } else {
+                "NumPy .npy".into()
+            },
+            folder: None,
+            first_frame: first,
+            last_frame: last,
+            grid_type: vec![],
+            sanitized: 0,
+        },
+    })
+}
+
+/// Fails on the first NaN/Inf (naming the cell), or replaces them all when `sanitize`.
+fn check_finite(field: &mut Field4, path: &Path, sanitize: bool) -> Result<usize> {
+    let Some((i, v)) = field.first_non_finite() else {
+        return Ok(0);
+    };
+    if !sanitize {
+        let [x, y, z, t] = field.dims().coords(i);
+        return Err(Error::file(
+            path,
+            format!(
+                "value {v} at cell (x={x}, y={y}, z={z}) of frame index {t}; \
+                 pass --sanitize to replace non-finite values"
+            ),
+        ));
+    }
+    let (lo, hi) = field
+        .data()
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let (lo, hi) = if lo.is_finite() {
+        (lo, hi)
+    } else {
+        (-1.0, 1.0)
+    };
+    let mut n = 0;
+    for v in field.data_mut() {
+        if !v.is_finite() {
+            // NaN counts as air (outside): it cannot create liquid out of nothing.
+            *v = if *v == f32::NEG_INFINITY { lo } else { hi };
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// Writes an animation as `phi_####.uni` frames in `dir` (created), numbered from `first`.
+pub fn write_uni_sequence(dir: &Path, field: &Field4, first: u32) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let d = field.dims();
+    (0..d.nt)
+        .into_par_iter()
+        .map(|t| {
+            let p = dir.join(format!("phi_{:04}.uni", first as usize + t));
+            uni::write(&p, [d.nx, d.ny, d.nz], field.frame(t))?;
+            Ok(p)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_range_parses() {
+        assert_eq!(
+            "3..9".parse::<FrameRange>().unwrap(),
+            FrameRange { first: 3, last: 9 }
+        );
+        assert!("9..3".parse::<FrameRange>().is_err());
+        assert!("x".parse::<FrameRange>().is_err());
+    }
+}

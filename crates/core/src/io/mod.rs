@@ -1,0 +1,9 @@
+//! File formats: bytes ⇄ fields, nothing else.
+
+pub mod anim;
+pub mod atomic;
+pub mod npy;
+pub mod preview;
+pub mod uni;
+
+pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions};

@@ -1,0 +1,209 @@
+//! Registration parameters: one serde struct with documented defaults, loadable from TOML
+//! (`--config params.toml`), overridable by CLI flags, and recorded in every report.
+//!
+//! Units: ψ is a signed distance in cells of the grid it lives on, so the weights below
+//! are for data in cells and are the same at every pyramid level. The defaults were
+//! chosen by measurement on the shared mantaflow pairs; `docs/tuning.md` holds the table.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The regulariser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The paper's L0 gradient regulariser, by half-quadratic splitting (SPEC §4.2).
+    L0,
+    /// Thuerey's L2 smoothness (SPEC §4.1), the baseline.
+    L2,
+}
+
+/// Which gradient linearises the data term (SPEC §3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GradientChoice {
+    /// ∇ψ2, the paper's choice.
+    Target,
+    /// ∇ of the warped source (the exact linearisation).
+    Source,
+    /// The mean of both (symmetric).
+    Mean,
+}
+
+/// The linear solver of the u-step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinearSolver {
+    /// Conjugate gradients with the block-Jacobi (Sherman–Morrison) preconditioner.
+    Pcg,
+    /// Damped block-Jacobi sweeps.
+    Jacobi,
+}
+
+macro_rules! enum_from_str {
+    ($t:ty, $($s:literal => $v:expr),+) => {
+        impl std::str::FromStr for $t {
+            type Err = String;
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                match s.to_ascii_lowercase().as_str() {
+                    $($s => Ok($v),)+
+                    _ => Err(format!("unknown value {s:?} (expected one of: {})", [$($s),+].join(", "))),
+                }
+            }
+        }
+    };
+}
+enum_from_str!(Method, "l0" => Method::L0, "l2" => Method::L2);
+enum_from_str!(GradientChoice, "target" => GradientChoice::Target, "source" => GradientChoice::Source, "mean" => GradientChoice::Mean);
+enum_from_str!(LinearSolver, "pcg" => LinearSolver::Pcg, "jacobi" => LinearSolver::Jacobi);
+
+/// Everything that shapes a registration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// Regulariser: `l0` (default) or `l2`.
+    pub method: Method,
+    /// Gradient used in the data term.
+    pub gradient: GradientChoice,
+    /// Pyramid levels; `None` halves until the shortest axis would drop below 12.
+    pub levels: Option<usize>,
+    /// Narrow band half-width `b` in cells of each level (SPEC §1).
+    pub band: f32,
+    /// Smoothness weight `β_S` (L2 weight, and the L0 count weight).
+    pub beta_s: f32,
+    /// Tikhonov weight `β_T`.
+    pub beta_t: f32,
+    /// First half-quadratic weight `β_A0` (L0).
+    pub beta_a0: f32,
+    /// Growth of `β_A` per half-quadratic iteration (L0).
+    pub kappa: f32,
+    /// Largest `β_A` (L0): the half-quadratic loop stops past it.
+    pub beta_max: f32,
+    /// Cap on half-quadratic iterations per solve (L0).
+    pub l0_iters: usize,
+    /// Linear solver of the u-step.
+    pub solver: LinearSolver,
+    /// Relative residual tolerance of the linear solve.
+    pub tol: f32,
+    /// Iteration cap of one linear solve.
+    pub max_linear_iters: usize,
+    /// Damping ω of Jacobi sweeps.
+    pub jacobi_omega: f32,
+    /// Cap on residual iterations per level.
+    pub max_residual_iters: usize,
+    /// Stop a level when error_new / error_old exceeds this (coarsest level).
+    pub stop_factor_coarsest: f32,
+    /// Stop a level when error_new / error_old exceeds this (other levels).
+    pub stop_factor: f32,
+    /// Residual iterations the coarsest level always gets (unless one is rejected).
+    pub min_iters_coarsest: usize,
+    /// Run the projection step after the last level (SPEC §5).
+    pub project: bool,
+    /// Projection passes (each accepted only if the error falls).
+    pub project_iters: usize,
+    /// Largest projection correction per axis and pass, in cells.
+    pub project_max_step: f32,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            method: Method::L0,
+            gradient: GradientChoice::Mean,
+            levels: None,
+            band: 3.0,
+            beta_s: 0.5,
+            beta_t: 0.01,
+            beta_a0: 0.05,
+            kappa: 2.0,
+            beta_max: 2.0,
+            l0_iters: 6,
+            solver: LinearSolver::Pcg,
+            tol: 1e-3,
+            max_linear_iters: 200,
+            jacobi_omega: 0.8,
+            max_residual_iters: 8,
+            stop_factor_coarsest: 0.70,
+            stop_factor: 0.95,
+            min_iters_coarsest: 3,
+            project: true,
+            project_iters: 3,
+            project_max_step: 0.5,
+        }
+    }
+}
+
+impl Params {
+    /// Parses TOML (every field optional; unknown keys are an error).
+    pub fn from_toml(text: &str) -> std::result::Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Reads a TOML parameter file.
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let p =
+            Self::from_toml(&text).map_err(|e| Error::file(path, e.trim().replace('\n', " ")))?;
+        p.validate().map_err(|e| Error::file(path, e.to_string()))?;
+        Ok(p)
+    }
+
+    /// Checks ranges; returns a message naming the first bad parameter.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f32| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::invalid(format!(
+                    "parameter {name} must be a positive number, got {v}"
+                )))
+            }
+        };
+        pos("band", self.band)?;
+        pos("beta_s", self.beta_s)?;
+        pos("beta_t", self.beta_t)?;
+        pos("beta_a0", self.beta_a0)?;
+        pos("beta_max", self.beta_max)?;
+        pos("tol", self.tol)?;
+        pos("project_max_step", self.project_max_step)?;
+        if !(self.kappa > 1.0 && self.kappa.is_finite()) {
+            return Err(Error::invalid(format!(
+                "parameter kappa must be > 1, got {}",
+                self.kappa
+            )));
+        }
+        if !(self.jacobi_omega > 0.0 && self.jacobi_omega <= 1.0) {
+            return Err(Error::invalid("parameter jacobi_omega must be in (0, 1]"));
+        }
+        if self.levels == Some(0) {
+            return Err(Error::invalid("parameter levels must be at least 1"));
+        }
+        if self.max_linear_iters == 0 || self.max_residual_iters == 0 || self.l0_iters == 0 {
+            return Err(Error::invalid("iteration caps must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_roundtrip_and_defaults() {
+        let p = Params::from_toml("method = \"l2\"\nbeta_s = 0.25\n").unwrap();
+        assert_eq!(p.method, Method::L2);
+        assert_eq!(p.beta_s, 0.25);
+        assert_eq!(p.kappa, Params::default().kappa);
+        let text = toml::to_string(&Params::default()).unwrap();
+        assert_eq!(Params::from_toml(&text).unwrap(), Params::default());
+        assert!(Params::from_toml("betas = 1").is_err());
+        assert!(Params {
+            kappa: 1.0,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+    }
+}

@@ -1,0 +1,385 @@
+//! The registration driver, written once over [`Backend`] (SPEC §5): the pyramid, the
+//! residual iterations with their acceptance and stop rules, composition, and projection.
+//!
+//! Data stays on the backend for the whole run: ψ1, ψ2 are uploaded once, `u` is
+//! downloaded once; the only values read back in between are the reductions (errors and
+//! the CG scalars).
+
+use std::time::Instant;
+
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::field::{Dims, Field4, VecField4};
+use crate::params::{GradientChoice, Method, Params};
+use crate::report::{IterationReport, LevelReport, ProjectionReport, Report};
+use crate::solve::{self, LinearWork};
+
+/// Something the driver tells its caller while it runs (for progress display).
+#[derive(Clone, Debug)]
+pub enum Event<'a> {
+    /// A level starts.
+    Level {
+        index: usize,
+        count: usize,
+        dims: Dims,
+        error: f64,
+    },
+    /// A residual iteration finished.
+    Iteration {
+        level: usize,
+        iteration: usize,
+        report: &'a IterationReport,
+    },
+    /// The projection step finished.
+    Projection { report: &'a ProjectionReport },
+}
+
+/// The result of [`register`]: the deformation on the input grid and the report.
+#[derive(Clone, Debug)]
+pub struct Registration {
+    /// `u12`, backward convention: `W(source, u) ≈ target`.
+    pub u: VecField4,
+    pub report: Report,
+}
+
+/// The pyramid's grid sizes, finest first.
+pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
+    let mut out = vec![dims];
+    loop {
+        let last = *out.last().unwrap();
+        let next = last.halved();
+        let auto_ok = next.min_axis() >= 12 && next != last;
+        let done = match levels {
+            Some(n) => out.len() >= n || next == last,
+            None => !auto_ok,
+        };
+        if done {
+            return out;
+        }
+        out.push(next);
+    }
+}
+
+/// Per-level buffers, allocated once per level and reused by every iteration.
+struct LevelWork<B: Backend> {
+    dims: Dims,
+    /// Band-clamped source and target at this level.
+    src: B::Scalar,
+    tgt: B::Scalar,
+    warped: B::Scalar,
+    g: B::Vector,
+    g_tmp: B::Vector,
+    data_b: B::Vector,
+    b: B::Vector,
+    du: B::Vector,
+    u: B::Vector,
+    u_new: B::Vector,
+    u_try: B::Vector,
+    mask: B::Mask,
+    lin: LinearWork<B>,
+}
+
+impl<B: Backend> LevelWork<B> {
+    fn new(
+        be: &B,
+        dims: Dims,
+        raw_src: &B::Scalar,
+        raw_tgt: &B::Scalar,
+        band: f32,
+    ) -> Result<Self> {
+        let mut src = be.scalar(dims)?;
+        let mut tgt = be.scalar(dims)?;
+        be.clamp_band(raw_src, band, &mut src);
+        be.clamp_band(raw_tgt, band, &mut tgt);
+        Ok(LevelWork {
+            dims,
+            src,
+            tgt,
+            warped: be.scalar(dims)?,
+            g: be.vector(dims)?,
+            g_tmp: be.vector(dims)?,
+            data_b: be.vector(dims)?,
+            b: be.vector(dims)?,
+            du: be.vector(dims)?,
+            u: be.vector(dims)?,
+            u_new: be.vector(dims)?,
+            u_try: be.vector(dims)?,
+            mask: be.mask(dims)?,
+            lin: LinearWork::new(be, dims)?,
+        })
+    }
+
+    /// Error of W(src, u) against the target; leaves W(src, u) in `warped`.
+    fn error_of(&mut self, be: &B, which_new: bool) -> f64 {
+        let u = if which_new { &self.u_new } else { &self.u };
+        be.warp(&self.src, u, 1.0, &mut self.warped);
+        be.error(&self.warped, &self.tgt)
+    }
+}
+
+/// Registers `source` onto `target`: returns `u` with `W(source, u) ≈ target`.
+///
+/// ```
+/// use l0flow_core::{cpu::CpuBackend, pipeline::register, Dims, Field4, Params};
+/// // Two spheres in a 16⁴ box, the second one 1.5 cells further along x.
+/// let d = Dims::cube(16);
+/// let ball = |cx: f32| Field4::from_fn(d, |[x, y, z, _]| {
+///     ((x as f32 - cx).powi(2) + (y as f32 - 8.0).powi(2) + (z as f32 - 8.0).powi(2)).sqrt() - 4.0
+/// });
+/// let (a, b) = (ball(7.0), ball(8.5));
+/// let r = register(&CpuBackend, &a, &b, &Params::default(), &mut |_| {}).unwrap();
+/// assert!(r.report.final_error < 0.3 * r.report.initial_error);
+/// ```
+pub fn register<B: Backend>(
+    be: &B,
+    source: &Field4,
+    target: &Field4,
+    params: &Params,
+    on_event: &mut dyn FnMut(Event<'_>),
+) -> Result<Registration> {
+    params.validate()?;
+    let dims = source.dims();
+    if target.dims() != dims {
+        return Err(Error::invalid(format!(
+            "source is {} but target is {}: register animations of the same size",
+            dims,
+            target.dims()
+        )));
+    }
+    let t0 = Instant::now();
+    let grid = pyramid_dims(dims, params.levels);
+    // Raw (unclamped) pyramids; each level is clamped to the band in its own cells.
+    let mut raw_src = vec![be.upload_scalar(source)?];
+    let mut raw_tgt = vec![be.upload_scalar(target)?];
+    for l in 1..grid.len() {
+        let (mut s, mut t) = (be.scalar(grid[l])?, be.scalar(grid[l])?);
+        be.restrict(&raw_src[l - 1], 0.5, &mut s);
+        be.restrict(&raw_tgt[l - 1], 0.5, &mut t);
+        raw_src.push(s);
+        raw_tgt.push(t);
+    }
+    let initial_error = be.error(&raw_src[0], &raw_tgt[0]);
+
+    let mut levels = Vec::new();
+    let mut prev_u: Option<B::Vector> = None;
+    let nlev = grid.len();
+    let mut finest: Option<LevelWork<B>> = None;
+    for (k, l) in (0..nlev).rev().enumerate() {
+        let mut w = LevelWork::new(be, grid[l], &raw_src[l], &raw_tgt[l], params.band)?;
+        match prev_u.take() {
+            Some(coarse) => be.prolong(&coarse, &mut w.u),
+            None => be.zero_vector(&mut w.u),
+        }
+        let start_error = w.error_of(be, false);
+        on_event(Event::Level {
+            index: k,
+            count: nlev,
+            dims: w.dims,
+            error: start_error,
+        });
+        let coarsest = k == 0;
+        let threshold = if coarsest {
+            params.stop_factor_coarsest
+        } else {
+            params.stop_factor
+        } as f64;
+        let mut iterations = Vec::new();
+        let mut err = start_error;
+        while iterations.len() < params.max_residual_iters && err > 0.0 {
+            // A backend error (GPU) explains a numerical failure better than the NaN it left.
+            let it = residual_iteration(be, params, &mut w, err)
+                .map_err(|e| be.check().err().unwrap_or(e))?;
+            let (accepted, factor) = (it.accepted, it.factor);
+            if accepted {
+                err = it.error;
+            }
+            iterations.push(it);
+            on_event(Event::Iteration {
+                level: k,
+                iteration: iterations.len(),
+                report: iterations.last().unwrap(),
+            });
+            let forced = coarsest && iterations.len() < params.min_iters_coarsest;
+            if !accepted || (factor > threshold && !forced) {
+                break;
+            }
+        }
+        levels.push(LevelReport {
+            dims: w.dims,
+            start_error,
+            iterations,
+        });
+        be.check()?;
+        if l == 0 {
+            finest = Some(w);
+        } else {
+            prev_u = Some(w.u);
+            be.end_level();
+        }
+    }
+    let mut w = finest.expect("the pyramid has a finest level");
+
+    let projection = if params.project {
+        Some(project(be, params, &mut w, on_event)?)
+    } else {
+        None
+    };
+
+    // Final error on the raw finest grids.
+    be.warp(&raw_src[0], &w.u, 1.0, &mut w.warped);
+    let final_error = be.error(&w.warped, &raw_tgt[0]);
+    let u = be.download_vector(&w.u)?;
+    be.check()?;
+    if let Some((c, i)) = u.first_non_finite() {
+        return Err(Error::Numerical(format!(
+            "the deformation has a non-finite value (component {c}, cell {:?})",
+            dims.coords(i)
+        )));
+    }
+    let report = Report {
+        l0flow_version: env!("CARGO_PKG_VERSION").to_string(),
+        method: match params.method {
+            Method::L0 => "l0".into(),
+            Method::L2 => "l2".into(),
+        },
+        backend: be.describe(),
+        params: params.clone(),
+        dims,
+        initial_error,
+        final_error,
+        seconds: t0.elapsed().as_secs_f64(),
+        levels,
+        projection,
+        source: None,
+        target: None,
+    };
+    Ok(Registration { u, report })
+}
+
+/// One residual iteration: solve an increment between W(src, u) and the target,
+/// compose, measure, keep it only if the error fell.
+fn residual_iteration<B: Backend>(
+    be: &B,
+    params: &Params,
+    w: &mut LevelWork<B>,
+    err: f64,
+) -> Result<IterationReport> {
+    let t0 = Instant::now();
+    be.warp(&w.src, &w.u, 1.0, &mut w.warped);
+    match params.gradient {
+        GradientChoice::Target => be.gradient(&w.tgt, &mut w.g),
+        GradientChoice::Source => be.gradient(&w.warped, &mut w.g),
+        GradientChoice::Mean => {
+            be.gradient(&w.tgt, &mut w.g_tmp);
+            be.gradient(&w.warped, &mut w.b);
+            be.mean_vector(&w.g_tmp, &w.b, &mut w.g);
+        }
+    }
+    be.data_rhs(&w.g, &w.warped, &w.tgt, &mut w.data_b);
+    let (linear_iters, l0_steps, kept, new_err) = match params.method {
+        Method::L2 => {
+            let s = solve::l2::solve(be, params, &w.g, &w.data_b, &mut w.du, &mut w.lin)?;
+            be.compose(&w.u, &w.du, &mut w.u_new);
+            (s.iterations, 1, 0, w.error_of(be, true))
+        }
+        Method::L0 => l0_increment(be, params, w)?,
+    };
+    let accepted = new_err < err;
+    if accepted {
+        std::mem::swap(&mut w.u, &mut w.u_new);
+    }
+    Ok(IterationReport {
+        error: new_err,
+        factor: new_err / err,
+        seconds: t0.elapsed().as_secs_f64(),
+        accepted,
+        linear_iters,
+        l0_steps,
+        kept_fraction: kept as f64 / w.dims.len() as f64,
+    })
+}
+
+/// The L0 increment with the paper's error guard: half-quadratic steps with β_A growing by
+/// κ, each composed with `u` and measured; β_A keeps growing only while the error falls
+/// ("increase β_A … after each iteration when error was reduced"), and the best composed
+/// deformation is left in `u_new`. Returns (linear iterations, steps, kept cells, error).
+fn l0_increment<B: Backend>(
+    be: &B,
+    params: &Params,
+    w: &mut LevelWork<B>,
+) -> Result<(usize, usize, usize, f64)> {
+    be.zero_vector(&mut w.du);
+    let mut beta_a = params.beta_a0;
+    let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
+    let mut best = f64::INFINITY;
+    while steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
+        let (kept, it) = solve::l0::step(
+            be,
+            params,
+            beta_a,
+            &w.g,
+            &w.data_b,
+            &mut w.b,
+            &mut w.mask,
+            &mut w.du,
+            &mut w.lin,
+        )?;
+        iters += it;
+        steps += 1;
+        if !be.all_finite(&w.du) {
+            return Err(Error::Numerical(format!(
+                "the L0 u-step produced non-finite values (β_A = {beta_a})"
+            )));
+        }
+        be.compose(&w.u, &w.du, &mut w.u_try);
+        be.warp(&w.src, &w.u_try, 1.0, &mut w.warped);
+        let e = be.error(&w.warped, &w.tgt);
+        if e < best {
+            best = e;
+            kept_best = kept;
+            std::mem::swap(&mut w.u_new, &mut w.u_try);
+        } else {
+            break;
+        }
+        beta_a *= params.kappa;
+    }
+    Ok((iters, steps, kept_best, best))
+}
+
+/// The projection step on the finest level (SPEC §5): bounded per-cell corrections,
+/// composed with `u`, each pass kept only if the error fell.
+fn project<B: Backend>(
+    be: &B,
+    params: &Params,
+    w: &mut LevelWork<B>,
+    on_event: &mut dyn FnMut(Event<'_>),
+) -> Result<ProjectionReport> {
+    let t0 = Instant::now();
+    let before = w.error_of(be, false);
+    let mut err = before;
+    let mut kept = 0;
+    for _ in 0..params.project_iters {
+        if crate::cancel::requested() {
+            return Err(Error::Interrupted);
+        }
+        be.warp(&w.src, &w.u, 1.0, &mut w.warped);
+        be.project_step(&w.warped, &w.tgt, 1.5, params.project_max_step, &mut w.du);
+        be.compose(&w.u, &w.du, &mut w.u_new);
+        let e = w.error_of(be, true);
+        if e < err {
+            std::mem::swap(&mut w.u, &mut w.u_new);
+            err = e;
+            kept += 1;
+        } else {
+            break;
+        }
+    }
+    let report = ProjectionReport {
+        error_before: before,
+        error_after: err,
+        passes_accepted: kept,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    on_event(Event::Projection { report: &report });
+    Ok(report)
+}

@@ -1,0 +1,115 @@
+//! The registration report (`a2b.json`) and its table (the paper's Table 2).
+
+use serde::Serialize;
+
+use crate::field::Dims;
+use crate::params::Params;
+
+/// One residual iteration.
+#[derive(Clone, Debug, Serialize)]
+pub struct IterationReport {
+    /// Error (SPEC §6, this level's grid) after the increment.
+    pub error: f64,
+    /// `error / previous error`.
+    pub factor: f64,
+    /// Wall time of the iteration.
+    pub seconds: f64,
+    /// Kept (the error fell) or discarded.
+    pub accepted: bool,
+    /// Linear-solver iterations, summed over the half-quadratic steps.
+    pub linear_iters: usize,
+    /// Half-quadratic (v/u) steps (L0), 1 for L2.
+    pub l0_steps: usize,
+    /// Fraction of cells whose Jacobian the last v-step kept (L0).
+    pub kept_fraction: f64,
+}
+
+/// One pyramid level.
+#[derive(Clone, Debug, Serialize)]
+pub struct LevelReport {
+    pub dims: Dims,
+    /// Error when the level started (after prolongation).
+    pub start_error: f64,
+    pub iterations: Vec<IterationReport>,
+}
+
+/// The projection step.
+#[derive(Clone, Debug, Serialize)]
+pub struct ProjectionReport {
+    pub error_before: f64,
+    pub error_after: f64,
+    pub passes_accepted: usize,
+    pub seconds: f64,
+}
+
+/// Everything a registration did.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub l0flow_version: String,
+    pub method: String,
+    pub backend: String,
+    pub params: Params,
+    pub dims: Dims,
+    /// SPEC §6 error of source vs target on the finest grid, percent.
+    pub initial_error: f64,
+    /// SPEC §6 error of W(source, u) vs target on the finest grid, percent.
+    pub final_error: f64,
+    pub seconds: f64,
+    pub levels: Vec<LevelReport>,
+    pub projection: Option<ProjectionReport>,
+    /// Inputs, as the caller describes them (paths).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target: Option<String>,
+}
+
+impl Report {
+    /// The per-level, per-iteration table, as printed at the end of `l0flow register`.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!(
+            "{:<18} {:>4} {:>10} {:>8} {:>8} {:>7} {:>6}  {}\n",
+            "level", "iter", "error %", "factor", "seconds", "linear", "kept", "accepted"
+        ));
+        for lv in &self.levels {
+            let name = format!(
+                "{}x{}x{}x{}",
+                lv.dims.nx, lv.dims.ny, lv.dims.nz, lv.dims.nt
+            );
+            s.push_str(&format!(
+                "{:<18} {:>4} {:>10.4}\n",
+                name, "-", lv.start_error
+            ));
+            for (k, it) in lv.iterations.iter().enumerate() {
+                s.push_str(&format!(
+                    "{:<18} {:>4} {:>10.4} {:>7.1}% {:>8.2} {:>7} {:>5.1}%  {}\n",
+                    "",
+                    k + 1,
+                    it.error,
+                    100.0 * it.factor,
+                    it.seconds,
+                    it.linear_iters,
+                    100.0 * it.kept_fraction,
+                    if it.accepted { "yes" } else { "no" }
+                ));
+            }
+        }
+        if let Some(p) = &self.projection {
+            s.push_str(&format!(
+                "projection: {:.4} -> {:.4} % ({} passes kept, {:.2} s)\n",
+                p.error_before, p.error_after, p.passes_accepted, p.seconds
+            ));
+        }
+        s.push_str(&format!(
+            "{} {}: error {:.4} % -> {:.4} % ({:.1}% of initial) in {:.2} s\n",
+            self.method,
+            self.backend,
+            self.initial_error,
+            self.final_error,
+            100.0 * self.final_error / self.initial_error.max(1e-300),
+            self.seconds
+        ));
+        s
+    }
+}

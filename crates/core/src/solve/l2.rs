@@ -1,0 +1,24 @@
+//! The L2 increment (SPEC §4.1): one linear solve `(g gᵀ + β_T I + β_S L) du = g r`.
+
+use super::{linear_solve, LinearWork, SolveStats};
+use crate::backend::Backend;
+use crate::error::Result;
+use crate::kernels::ustep::OpParams;
+use crate::params::Params;
+
+/// Solves for `du` given `g` and the data right-hand side `b = g r` (already in `b`).
+pub fn solve<B: Backend>(
+    be: &B,
+    params: &Params,
+    g: &B::Vector,
+    b: &B::Vector,
+    du: &mut B::Vector,
+    work: &mut LinearWork<B>,
+) -> Result<SolveStats> {
+    be.zero_vector(du);
+    let p = OpParams {
+        beta_t: params.beta_t,
+        beta: params.beta_s,
+    };
+    linear_solve(be, params, g, p, b, du, work)
+}

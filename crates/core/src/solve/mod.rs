@@ -1,0 +1,84 @@
+//! Solvers written once over [`Backend`]: the linear u-step solves ([`pcg`], [`jacobi`])
+//! and the increment solves of one residual iteration ([`l2`], [`l0`]).
+
+pub mod jacobi;
+pub mod l0;
+pub mod l2;
+pub mod pcg;
+
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::field::Dims;
+use crate::kernels::ustep::OpParams;
+use crate::params::{LinearSolver, Params};
+
+/// Scratch vectors of a linear solve, allocated once per level.
+pub struct LinearWork<B: Backend> {
+    pub r: B::Vector,
+    pub z: B::Vector,
+    pub d: B::Vector,
+    pub q: B::Vector,
+}
+
+impl<B: Backend> LinearWork<B> {
+    /// Allocates the scratch for a grid.
+    pub fn new(be: &B, dims: Dims) -> Result<Self> {
+        Ok(LinearWork {
+            r: be.vector(dims)?,
+            z: be.vector(dims)?,
+            d: be.vector(dims)?,
+            q: be.vector(dims)?,
+        })
+    }
+}
+
+/// What a linear solve did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveStats {
+    pub iterations: usize,
+    /// Final relative residual `|b − A x| / |b|`.
+    pub rel_residual: f64,
+    pub converged: bool,
+}
+
+/// Solves `A(p) x = b` with the solver chosen in `params`, warm-started from `x`.
+pub fn linear_solve<B: Backend>(
+    be: &B,
+    params: &Params,
+    g: &B::Vector,
+    p: OpParams,
+    b: &B::Vector,
+    x: &mut B::Vector,
+    work: &mut LinearWork<B>,
+) -> Result<SolveStats> {
+    let stats = match params.solver {
+        LinearSolver::Pcg => pcg::pcg(
+            be,
+            g,
+            p,
+            b,
+            x,
+            work,
+            params.tol as f64,
+            params.max_linear_iters,
+        )?,
+        LinearSolver::Jacobi => jacobi::jacobi(
+            be,
+            g,
+            p,
+            params.jacobi_omega,
+            b,
+            x,
+            work,
+            params.tol as f64,
+            params.max_linear_iters,
+        )?,
+    };
+    if !stats.rel_residual.is_finite() {
+        return Err(Error::Numerical(format!(
+            "the linear solve diverged (residual {}) after {} iterations",
+            stats.rel_residual, stats.iterations
+        )));
+    }
+    Ok(stats)
+}

@@ -1,0 +1,756 @@
+//! [`GpuBackend`]: the [`Backend`] trait over the WGSL kernels of `shaders/`.
+//!
+//! - Every field lives in device memory for the whole run; a vector field is four
+//!   storage buffers, one per component (lavapipe binds at most 128 MiB per buffer).
+//! - One compute pipeline per kernel entry point, built once; bind groups are cached by
+//!   the buffers they bind and dropped at the end of each pyramid level
+//!   ([`Backend::end_level`]).
+//! - Each kernel call writes its own uniform block and is one queue submission;
+//!   reductions end with a second, single-workgroup pass (`reduce.wgsl`) and a 16-byte
+//!   read-back: the only data that comes back during a solve.
+//! - Workgroups are 256 invocations; past 65 535 workgroups the grid of workgroups is 2D.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+
+use bytemuck::{Pod, Zeroable};
+use l0flow_core::kernels::ustep::OpParams;
+use l0flow_core::{Backend, Dims, Error, Field4, Result, VecField4};
+use wgpu::util::DeviceExt;
+
+use crate::context::{AdapterPreference, GpuContext};
+use crate::shaders;
+
+/// The uniform block of `common.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct Params {
+    nx: u32,
+    ny: u32,
+    nz: u32,
+    nt: u32,
+    n: u32,
+    mx: u32,
+    my: u32,
+    mz: u32,
+    mt: u32,
+    count: u32,
+    pad0: u32,
+    pad1: u32,
+    a: f32,
+    b: f32,
+    c: f32,
+    d: f32,
+}
+
+impl Params {
+    fn grid(d: Dims) -> Self {
+        Params {
+            nx: d.nx as u32,
+            ny: d.ny as u32,
+            nz: d.nz as u32,
+            nt: d.nt as u32,
+            n: d.len() as u32,
+            ..Default::default()
+        }
+    }
+    fn with(mut self, a: f32, b: f32, c: f32) -> Self {
+        self.a = a;
+        self.b = b;
+        self.c = c;
+        self
+    }
+    fn second(mut self, d: Dims) -> Self {
+        self.mx = d.nx as u32;
+        self.my = d.ny as u32;
+        self.mz = d.nz as u32;
+        self.mt = d.nt as u32;
+        self
+    }
+}
+
+/// (file, entry point, binding numbers in the order callers pass buffers).
+const KERNELS: &[(&str, &str, &[u32])] = &[
+    ("band.wgsl", "clamp_band", &[1, 2]),
+    ("grad.wgsl", "gradient", &[1, 2, 3, 4, 5]),
+    ("warp.wgsl", "warp", &[1, 2, 3, 4, 5, 6]),
+    (
+        "compose.wgsl",
+        "compose",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
+    ),
+    ("metric.wgsl", "error_partials", &[1, 2, 3]),
+    ("reduce.wgsl", "reduce", &[1, 2]),
+    ("resample.wgsl", "restrict_level", &[1, 2]),
+    ("resample.wgsl", "prolong_level", &[3, 4, 5, 6, 7, 8, 9, 10]),
+    ("blend.wgsl", "blend", &[1, 2, 3]),
+    ("vecops.wgsl", "mean_vector", &[1, 2, 3, 4, 5, 6, 7, 8]),
+    ("vecops.wgsl", "xpay", &[1, 2, 3, 4, 5, 6, 7, 8]),
+    ("vecops.wgsl", "axpy", &[1, 2, 3, 4, 5, 6, 7, 8]),
+    ("dot.wgsl", "dot_partials", &[1, 2, 3, 4, 5, 6, 7, 8, 9]),
+    (
+        "ustep.wgsl",
+        "apply",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 13, 14, 15, 16, 17],
+    ),
+    (
+        "ustep.wgsl",
+        "residual",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17],
+    ),
+    (
+        "ustep.wgsl",
+        "precondition",
+        &[1, 2, 3, 4, 9, 10, 11, 12, 13, 14, 15, 16, 17],
+    ),
+    (
+        "ustep.wgsl",
+        "jacobi_sweep",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16],
+    ),
+    ("rhs.wgsl", "data_rhs", &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10]),
+    ("vstep.wgsl", "vstep_mask", &[1, 2, 3, 4, 5, 6]),
+    ("vstep.wgsl", "add_dtv", &[1, 2, 3, 4, 7, 8, 9, 10, 11]),
+    ("project.wgsl", "project_step", &[1, 2, 3, 4, 5, 6]),
+];
+
+struct Kernel {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    bindings: &'static [u32],
+    uniform: wgpu::Buffer,
+}
+
+/// A scalar field on the device.
+pub struct GpuScalar {
+    buf: wgpu::Buffer,
+    dims: Dims,
+}
+
+/// A vector field on the device: one buffer per component.
+pub struct GpuVector {
+    comps: [wgpu::Buffer; 4],
+    dims: Dims,
+}
+
+/// The v-step mask on the device (one u32 per cell).
+pub struct GpuMask {
+    buf: wgpu::Buffer,
+}
+
+impl GpuVector {
+    fn refs(&self) -> [&wgpu::Buffer; 4] {
+        [
+            &self.comps[0],
+            &self.comps[1],
+            &self.comps[2],
+            &self.comps[3],
+        ]
+    }
+}
+
+/// The wgpu backend.
+pub struct GpuBackend {
+    ctx: GpuContext,
+    kernels: HashMap<&'static str, Kernel>,
+    bind_groups: RefCell<HashMap<(&'static str, Vec<wgpu::Buffer>), wgpu::BindGroup>>,
+    partials: RefCell<wgpu::Buffer>,
+    result: wgpu::Buffer,
+    readback: wgpu::Buffer,
+}
+
+const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+    .union(wgpu::BufferUsages::COPY_SRC)
+    .union(wgpu::BufferUsages::COPY_DST);
+
+impl GpuBackend {
+    /// Opens an adapter and builds every kernel.
+    pub fn new(pref: AdapterPreference) -> Result<Self> {
+        let ctx = GpuContext::new(pref)?;
+        let dev = &ctx.device;
+        let mut modules = HashMap::new();
+        let mut kernels = HashMap::new();
+        for &(file, entry, bindings) in KERNELS {
+            let module = modules.entry(file).or_insert_with(|| {
+                dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(file),
+                    source: wgpu::ShaderSource::Wgsl(shaders::source(file).into()),
+                })
+            });
+            let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: None,
+                module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+            let layout = pipeline.get_bind_group_layout(0);
+            let uniform = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(entry),
+                size: std::mem::size_of::<Params>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            kernels.insert(
+                entry,
+                Kernel {
+                    pipeline,
+                    layout,
+                    bindings,
+                    uniform,
+                },
+            );
+        }
+        let partials = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("partials"),
+            size: 16 * 1024,
+            usage: STORAGE,
+            mapped_at_creation: false,
+        });
+        let result = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("result"),
+            size: 16,
+            usage: STORAGE,
+            mapped_at_creation: false,
+        });
+        let readback = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        ctx.check()?;
+        Ok(GpuBackend {
+            ctx,
+            kernels,
+            bind_groups: RefCell::new(HashMap::new()),
+            partials: RefCell::new(partials),
+            result,
+            readback,
+        })
+    }
+
+    /// The adapter's name and type.
+    pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
+        &self.ctx.info
+    }
+
+    /// The limits the device was opened with (the adapter's own).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.ctx.limits
+    }
+
+    /// Workgroup grid for `cells` invocations: 1D up to the per-dimension limit, then 2D.
+    fn groups(&self, cells: usize) -> (u32, u32) {
+        let g = cells.div_ceil(256).max(1) as u64;
+        let max = self.ctx.limits.max_compute_workgroups_per_dimension as u64;
+        if g <= max {
+            (g as u32, 1)
+        } else {
+            (max as u32, g.div_ceil(max) as u32)
+        }
+    }
+
+    fn bind_group(&self, name: &'static str, bufs: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let key = (name, bufs.iter().map(|b| (*b).clone()).collect::<Vec<_>>());
+        if let Some(bg) = self.bind_groups.borrow().get(&key) {
+            return bg.clone();
+        }
+        let k = &self.kernels[name];
+        assert_eq!(k.bindings.len(), bufs.len(), "kernel {name}: buffer count");
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: k.uniform.as_entire_binding(),
+        }];
+        for (b, buf) in k.bindings.iter().zip(bufs) {
+            entries.push(wgpu::BindGroupEntry {
+                binding: *b,
+                resource: buf.as_entire_binding(),
+            });
+        }
+        let bg = self
+            .ctx
+            .device
+            .create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(name),
+                layout: &k.layout,
+                entries: &entries,
+            });
+        self.bind_groups.borrow_mut().insert(key, bg.clone());
+        bg
+    }
+
+    /// Encodes one dispatch of `name` over `cells` invocations into `enc`.
+    fn encode(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        name: &'static str,
+        p: Params,
+        bufs: &[&wgpu::Buffer],
+        cells: usize,
+    ) -> u32 {
+        let k = &self.kernels[name];
+        self.ctx
+            .queue
+            .write_buffer(&k.uniform, 0, bytemuck::bytes_of(&p));
+        let bg = self.bind_group(name, bufs);
+        let (gx, gy) = self.groups(cells);
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(name),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&k.pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(gx, gy, 1);
+        gx * gy
+    }
+
+    fn encoder(&self) -> wgpu::CommandEncoder {
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+    }
+
+    /// Runs one kernel (one submission).
+    fn run(&self, name: &'static str, p: Params, bufs: &[&wgpu::Buffer]) {
+        let mut enc = self.encoder();
+        self.encode(&mut enc, name, p, bufs, p.n as usize);
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    /// A partials buffer for `groups` workgroups (grown on demand).
+    fn partials(&self, groups: u32) -> wgpu::Buffer {
+        let need = 16 * groups as u64;
+        if self.partials.borrow().size() < need {
+            let buf = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("partials"),
+                size: need.next_power_of_two(),
+                usage: STORAGE,
+                mapped_at_creation: false,
+            });
+            // Bind groups that hold the old buffer are stale now.
+            self.bind_groups.borrow_mut().clear();
+            *self.partials.borrow_mut() = buf;
+        }
+        self.partials.borrow().clone()
+    }
+
+    /// Runs a kernel whose last binding is a partials buffer, sums the partials in a
+    /// second pass and reads the four sums back.
+    fn run_reduce(&self, name: &'static str, p: Params, bufs: &[&wgpu::Buffer]) -> [f64; 4] {
+        let (gx, gy) = self.groups(p.n as usize);
+        let partials = self.partials(gx * gy);
+        let mut all: Vec<&wgpu::Buffer> = bufs.to_vec();
+        all.push(&partials);
+        let mut enc = self.encoder();
+        let groups = self.encode(&mut enc, name, p, &all, p.n as usize);
+        self.ctx.queue.submit([enc.finish()]);
+        let mut enc = self.encoder();
+        let rp = Params {
+            count: groups,
+            n: 256,
+            ..Default::default()
+        };
+        {
+            let k = &self.kernels["reduce"];
+            self.ctx
+                .queue
+                .write_buffer(&k.uniform, 0, bytemuck::bytes_of(&rp));
+            let bg = self.bind_group("reduce", &[&partials, &self.result]);
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("reduce"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&k.pipeline);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(1, 1, 1);
+        }
+        enc.copy_buffer_to_buffer(&self.result, 0, &self.readback, 0, 16);
+        self.ctx.queue.submit([enc.finish()]);
+        let bytes = self.read_buffer(&self.readback, 16);
+        let v: &[f32] = bytemuck::cast_slice(&bytes);
+        [v[0] as f64, v[1] as f64, v[2] as f64, v[3] as f64]
+    }
+
+    /// Maps a MAP_READ buffer and copies its first `len` bytes out.
+    fn read_buffer(&self, buf: &wgpu::Buffer, len: u64) -> Vec<u8> {
+        let slice = buf.slice(0..len);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
+        let ok = matches!(rx.recv(), Ok(Ok(())));
+        let out = if ok {
+            match slice.get_mapped_range() {
+                Ok(view) => view.to_vec(),
+                Err(_) => vec![0xff; len as usize],
+            }
+        } else {
+            // A failed map leaves NaNs, which the solvers report as a numerical failure.
+            vec![0xff; len as usize]
+        };
+        if ok {
+            buf.unmap();
+        }
+        out
+    }
+
+    fn alloc(&self, label: &str, bytes: u64, contents: Option<&[u8]>) -> Result<wgpu::Buffer> {
+        let lim = &self.ctx.limits;
+        if bytes > lim.max_storage_buffer_binding_size as u64 || bytes > lim.max_buffer_size {
+            return Err(Error::Backend(format!(
+                "{label} needs a {} MiB buffer but the GPU adapter {} binds at most {} MiB: use a coarser grid, or --backend cpu",
+                bytes >> 20,
+                self.ctx.info.name,
+                lim.max_storage_buffer_binding_size.min(lim.max_buffer_size) >> 20
+            )));
+        }
+        let scope = self
+            .ctx
+            .device
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buf = match contents {
+            Some(data) => self
+                .ctx
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: data,
+                    usage: STORAGE,
+                }),
+            None => self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: bytes.max(4),
+                usage: STORAGE,
+                mapped_at_creation: false,
+            }),
+        };
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Backend(format!(
+                "GPU out of memory allocating {} MiB for {label} on {}: {e}; use a coarser grid or --backend cpu",
+                bytes >> 20,
+                self.ctx.info.name
+            )));
+        }
+        Ok(buf)
+    }
+
+    fn check_cells(dims: Dims) -> Result<()> {
+        if dims.len() >= u32::MAX as usize / 2 {
+            return Err(Error::Backend(format!(
+                "grid {dims} has too many cells for the GPU backend"
+            )));
+        }
+        Ok(())
+    }
+
+    fn download(&self, buf: &wgpu::Buffer, n: usize) -> Vec<f32> {
+        let bytes = 4 * n as u64;
+        let staging = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("download"),
+            size: bytes.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.encoder();
+        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, bytes);
+        self.ctx.queue.submit([enc.finish()]);
+        let raw = self.read_buffer(&staging, bytes);
+        bytemuck::cast_slice(&raw).to_vec()
+    }
+}
+
+fn vec_bufs<'a>(vs: &[&'a GpuVector]) -> Vec<&'a wgpu::Buffer> {
+    vs.iter().flat_map(|v| v.refs()).collect()
+}
+
+impl Backend for GpuBackend {
+    type Scalar = GpuScalar;
+    type Vector = GpuVector;
+    type Mask = GpuMask;
+
+    fn describe(&self) -> String {
+        self.ctx.describe()
+    }
+
+    fn scalar(&self, dims: Dims) -> Result<GpuScalar> {
+        Self::check_cells(dims)?;
+        Ok(GpuScalar {
+            buf: self.alloc("scalar field", 4 * dims.len() as u64, None)?,
+            dims,
+        })
+    }
+
+    fn vector(&self, dims: Dims) -> Result<GpuVector> {
+        Self::check_cells(dims)?;
+        let b = 4 * dims.len() as u64;
+        Ok(GpuVector {
+            comps: [
+                self.alloc("vector field", b, None)?,
+                self.alloc("vector field", b, None)?,
+                self.alloc("vector field", b, None)?,
+                self.alloc("vector field", b, None)?,
+            ],
+            dims,
+        })
+    }
+
+    fn mask(&self, dims: Dims) -> Result<GpuMask> {
+        Self::check_cells(dims)?;
+        Ok(GpuMask {
+            buf: self.alloc("v-step mask", 4 * dims.len() as u64, None)?,
+        })
+    }
+
+    fn upload_scalar(&self, f: &Field4) -> Result<GpuScalar> {
+        Self::check_cells(f.dims())?;
+        let bytes: &[u8] = bytemuck::cast_slice(f.data());
+        Ok(GpuScalar {
+            buf: self.alloc("scalar field", bytes.len() as u64, Some(bytes))?,
+            dims: f.dims(),
+        })
+    }
+
+    fn upload_vector(&self, f: &VecField4) -> Result<GpuVector> {
+        Self::check_cells(f.dims())?;
+        let up = |c: usize| {
+            let bytes: &[u8] = bytemuck::cast_slice(f.comp(c));
+            self.alloc("vector field", bytes.len() as u64, Some(bytes))
+        };
+        Ok(GpuVector {
+            comps: [up(0)?, up(1)?, up(2)?, up(3)?],
+            dims: f.dims(),
+        })
+    }
+
+    fn download_scalar(&self, s: &GpuScalar) -> Result<Field4> {
+        let data = self.download(&s.buf, s.dims.len());
+        self.ctx.check()?;
+        Field4::from_vec(s.dims, data)
+    }
+
+    fn download_vector(&self, v: &GpuVector) -> Result<VecField4> {
+        let n = v.dims.len();
+        let comps = [
+            self.download(&v.comps[0], n),
+            self.download(&v.comps[1], n),
+            self.download(&v.comps[2], n),
+            self.download(&v.comps[3], n),
+        ];
+        self.ctx.check()?;
+        VecField4::from_components(v.dims, comps)
+    }
+
+    fn copy_vector(&self, src: &GpuVector, dst: &mut GpuVector) {
+        let mut enc = self.encoder();
+        for c in 0..4 {
+            enc.copy_buffer_to_buffer(
+                &src.comps[c],
+                0,
+                &dst.comps[c],
+                0,
+                4 * src.dims.len() as u64,
+            );
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    fn zero_vector(&self, dst: &mut GpuVector) {
+        let mut enc = self.encoder();
+        for c in 0..4 {
+            enc.clear_buffer(&dst.comps[c], 0, None);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
+    fn clamp_band(&self, psi: &GpuScalar, band: f32, out: &mut GpuScalar) {
+        self.run(
+            "clamp_band",
+            Params::grid(psi.dims).with(band, 0.0, 0.0),
+            &[&psi.buf, &out.buf],
+        );
+    }
+
+    fn gradient(&self, psi: &GpuScalar, out: &mut GpuVector) {
+        let mut b = vec![&psi.buf];
+        b.extend(out.refs());
+        self.run("gradient", Params::grid(psi.dims), &b);
+    }
+
+    fn mean_vector(&self, a: &GpuVector, b: &GpuVector, out: &mut GpuVector) {
+        // out = b, then out = (a + out) / 2.
+        self.copy_vector(b, out);
+        self.run("mean_vector", Params::grid(a.dims), &vec_bufs(&[a, out]));
+    }
+
+    fn warp(&self, psi: &GpuScalar, u: &GpuVector, alpha: f32, out: &mut GpuScalar) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.push(&out.buf);
+        self.run("warp", Params::grid(psi.dims).with(alpha, 0.0, 0.0), &b);
+    }
+
+    fn restrict(&self, fine: &GpuScalar, scale: f32, coarse: &mut GpuScalar) {
+        assert_eq!(fine.dims.halved(), coarse.dims, "restrict: dims");
+        let p = Params::grid(coarse.dims)
+            .second(fine.dims)
+            .with(scale, 0.0, 0.0);
+        self.run("restrict_level", p, &[&fine.buf, &coarse.buf]);
+    }
+
+    fn prolong(&self, coarse: &GpuVector, fine: &mut GpuVector) {
+        assert_eq!(fine.dims.halved(), coarse.dims, "prolong: dims");
+        let p = Params::grid(fine.dims).second(coarse.dims);
+        self.run("prolong_level", p, &vec_bufs(&[coarse, fine]));
+    }
+
+    fn compose(&self, u1: &GpuVector, du: &GpuVector, out: &mut GpuVector) {
+        self.run("compose", Params::grid(u1.dims), &vec_bufs(&[u1, du, out]));
+    }
+
+    fn error(&self, a: &GpuScalar, b: &GpuScalar) -> f64 {
+        let s = self.run_reduce("error_partials", Params::grid(a.dims), &[&a.buf, &b.buf]);
+        100.0 * s[0] / a.dims.len() as f64
+    }
+
+    fn blend(&self, a: &GpuScalar, b: &GpuScalar, alpha: f32, out: &mut GpuScalar) {
+        self.run(
+            "blend",
+            Params::grid(a.dims).with(alpha, 0.0, 0.0),
+            &[&a.buf, &b.buf, &out.buf],
+        );
+    }
+
+    fn project_step(
+        &self,
+        warped: &GpuScalar,
+        target: &GpuScalar,
+        band: f32,
+        max_step: f32,
+        out: &mut GpuVector,
+    ) {
+        let mut b = vec![&warped.buf, &target.buf];
+        b.extend(out.refs());
+        self.run(
+            "project_step",
+            Params::grid(warped.dims).with(band, max_step, 0.0),
+            &b,
+        );
+    }
+
+    fn data_rhs(&self, g: &GpuVector, psi_s: &GpuScalar, psi_t: &GpuScalar, b: &mut GpuVector) {
+        let mut bufs = g.refs().to_vec();
+        bufs.push(&psi_s.buf);
+        bufs.push(&psi_t.buf);
+        bufs.extend(b.refs());
+        self.run("data_rhs", Params::grid(g.dims), &bufs);
+    }
+
+    fn apply(&self, g: &GpuVector, p: OpParams, x: &GpuVector, out: &mut GpuVector) -> f64 {
+        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
+        self.run_reduce("apply", pr, &vec_bufs(&[g, x, out]))[0]
+    }
+
+    fn residual(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        b: &GpuVector,
+        x: &GpuVector,
+        r: &mut GpuVector,
+    ) -> f64 {
+        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
+        self.run_reduce("residual", pr, &vec_bufs(&[g, x, b, r]))[0]
+    }
+
+    fn precondition(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        r: &GpuVector,
+        z: &mut GpuVector,
+    ) -> [f64; 2] {
+        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
+        let s = self.run_reduce("precondition", pr, &vec_bufs(&[g, r, z]));
+        [s[0], s[1]]
+    }
+
+    fn cg_update(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        alpha: f32,
+        d: &GpuVector,
+        q: &GpuVector,
+        x: &mut GpuVector,
+        r: &mut GpuVector,
+        z: &mut GpuVector,
+    ) -> [f64; 2] {
+        let grid = Params::grid(g.dims);
+        self.run("axpy", grid.with(alpha, 0.0, 0.0), &vec_bufs(&[d, x]));
+        self.run("axpy", grid.with(-alpha, 0.0, 0.0), &vec_bufs(&[q, r]));
+        self.precondition(g, p, r, z)
+    }
+
+    fn xpay(&self, z: &GpuVector, beta: f32, d: &mut GpuVector) {
+        self.run(
+            "xpay",
+            Params::grid(z.dims).with(beta, 0.0, 0.0),
+            &vec_bufs(&[z, d]),
+        );
+    }
+
+    fn dot(&self, a: &GpuVector, b: &GpuVector) -> f64 {
+        self.run_reduce("dot_partials", Params::grid(a.dims), &vec_bufs(&[a, b]))[0]
+    }
+
+    fn jacobi_sweep(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        omega: f32,
+        b: &GpuVector,
+        x: &GpuVector,
+        out: &mut GpuVector,
+    ) {
+        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, omega);
+        self.run("jacobi_sweep", pr, &vec_bufs(&[g, x, b, out]));
+    }
+
+    fn vstep_mask(&self, u: &GpuVector, threshold: f32, mask: &mut GpuMask) -> usize {
+        let mut b = u.refs().to_vec();
+        b.push(&mask.buf);
+        let s = self.run_reduce(
+            "vstep_mask",
+            Params::grid(u.dims).with(threshold, 0.0, 0.0),
+            &b,
+        );
+        s[0].round() as usize
+    }
+
+    fn add_dtv(&self, u: &GpuVector, mask: &GpuMask, beta_a: f32, b: &mut GpuVector) {
+        let mut bufs = u.refs().to_vec();
+        bufs.push(&mask.buf);
+        bufs.extend(b.refs());
+        self.run(
+            "add_dtv",
+            Params::grid(u.dims).with(beta_a, 0.0, 0.0),
+            &bufs,
+        );
+    }
+
+    fn all_finite(&self, v: &GpuVector) -> bool {
+        // |v|² is finite exactly when every component is.
+        self.dot(v, v).is_finite()
+    }
+
+    fn end_level(&self) {
+        self.bind_groups.borrow_mut().clear();
+    }
+
+    fn check(&self) -> Result<()> {
+        self.ctx.check()
+    }
+}

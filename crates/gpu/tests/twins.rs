@@ -1,0 +1,314 @@
+//! Every WGSL kernel against its CPU twin in `l0flow-core`, on the same random and real
+//! inputs. Tolerances (absolute, on values of order 1–10):
+//! - element-wise kernels without reassociation (band, blend, rhs, mean, axpy, xpay,
+//!   gradient, restriction): 1e-6 relative — the same f32 operations in the same order,
+//!   up to fused multiply-adds;
+//! - interpolating kernels (warp, compose, prolong, projection) and stencils (apply,
+//!   residual, Jacobi, Dᵀv): 1e-4 — FMA contraction and a different floor path move the
+//!   last bits, and a 16-tap sum amplifies them;
+//! - reductions (dot, error, kept count): 1e-4 relative — the GPU sums partials in f32 in
+//!   a tree, the CPU in f64 in plane order.
+//!
+//! Without an adapter the tests pass with a loud message, unless `L0FLOW_REQUIRE_GPU=1`
+//! (CI sets it) makes that a failure.
+
+use glam::Vec4;
+use l0flow_core::kernels::ustep::OpParams;
+use l0flow_core::{cpu::CpuBackend, io, Backend, Dims, Field4, VecField4};
+use l0flow_gpu::{AdapterPreference, GpuBackend};
+
+fn gpu() -> Option<GpuBackend> {
+    match GpuBackend::new(AdapterPreference::Any) {
+        Ok(g) => Some(g),
+        Err(e) => {
+            if std::env::var("L0FLOW_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("L0FLOW_REQUIRE_GPU=1 but no GPU backend: {e}");
+            }
+            eprintln!("!!!!! no GPU adapter ({e}): skipping GPU twin tests !!!!!");
+            None
+        }
+    }
+}
+
+struct Rng(u64);
+impl Rng {
+    fn f(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+}
+
+fn rand_scalar(d: Dims, seed: u64, scale: f32) -> Field4 {
+    let mut r = Rng(seed);
+    Field4::from_fn(d, |_| scale * r.f())
+}
+
+fn rand_vector(d: Dims, seed: u64, scale: f32) -> VecField4 {
+    let mut r = Rng(seed);
+    VecField4::from_fn(d, |_| scale * Vec4::new(r.f(), r.f(), r.f(), r.f()))
+}
+
+fn close(name: &str, a: &[f32], b: &[f32], tol: f32) {
+    assert_eq!(a.len(), b.len());
+    let mut worst = 0.0f32;
+    for (x, y) in a.iter().zip(b) {
+        let e = (x - y).abs() / x.abs().max(1.0);
+        worst = worst.max(e);
+    }
+    assert!(
+        worst <= tol,
+        "{name}: GPU differs from CPU by {worst} (tolerance {tol})"
+    );
+}
+
+fn close_s(name: &str, a: &Field4, b: &Field4, tol: f32) {
+    close(name, a.data(), b.data(), tol)
+}
+
+fn close_v(name: &str, a: &VecField4, b: &VecField4, tol: f32) {
+    for c in 0..4 {
+        close(&format!("{name}[{c}]"), a.comp(c), b.comp(c), tol)
+    }
+}
+
+fn close_f(name: &str, a: f64, b: f64, tol: f64) {
+    assert!(
+        (a - b).abs() <= tol * a.abs().max(1e-3),
+        "{name}: CPU {a} vs GPU {b}"
+    );
+}
+
+/// Inputs: an odd-sized random grid, and a real 32⁴ mantaflow pair (bundled).
+fn inputs() -> Vec<(Field4, Field4)> {
+    let d = Dims::new(13, 9, 7, 6);
+    let mut v = vec![(rand_scalar(d, 1, 4.0), rand_scalar(d, 2, 4.0))];
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/droplets");
+    let a = io::load(&root.join("A"), Default::default()).unwrap().field;
+    let b = io::load(&root.join("B"), Default::default()).unwrap().field;
+    v.push((a, b));
+    v
+}
+
+const EXACT: f32 = 1e-6;
+const STENCIL: f32 = 1e-4;
+const REDUCE: f64 = 1e-4;
+
+#[test]
+fn elementwise_and_gradient_kernels() {
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let (ga, gb) = (g.upload_scalar(&a).unwrap(), g.upload_scalar(&b).unwrap());
+        // band
+        let mut co = Field4::zeros(d);
+        let mut go = g.scalar(d).unwrap();
+        c.clamp_band(&a, 3.0, &mut co);
+        g.clamp_band(&ga, 3.0, &mut go);
+        close_s("clamp_band", &co, &g.download_scalar(&go).unwrap(), EXACT);
+        // blend
+        c.blend(&a, &b, 0.3, &mut co);
+        g.blend(&ga, &gb, 0.3, &mut go);
+        close_s("blend", &co, &g.download_scalar(&go).unwrap(), EXACT);
+        // gradient
+        let mut cv = VecField4::zeros(d);
+        let mut gv = g.vector(d).unwrap();
+        c.gradient(&a, &mut cv);
+        g.gradient(&ga, &mut gv);
+        close_v("gradient", &cv, &g.download_vector(&gv).unwrap(), EXACT);
+        // data rhs
+        let (mut cb, mut gbv) = (VecField4::zeros(d), g.vector(d).unwrap());
+        c.data_rhs(&cv, &a, &b, &mut cb);
+        g.data_rhs(&gv, &ga, &gb, &mut gbv);
+        close_v("data_rhs", &cb, &g.download_vector(&gbv).unwrap(), EXACT);
+        // mean
+        let (mut cm, mut gm) = (VecField4::zeros(d), g.vector(d).unwrap());
+        c.mean_vector(&cv, &cb, &mut cm);
+        g.mean_vector(&gv, &gbv, &mut gm);
+        close_v("mean_vector", &cm, &g.download_vector(&gm).unwrap(), EXACT);
+        // xpay
+        c.xpay(&cv, 0.7, &mut cm);
+        g.xpay(&gv, 0.7, &mut gm);
+        close_v("xpay", &cm, &g.download_vector(&gm).unwrap(), EXACT);
+        // error metric
+        close_f("error", c.error(&a, &b), g.error(&ga, &gb), REDUCE);
+        // dot
+        close_f("dot", c.dot(&cv, &cb), g.dot(&gv, &gbv), REDUCE);
+        // restriction (odd sizes round up)
+        let (mut cr, mut gr) = (Field4::zeros(d.halved()), g.scalar(d.halved()).unwrap());
+        c.restrict(&a, 0.5, &mut cr);
+        g.restrict(&ga, 0.5, &mut gr);
+        close_s("restrict", &cr, &g.download_scalar(&gr).unwrap(), EXACT);
+    }
+}
+
+#[test]
+fn interpolating_kernels() {
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let u = rand_vector(d, 7, 2.5);
+        let du = rand_vector(d, 8, 1.0);
+        let (ga, gb, gu, gdu) = (
+            g.upload_scalar(&a).unwrap(),
+            g.upload_scalar(&b).unwrap(),
+            g.upload_vector(&u).unwrap(),
+            g.upload_vector(&du).unwrap(),
+        );
+        let (mut co, mut go) = (Field4::zeros(d), g.scalar(d).unwrap());
+        for alpha in [1.0, 0.35] {
+            c.warp(&a, &u, alpha, &mut co);
+            g.warp(&ga, &gu, alpha, &mut go);
+            close_s("warp", &co, &g.download_scalar(&go).unwrap(), STENCIL);
+        }
+        let (mut cv, mut gv) = (VecField4::zeros(d), g.vector(d).unwrap());
+        c.compose(&u, &du, &mut cv);
+        g.compose(&gu, &gdu, &mut gv);
+        close_v("compose", &cv, &g.download_vector(&gv).unwrap(), STENCIL);
+        c.project_step(&a, &b, 1.5, 0.5, &mut cv);
+        g.project_step(&ga, &gb, 1.5, 0.5, &mut gv);
+        close_v(
+            "project_step",
+            &cv,
+            &g.download_vector(&gv).unwrap(),
+            STENCIL,
+        );
+        // prolongation from the level below
+        let cd = d.halved();
+        let uc = rand_vector(cd, 9, 1.5);
+        let guc = g.upload_vector(&uc).unwrap();
+        c.prolong(&uc, &mut cv);
+        g.prolong(&guc, &mut gv);
+        close_v("prolong", &cv, &g.download_vector(&gv).unwrap(), STENCIL);
+    }
+}
+
+#[test]
+fn ustep_and_vstep_kernels() {
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let mut grad = VecField4::zeros(d);
+        c.gradient(&b, &mut grad);
+        let x = rand_vector(d, 3, 1.0);
+        let rhs = rand_vector(d, 4, 1.0);
+        let (gg, gx, grhs) = (
+            g.upload_vector(&grad).unwrap(),
+            g.upload_vector(&x).unwrap(),
+            g.upload_vector(&rhs).unwrap(),
+        );
+        let p = OpParams {
+            beta_t: 0.01,
+            beta: 0.3,
+        };
+        let (mut co, mut go) = (VecField4::zeros(d), g.vector(d).unwrap());
+        close_f(
+            "apply·",
+            c.apply(&grad, p, &x, &mut co),
+            g.apply(&gg, p, &gx, &mut go),
+            REDUCE,
+        );
+        close_v("apply", &co, &g.download_vector(&go).unwrap(), STENCIL);
+        close_f(
+            "residual·",
+            c.residual(&grad, p, &rhs, &x, &mut co),
+            g.residual(&gg, p, &grhs, &gx, &mut go),
+            REDUCE,
+        );
+        close_v("residual", &co, &g.download_vector(&go).unwrap(), STENCIL);
+        let (cs, gs) = (
+            c.precondition(&grad, p, &rhs, &mut co),
+            g.precondition(&gg, p, &grhs, &mut go),
+        );
+        close_f("precondition r·z", cs[0], gs[0], REDUCE);
+        close_f("precondition r·r", cs[1], gs[1], REDUCE);
+        close_v(
+            "precondition",
+            &co,
+            &g.download_vector(&go).unwrap(),
+            STENCIL,
+        );
+        c.jacobi_sweep(&grad, p, 0.8, &rhs, &x, &mut co);
+        g.jacobi_sweep(&gg, p, 0.8, &grhs, &gx, &mut go);
+        close_v(
+            "jacobi_sweep",
+            &co,
+            &g.download_vector(&go).unwrap(),
+            STENCIL,
+        );
+        // One fused CG update.
+        let (mut cx, mut cr, mut cz) = (x.clone(), rhs.clone(), VecField4::zeros(d));
+        let (mut gx2, mut gr, mut gz) = (
+            g.upload_vector(&x).unwrap(),
+            g.upload_vector(&rhs).unwrap(),
+            g.vector(d).unwrap(),
+        );
+        let q = rand_vector(d, 5, 1.0);
+        let gq = g.upload_vector(&q).unwrap();
+        let cs = c.cg_update(&grad, p, 0.37, &x, &q, &mut cx, &mut cr, &mut cz);
+        let gs = g.cg_update(&gg, p, 0.37, &gx, &gq, &mut gx2, &mut gr, &mut gz);
+        close_f("cg_update r·z", cs[0], gs[0], REDUCE);
+        close_v(
+            "cg_update x",
+            &cx,
+            &g.download_vector(&gx2).unwrap(),
+            STENCIL,
+        );
+        close_v(
+            "cg_update r",
+            &cr,
+            &g.download_vector(&gr).unwrap(),
+            STENCIL,
+        );
+        close_v(
+            "cg_update z",
+            &cz,
+            &g.download_vector(&gz).unwrap(),
+            STENCIL,
+        );
+        // v-step on a smooth-ish field with a sharp step: the mask count and Dᵀv.
+        let u = VecField4::from_fn(d, |[xx, yy, zz, tt]| {
+            let jump = if xx > d.nx / 2 { 1.0 } else { 0.0 };
+            Vec4::new(
+                jump + 0.01 * yy as f32,
+                0.02 * zz as f32,
+                0.0,
+                0.01 * tt as f32,
+            )
+        });
+        let gu = g.upload_vector(&u).unwrap();
+        let (mut cm, mut gm) = (vec![0u8; d.len()], g.mask(d).unwrap());
+        let kc = c.vstep_mask(&u, 0.5, &mut cm);
+        let kg = g.vstep_mask(&gu, 0.5, &mut gm);
+        assert_eq!(kc, kg, "vstep_mask kept count");
+        assert!(kc > 0);
+        let (mut cb, mut gb2) = (rhs.clone(), g.upload_vector(&rhs).unwrap());
+        c.add_dtv(&u, &cm, 0.8, &mut cb);
+        g.add_dtv(&gu, &gm, 0.8, &mut gb2);
+        close_v("add_dtv", &cb, &g.download_vector(&gb2).unwrap(), STENCIL);
+    }
+}
+
+#[test]
+fn large_grids_dispatch_in_2d() {
+    // 2^24 + 1 cells need 65 537 workgroups of 256: past the 65 535 per-dimension limit.
+    let Some(g) = gpu() else { return };
+    let d = Dims::new(4097, 64, 64, 1);
+    let a = Field4::from_fn(d, |[x, y, ..]| if (x + y) % 3 == 0 { -1.0 } else { 1.0 });
+    let b = Field4::filled(d, 1.0);
+    let want = CpuBackend.error(&a, &b);
+    let (ga, gb) = (g.upload_scalar(&a).unwrap(), g.upload_scalar(&b).unwrap());
+    close_f("error on 2D dispatch", want, g.error(&ga, &gb), REDUCE);
+    let mut o = g.scalar(d).unwrap();
+    g.clamp_band(&ga, 0.5, &mut o);
+    let back = g.download_scalar(&o).unwrap();
+    assert_eq!(
+        back.data()[d.len() - 1],
+        a.data()[d.len() - 1].clamp(-0.5, 0.5)
+    );
+}

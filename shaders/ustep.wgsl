@@ -1,0 +1,122 @@
+// The u-step (SPEC §4.3): A u = (g gᵀ + β_T I) u + β L u, its block-Jacobi inverse
+// (Sherman–Morrison), the residual, a damped Jacobi sweep, and the data right-hand side.
+// CPU twins: kernels::ustep::{apply, residual, precondition, jacobi_sweep, data_rhs}.
+// P.a = β_T, P.b = β, P.c = ω (Jacobi).
+
+@group(0) @binding(1) var<storage, read> g0: array<f32>;
+@group(0) @binding(2) var<storage, read> g1: array<f32>;
+@group(0) @binding(3) var<storage, read> g2: array<f32>;
+@group(0) @binding(4) var<storage, read> g3: array<f32>;
+// x: the vector the operator reads (neighbours too).
+@group(0) @binding(5) var<storage, read> x0: array<f32>;
+@group(0) @binding(6) var<storage, read> x1: array<f32>;
+@group(0) @binding(7) var<storage, read> x2: array<f32>;
+@group(0) @binding(8) var<storage, read> x3: array<f32>;
+// b: a second input (right-hand side).
+@group(0) @binding(9) var<storage, read> b0: array<f32>;
+@group(0) @binding(10) var<storage, read> b1: array<f32>;
+@group(0) @binding(11) var<storage, read> b2: array<f32>;
+@group(0) @binding(12) var<storage, read> b3: array<f32>;
+// o: the output.
+@group(0) @binding(13) var<storage, read_write> o0: array<f32>;
+@group(0) @binding(14) var<storage, read_write> o1: array<f32>;
+@group(0) @binding(15) var<storage, read_write> o2: array<f32>;
+@group(0) @binding(16) var<storage, read_write> o3: array<f32>;
+@group(0) @binding(17) var<storage, read_write> partials: array<vec4<f32>>;
+
+fn gat(i: u32) -> vec4<f32> { return vec4<f32>(g0[i], g1[i], g2[i], g3[i]); }
+fn xat(i: u32) -> vec4<f32> { return vec4<f32>(x0[i], x1[i], x2[i], x3[i]); }
+fn bat(i: u32) -> vec4<f32> { return vec4<f32>(b0[i], b1[i], b2[i], b3[i]); }
+fn store(i: u32, v: vec4<f32>) { o0[i] = v.x; o1[i] = v.y; o2[i] = v.z; o3[i] = v.w; }
+
+// (Σ_n x_n, deg) over the grid neighbours, in the CPU twin's order (axis, then −, +).
+struct Nb { sum: vec4<f32>, deg: f32, }
+
+fn neighbours(i: u32) -> Nb {
+    let c = coords(i);
+    let d = dims();
+    let s = strides();
+    var sum = vec4<f32>(0.0);
+    var deg = 0.0;
+    for (var a = 0u; a < 4u; a++) {
+        if (c[a] > 0u) { sum += xat(i - s[a]); deg += 1.0; }
+        if (c[a] + 1u < d[a]) { sum += xat(i + s[a]); deg += 1.0; }
+    }
+    return Nb(sum, deg);
+}
+
+fn degree(i: u32) -> f32 {
+    let c = coords(i);
+    let d = dims();
+    var k = 0.0;
+    for (var a = 0u; a < 4u; a++) {
+        k += select(0.0, 1.0, c[a] > 0u) + select(0.0, 1.0, c[a] + 1u < d[a]);
+    }
+    return k;
+}
+
+fn block_inverse(g: vec4<f32>, a: f32, y: vec4<f32>) -> vec4<f32> {
+    return (y - g * (dot(g, y) / (a + dot(g, g)))) / a;
+}
+
+fn apply_at(i: u32) -> vec4<f32> {
+    let nb = neighbours(i);
+    let gi = gat(i);
+    let xi = xat(i);
+    return gi * dot(gi, xi) + P.a * xi + P.b * (nb.deg * xi - nb.sum);
+}
+
+// o = A x; partials: x·o
+@compute @workgroup_size(256)
+fn apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    var v = 0.0;
+    if (i < P.n) {
+        let ax = apply_at(i);
+        store(i, ax);
+        v = dot(xat(i), ax);
+    }
+    let s = reduce_group(lid, vec4<f32>(v, 0.0, 0.0, 0.0));
+    if (lid == 0u) { partials[group_id(wid, nwg)] = s; }
+}
+
+// o = b − A x; partials: o·o
+@compute @workgroup_size(256)
+fn residual(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    var v = 0.0;
+    if (i < P.n) {
+        let r = bat(i) - apply_at(i);
+        store(i, r);
+        v = dot(r, r);
+    }
+    let s = reduce_group(lid, vec4<f32>(v, 0.0, 0.0, 0.0));
+    if (lid == 0u) { partials[group_id(wid, nwg)] = s; }
+}
+
+// o = M⁻¹ b (b = the residual r); partials: (r·o, r·r)
+@compute @workgroup_size(256)
+fn precondition(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    var v = vec4<f32>(0.0);
+    if (i < P.n) {
+        let a = P.a + P.b * degree(i);
+        let r = bat(i);
+        let z = block_inverse(gat(i), a, r);
+        store(i, z);
+        v = vec4<f32>(dot(r, z), dot(r, r), 0.0, 0.0);
+    }
+    let s = reduce_group(lid, v);
+    if (lid == 0u) { partials[group_id(wid, nwg)] = s; }
+}
+
+// o = (1 − ω) x + ω M⁻¹ (b + β Σ_n x_n)
+@compute @workgroup_size(256)
+fn jacobi_sweep(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let nb = neighbours(i);
+    let a = P.a + P.b * nb.deg;
+    let xn = block_inverse(gat(i), a, bat(i) + P.b * nb.sum);
+    store(i, (1.0 - P.c) * xat(i) + P.c * xn);
+}

@@ -1,0 +1,23 @@
+// Semi-Lagrangian warp W(psi, u, alpha)(p) = psi(p - alpha u(p)), quadrilinear, clamped
+// (SPEC §2). CPU twin: kernels::warp::warp. P.a = alpha.
+
+@group(0) @binding(1) var<storage, read> psi: array<f32>;
+@group(0) @binding(2) var<storage, read> ux: array<f32>;
+@group(0) @binding(3) var<storage, read> uy: array<f32>;
+@group(0) @binding(4) var<storage, read> uz: array<f32>;
+@group(0) @binding(5) var<storage, read> ut: array<f32>;
+@group(0) @binding(6) var<storage, read_write> dst: array<f32>;
+
+@compute @workgroup_size(256)
+fn warp(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let c = vec4<f32>(coords(i));
+    let pos = c - P.a * vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
+    let s = stencil(pos, dims());
+    var acc = 0.0;
+    for (var k = 0u; k < 8u; k++) {
+        acc += s.w[k] * ((1.0 - s.fx) * psi[s.row[k] + s.x0] + s.fx * psi[s.row[k] + s.x1]);
+    }
+    dst[i] = acc;
+}

@@ -1,0 +1,524 @@
+//! The pipeline test suite, written once over [`Backend`] and instantiated for every
+//! backend by [`backend_suite!`] (as cubecl's `testgen` does), so backends cannot drift.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use l0flow::core::io::{self, npy, LoadOptions};
+use l0flow::core::kernels::ustep::OpParams;
+use l0flow::core::pipeline::register;
+use l0flow::core::solve::{self, LinearWork};
+use l0flow::core::{
+    interpolate::interpolate, Backend, Dims, Field4, LinearSolver, Method, Params, VecField4,
+};
+
+/// A 4D ball (hypersphere SDF in cells) of radius `r` centred at `c`, clamped like
+/// mantaflow's output.
+pub fn ball4(d: Dims, c: [f32; 4], r: f32) -> Field4 {
+    Field4::from_fn(d, |p| {
+        let s: f32 = (0..4).map(|a| (p[a] as f32 - c[a]).powi(2)).sum();
+        (s.sqrt() - r).clamp(-7.0, 5.0)
+    })
+}
+
+/// The mean of `u` over cells near the target's surface.
+pub fn mean_u_near_surface(u: &VecField4, target: &Field4) -> [f64; 4] {
+    let mut acc = [0.0f64; 4];
+    let mut n = 0.0;
+    for i in 0..target.dims().len() {
+        if target.data()[i].abs() < 1.0 {
+            let v = u.at(i);
+            for (a, x) in acc.iter_mut().zip(v.to_array()) {
+                *a += x as f64;
+            }
+            n += 1.0;
+        }
+    }
+    acc.map(|a| a / n)
+}
+
+/// A blob translated by a known shift is recovered with the right sign.
+pub fn translation<B: Backend>(be: &B, method: Method, shift: [f32; 4]) {
+    let d = Dims::cube(16);
+    let c = [7.0, 7.5, 8.0, 7.5];
+    let a = ball4(d, c, 5.0);
+    let b = ball4(
+        d,
+        [
+            c[0] + shift[0],
+            c[1] + shift[1],
+            c[2] + shift[2],
+            c[3] + shift[3],
+        ],
+        5.0,
+    );
+    let params = Params {
+        method,
+        project: false,
+        ..Params::default()
+    };
+    let r = register(be, &a, &b, &params, &mut |_| {}).unwrap();
+    let m = mean_u_near_surface(&r.u, &b);
+    for k in 0..4 {
+        assert!(
+            (m[k] - shift[k] as f64).abs() < 0.35,
+            "{method:?}: mean u near the surface {m:?}, expected {shift:?}"
+        );
+    }
+    assert!(
+        r.report.final_error < 0.2 * r.report.initial_error,
+        "{:?}",
+        r.report.table()
+    );
+}
+
+fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector) {
+    let d = Dims::new(12, 10, 8, 6);
+    let a = ball4(d, [5.0, 5.0, 4.0, 3.0], 3.5)
+        .view()
+        .mapv(|v| v.clamp(-3.0, 3.0));
+    let a = Field4::from_owned_array(a);
+    let b = ball4(d, [6.0, 4.5, 4.0, 3.0], 3.5)
+        .view()
+        .mapv(|v| v.clamp(-3.0, 3.0));
+    let b = Field4::from_owned_array(b);
+    let (ga, gb) = (be.upload_scalar(&a).unwrap(), be.upload_scalar(&b).unwrap());
+    let mut g = be.vector(d).unwrap();
+    be.gradient(&gb, &mut g);
+    let mut rhs = be.vector(d).unwrap();
+    be.data_rhs(&g, &ga, &gb, &mut rhs);
+    (d, g, rhs)
+}
+
+/// L2 is the L0 u-step with v ≡ 0 and β_A = β_S.
+pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
+    let (d, g, rhs) = smooth_problem(be);
+    let p = Params {
+        tol: 1e-6,
+        max_linear_iters: 500,
+        ..Params::default()
+    };
+    let mut w = LinearWork::new(be, d).unwrap();
+    let mut du_l2 = be.vector(d).unwrap();
+    solve::l2::solve(be, &p, &g, &rhs, &mut du_l2, &mut w).unwrap();
+    // One half-quadratic step from du = 0 has v = 0 everywhere.
+    let p0 = Params {
+        beta_a0: p.beta_s,
+        l0_iters: 1,
+        beta_max: p.beta_s,
+        ..p.clone()
+    };
+    let (mut b, mut mask, mut du_l0) = (
+        be.vector(d).unwrap(),
+        be.mask(d).unwrap(),
+        be.vector(d).unwrap(),
+    );
+    let s = solve::l0::solve(be, &p0, &g, &rhs, &mut b, &mut mask, &mut du_l0, &mut w).unwrap();
+    assert_eq!(s.kept, 0);
+    let (x, y) = (
+        be.download_vector(&du_l2).unwrap(),
+        be.download_vector(&du_l0).unwrap(),
+    );
+    assert_eq!(x, y, "L2 and the v = 0 L0 u-step must be the same solve");
+    assert!(
+        x.max_abs().iter().any(|&m| m > 0.05),
+        "the test problem has a non-trivial solution"
+    );
+}
+
+/// PCG reaches its tolerance, and Jacobi converges to the same solution.
+pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
+    let (d, g, rhs) = smooth_problem(be);
+    let op = OpParams {
+        beta_t: 0.05,
+        beta: 0.3,
+    };
+    let mut w = LinearWork::new(be, d).unwrap();
+    let mut x_cg = be.vector(d).unwrap();
+    let pc = Params {
+        solver: LinearSolver::Pcg,
+        tol: 1e-6,
+        max_linear_iters: 1000,
+        ..Params::default()
+    };
+    let s = solve::linear_solve(be, &pc, &g, op, &rhs, &mut x_cg, &mut w).unwrap();
+    assert!(s.converged && s.rel_residual <= 1e-6, "{s:?}");
+    let mut x_j = be.vector(d).unwrap();
+    let pj = Params {
+        solver: LinearSolver::Jacobi,
+        tol: 1e-5,
+        max_linear_iters: 20000,
+        jacobi_omega: 0.9,
+        ..pc
+    };
+    let s = solve::linear_solve(be, &pj, &g, op, &rhs, &mut x_j, &mut w).unwrap();
+    assert!(s.converged, "{s:?}");
+    let (a, b) = (
+        be.download_vector(&x_cg).unwrap(),
+        be.download_vector(&x_j).unwrap(),
+    );
+    let scale = a.max_abs().iter().fold(0.0f32, |m, v| m.max(*v));
+    for c in 0..4 {
+        for (p, q) in a.comp(c).iter().zip(b.comp(c)) {
+            assert!(
+                (p - q).abs() < 2e-3 * scale.max(1.0),
+                "PCG {p} vs Jacobi {q}"
+            );
+        }
+    }
+}
+
+/// The half-quadratic surrogate `E(u, v) = Σ (r − g·u)² + β_T|u|² + β_S #{v ≠ 0}
+/// + β_A |Du − v|²` does not increase over v/u steps at fixed β_A.
+pub fn l0_energy_decreases<B: Backend>(be: &B) {
+    let (d, g, rhs) = smooth_problem(be);
+    let beta_a = 0.4f32;
+    let params = Params {
+        tol: 1e-7,
+        max_linear_iters: 2000,
+        beta_s: 0.05,
+        ..Params::default()
+    };
+    let op = OpParams {
+        beta_t: params.beta_t,
+        beta: beta_a,
+    };
+    let mut w = LinearWork::new(be, d).unwrap();
+    let (mut u, mut b, mut mask) = (
+        be.vector(d).unwrap(),
+        be.vector(d).unwrap(),
+        be.mask(d).unwrap(),
+    );
+    // Start from the L2 solution with a weak weight so that some gradients are large.
+    let weak = OpParams {
+        beta_t: params.beta_t,
+        beta: 0.02,
+    };
+    solve::linear_solve(be, &params, &g, weak, &rhs, &mut u, &mut w).unwrap();
+    let gh = be.download_vector(&g).unwrap();
+    let rh = be.download_vector(&rhs).unwrap();
+    let mut last = f64::INFINITY;
+    for step in 0..4 {
+        let thr = params.beta_s / beta_a;
+        let kept = be.vstep_mask(&u, thr, &mut mask);
+        let uh = be.download_vector(&u).unwrap();
+        let e_after_v = surrogate_energy(&gh, &rh, &uh, thr, params.beta_t, params.beta_s, beta_a);
+        assert!(
+            e_after_v <= last * (1.0 + 1e-6),
+            "step {step}: v-step raised E {last} -> {e_after_v}"
+        );
+        be.copy_vector(&rhs, &mut b);
+        be.add_dtv(&u, &mask, beta_a, &mut b);
+        let v_of = uh.clone();
+        solve::linear_solve(be, &params, &g, op, &b, &mut u, &mut w).unwrap();
+        let uh = be.download_vector(&u).unwrap();
+        let e_after_u = surrogate_energy_fixed_v(
+            &gh,
+            &rh,
+            &uh,
+            &v_of,
+            thr,
+            params.beta_t,
+            params.beta_s,
+            beta_a,
+        );
+        assert!(
+            e_after_u <= e_after_v * (1.0 + 1e-5) + 1e-9,
+            "step {step}: u-step raised E {e_after_v} -> {e_after_u} (kept {kept})"
+        );
+        last = e_after_u;
+    }
+}
+
+/// Data term with the residual recovered from `b = g r`: since `g gᵀ u` and `b` only see
+/// `r` through `g`, the energy `Σ (r − g·u)²` equals `Σ (g·u)² − 2 b·u + const`.
+fn data_energy(g: &VecField4, b: &VecField4, u: &VecField4, beta_t: f32) -> f64 {
+    let mut e = 0.0f64;
+    for i in 0..u.dims().len() {
+        let (gi, ui, bi) = (g.at(i), u.at(i), b.at(i));
+        e += (gi.dot(ui) as f64).powi(2) - 2.0 * bi.dot(ui) as f64
+            + beta_t as f64 * ui.dot(ui) as f64;
+    }
+    e
+}
+
+fn jac(u: &VecField4, i: usize) -> [glam::Vec4; 4] {
+    let d = u.dims();
+    l0flow::core::kernels::diff::jacobian(u, d, i, d.coords(i))
+}
+
+fn surrogate_energy(
+    g: &VecField4,
+    b: &VecField4,
+    u: &VecField4,
+    thr: f32,
+    bt: f32,
+    bs: f32,
+    ba: f32,
+) -> f64 {
+    // With v from the v-step on u itself.
+    surrogate_energy_fixed_v(g, b, u, u, thr, bt, bs, ba)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn surrogate_energy_fixed_v(
+    g: &VecField4,
+    b: &VecField4,
+    u: &VecField4,
+    v_of: &VecField4,
+    thr: f32,
+    bt: f32,
+    bs: f32,
+    ba: f32,
+) -> f64 {
+    let mut e = data_energy(g, b, u, bt);
+    for i in 0..u.dims().len() {
+        let jv = jac(v_of, i);
+        let kept = jv.iter().map(|v| v.dot(*v)).sum::<f32>() > thr;
+        let ju = jac(u, i);
+        let mut pen = 0.0f64;
+        for a in 0..4 {
+            let diff = if kept { ju[a] - jv[a] } else { ju[a] };
+            pen += diff.dot(diff) as f64;
+        }
+        e += ba as f64 * pen + if kept { bs as f64 } else { 0.0 };
+    }
+    e
+}
+
+/// `W(W(ψ, u1), du) ≈ W(ψ, compose(u1, du))` on smooth fields.
+pub fn composition_law<B: Backend>(be: &B) {
+    let d = Dims::new(16, 14, 12, 10);
+    let psi = Field4::from_fn(d, |[x, y, z, t]| {
+        (0.3 * x as f32).sin() + (0.25 * y as f32).cos() + 0.1 * z as f32 * (0.2 * t as f32).sin()
+    });
+    let u1 = VecField4::from_fn(d, |[x, y, _, t]| {
+        glam::Vec4::new(
+            0.8 * (0.2 * y as f32).sin(),
+            0.5,
+            -0.4 * (0.1 * x as f32).cos(),
+            0.3 * (0.3 * t as f32).sin(),
+        )
+    });
+    let du = VecField4::from_fn(d, |[x, _, z, _]| {
+        glam::Vec4::new(
+            0.3,
+            -0.2 * (0.2 * z as f32).cos(),
+            0.25,
+            0.1 * (0.1 * x as f32).sin(),
+        )
+    });
+    let (gp, gu1, gdu) = (
+        be.upload_scalar(&psi).unwrap(),
+        be.upload_vector(&u1).unwrap(),
+        be.upload_vector(&du).unwrap(),
+    );
+    let (mut w1, mut w2, mut w3) = (
+        be.scalar(d).unwrap(),
+        be.scalar(d).unwrap(),
+        be.scalar(d).unwrap(),
+    );
+    be.warp(&gp, &gu1, 1.0, &mut w1);
+    be.warp(&w1, &gdu, 1.0, &mut w2);
+    let mut u = be.vector(d).unwrap();
+    be.compose(&gu1, &gdu, &mut u);
+    be.warp(&gp, &u, 1.0, &mut w3);
+    let (a, b) = (
+        be.download_scalar(&w2).unwrap(),
+        be.download_scalar(&w3).unwrap(),
+    );
+    // Compare away from the clamped borders (the maps reach up to ~2 cells).
+    let mut worst = 0.0f32;
+    for t in 3..d.nt - 3 {
+        for z in 3..d.nz - 3 {
+            for y in 3..d.ny - 3 {
+                for x in 3..d.nx - 3 {
+                    worst = worst.max((a.get(x, y, z, t) - b.get(x, y, z, t)).abs());
+                }
+            }
+        }
+    }
+    assert!(worst < 0.05, "composition law violated by {worst}");
+}
+
+/// The repository's bundled small real pairs (32³ × 32 frames), at full size or
+/// restricted to `size`⁴ (16 keeps the software-GPU suite fast).
+pub fn real_fields(pair: &str, size: usize) -> (Field4, Field4) {
+    let (pa, pb) = bundled(pair);
+    let (mut a, mut b) = (load(&pa), load(&pb));
+    while a.dims().nx > size {
+        let d = a.dims().halved();
+        let (mut ca, mut cb) = (Field4::zeros(d), Field4::zeros(d));
+        l0flow::core::kernels::resample::restrict(&a, 0.5, &mut ca);
+        l0flow::core::kernels::resample::restrict(&b, 0.5, &mut cb);
+        (a, b) = (ca, cb);
+    }
+    (a, b)
+}
+
+/// The repository's bundled small real pairs (32³ × 32 frames).
+pub fn bundled(pair: &str) -> (PathBuf, PathBuf) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data")
+        .join(pair);
+    (root.join("A"), root.join("B"))
+}
+
+pub fn load(p: &Path) -> Field4 {
+    io::load(p, LoadOptions::default()).unwrap().field
+}
+
+/// End to end on a real pair in both directions: final < initial, L0 < L2, the flow
+/// file round-trips, and interpolation reproduces A at α = 0 and ≈ B at α = 1.
+pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
+    let (a, b) = real_fields(pair, size);
+    let tmp = std::env::temp_dir().join(format!("l0flow-suite-{}-{pair}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    for (name, s, t) in [("a2b", &a, &b), ("b2a", &b, &a)] {
+        let l2 = register(
+            be,
+            s,
+            t,
+            &Params {
+                method: Method::L2,
+                project: false,
+                ..Params::default()
+            },
+            &mut |_| {},
+        )
+        .unwrap();
+        let l0 = register(
+            be,
+            s,
+            t,
+            &Params {
+                project: false,
+                ..Params::default()
+            },
+            &mut |_| {},
+        )
+        .unwrap();
+        let (i, e2, e0) = (
+            l0.report.initial_error,
+            l2.report.final_error,
+            l0.report.final_error,
+        );
+        eprintln!("{pair} {name}: initial {i:.4} L2 {e2:.4} L0 {e0:.4}");
+        assert!(e2 < i && e0 < i, "{pair} {name}: no improvement");
+        assert!(e0 < e2, "{pair} {name}: L0 {e0} is not below L2 {e2}");
+        let f = tmp.join(format!("{name}.npz"));
+        npy::write_flow(&f, &l0.u).unwrap();
+        let back = npy::read_flow(&f).unwrap();
+        assert_eq!(back, l0.u);
+        let at0 = interpolate(be, s, t, &l0.u, Some(&l2.u), 0.0).unwrap();
+        assert_eq!(l0flow::core::kernels::metric::error(&at0, s), 0.0);
+        let at1 = interpolate(be, s, t, &l0.u, None, 1.0).unwrap();
+        let e1 = l0flow::core::kernels::metric::error(&at1, t);
+        assert!(
+            (e1 - e0).abs() < 1e-3 * e0.max(1e-3),
+            "one-way α = 1 error {e1} vs registration {e0}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// Instantiates the suite for one backend: `backend_suite!(cpu, || Some(CpuBackend), 32);`
+/// (the last argument: the size the real pairs are run at).
+/// The constructor returns `None` when the backend is unavailable (the test then passes
+/// with a loud message, unless the backend is required).
+#[macro_export]
+macro_rules! backend_suite {
+    ($name:ident, $make:expr, $size:expr) => {
+        mod $name {
+            #[allow(unused_imports)]
+            use super::*;
+            use l0flow::core::Method;
+
+            macro_rules! t {
+                ($test:ident, $body:expr) => {
+                    #[test]
+                    fn $test() {
+                        if let Some(be) = ($make)() {
+                            ($body)(&be);
+                        }
+                    }
+                };
+            }
+
+            t!(translation_x_l2, |be| suite::translation(
+                be,
+                Method::L2,
+                [2.0, 0.0, 0.0, 0.0]
+            ));
+            t!(translation_x_l0, |be| suite::translation(
+                be,
+                Method::L0,
+                [2.0, 0.0, 0.0, 0.0]
+            ));
+            t!(translation_4d_l2, |be| suite::translation(
+                be,
+                Method::L2,
+                [1.0, -1.5, 0.5, 1.0]
+            ));
+            t!(translation_4d_l0, |be| suite::translation(
+                be,
+                Method::L0,
+                [1.0, -1.5, 0.5, 1.0]
+            ));
+            t!(l2_is_l0_with_v_zero, |be| suite::l2_is_l0_with_v_zero(be));
+            t!(pcg_and_jacobi_agree, |be| suite::pcg_and_jacobi_agree(be));
+            t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
+            t!(composition_law, |be| suite::composition_law(be));
+            t!(real_pair_droplets, |be| suite::real_pair(
+                be, "droplets", $size
+            ));
+            t!(real_pair_dambreak, |be| suite::real_pair(
+                be, "dambreak", $size
+            ));
+        }
+    };
+}
+
+/// Two backends give the same registration: final error to 1e-3 relative, and the
+/// deformations within 0.05 cells (float summation order differs; the accept/stop
+/// decisions must not).
+pub fn backends_agree<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
+    let size: usize = std::env::var("L0FLOW_AGREE_SIZE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(16);
+    for pair in ["droplets", "dambreak"] {
+        let (a, b) = real_fields(pair, size);
+        for (name, s, t) in [("a2b", &a, &b), ("b2a", &b, &a)] {
+            for method in [Method::L2, Method::L0] {
+                let p = Params {
+                    method,
+                    ..Params::default()
+                };
+                let ra = register(a_be, s, t, &p, &mut |_| {}).unwrap();
+                let rb = register(b_be, s, t, &p, &mut |_| {}).unwrap();
+                let (ea, eb) = (ra.report.final_error, rb.report.final_error);
+                eprintln!(
+                    "{pair} {name} {method:?} at {size}^4: {} {ea:.5} vs {} {eb:.5}",
+                    a_be.describe(),
+                    b_be.describe()
+                );
+                assert!(
+                    (ea - eb).abs() <= 1e-3 * ea.max(1e-4),
+                    "{pair} {name} {method:?}: final error {ea} vs {eb}"
+                );
+                let mut worst = 0.0f32;
+                for c in 0..4 {
+                    for (x, y) in ra.u.comp(c).iter().zip(rb.u.comp(c)) {
+                        worst = worst.max((x - y).abs());
+                    }
+                }
+                assert!(
+                    worst < 0.05,
+                    "{pair} {name} {method:?}: deformations differ by {worst} cells"
+                );
+            }
+        }
+    }
+}
