@@ -138,6 +138,18 @@ pub trait Backend {
     /// (the GPU backend drops its cached bind groups).
     fn end_level(&self) {}
 
+    /// Refuses, with a message naming the need and the limit, a run that would need
+    /// `bytes` of backend memory. The default accepts everything.
+    fn check_memory(&self, bytes: u64) -> Result<()> {
+        let _ = bytes;
+        Ok(())
+    }
+
+    /// Bytes one mask cell takes on this backend.
+    fn mask_bytes(&self) -> u64 {
+        1
+    }
+
     /// Fails with the first asynchronous backend error (GPU validation, lost device).
     fn check(&self) -> Result<()> {
         Ok(())

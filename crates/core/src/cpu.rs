@@ -151,7 +151,33 @@ impl Backend for CpuBackend {
     fn add_dtv(&self, u: &VecField4, mask: &Vec<u8>, beta_a: f32, b: &mut VecField4) {
         kernels::vstep::add_dtv(u, mask, beta_a, b)
     }
+    fn check_memory(&self, bytes: u64) -> Result<()> {
+        check_host_memory(bytes, "the CPU backend")
+    }
     fn all_finite(&self, v: &VecField4) -> bool {
         (0..4).all(|c| v.comp(c).par_iter().all(|x| x.is_finite()))
     }
+}
+
+/// Available host memory in bytes (Linux `MemAvailable`), if known.
+pub fn available_host_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Refuses a run that needs more than the available host memory.
+pub fn check_host_memory(bytes: u64, who: &str) -> Result<()> {
+    if let Some(avail) = available_host_memory() {
+        if bytes > avail {
+            return Err(crate::Error::invalid(format!(
+                "this registration needs about {:.1} GiB on {who} but only {:.1} GiB is available: \
+                 register on a coarser grid (fewer cells) or free memory",
+                bytes as f64 / (1u64 << 30) as f64,
+                avail as f64 / (1u64 << 30) as f64
+            )));
+        }
+    }
+    Ok(())
 }

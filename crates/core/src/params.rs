@@ -70,8 +70,10 @@ pub struct Params {
     pub levels: Option<usize>,
     /// Narrow band half-width `b` in cells of each level (SPEC §1).
     pub band: f32,
-    /// Smoothness weight `β_S` (L2 weight, and the L0 count weight).
-    pub beta_s: f32,
+    /// `β_S`: for L2 the smoothness weight, for L0 the weight of the count of non-zero
+    /// Jacobians (the v-step threshold is `β_S/β_A`). The two play different roles, so
+    /// the default depends on the method: see [`Params::beta_s`].
+    pub beta_s: Option<f32>,
     /// Tikhonov weight `β_T`.
     pub beta_t: f32,
     /// First half-quadratic weight `β_A0` (L0).
@@ -110,12 +112,12 @@ impl Default for Params {
     fn default() -> Self {
         Params {
             method: Method::L0,
-            gradient: GradientChoice::Mean,
+            gradient: GradientChoice::Source,
             levels: None,
             band: 3.0,
-            beta_s: 0.5,
+            beta_s: None,
             beta_t: 0.01,
-            beta_a0: 0.05,
+            beta_a0: 0.125,
             kappa: 2.0,
             beta_max: 2.0,
             l0_iters: 6,
@@ -134,7 +136,29 @@ impl Default for Params {
     }
 }
 
+/// Default `β_S` of L2 (smoothness weight), measured: `docs/tuning.md`.
+pub const DEFAULT_BETA_S_L2: f32 = 0.5;
+/// Default `β_S` of L0 (count weight), measured: `docs/tuning.md`.
+pub const DEFAULT_BETA_S_L0: f32 = 0.1;
+
 impl Params {
+    /// `β_S` in effect: the explicit value, or the method's default.
+    pub fn beta_s(&self) -> f32 {
+        self.beta_s.unwrap_or(match self.method {
+            Method::L0 => DEFAULT_BETA_S_L0,
+            Method::L2 => DEFAULT_BETA_S_L2,
+        })
+    }
+
+    /// The same parameters with every method-dependent default made explicit (what the
+    /// report records).
+    pub fn resolved(&self) -> Self {
+        Params {
+            beta_s: Some(self.beta_s()),
+            ..self.clone()
+        }
+    }
+
     /// Parses TOML (every field optional; unknown keys are an error).
     pub fn from_toml(text: &str) -> std::result::Result<Self, String> {
         toml::from_str(text).map_err(|e| e.to_string())
@@ -161,7 +185,7 @@ impl Params {
             }
         };
         pos("band", self.band)?;
-        pos("beta_s", self.beta_s)?;
+        pos("beta_s", self.beta_s())?;
         pos("beta_t", self.beta_t)?;
         pos("beta_a0", self.beta_a0)?;
         pos("beta_max", self.beta_max)?;
@@ -194,7 +218,16 @@ mod tests {
     fn toml_roundtrip_and_defaults() {
         let p = Params::from_toml("method = \"l2\"\nbeta_s = 0.25\n").unwrap();
         assert_eq!(p.method, Method::L2);
-        assert_eq!(p.beta_s, 0.25);
+        assert_eq!(p.beta_s(), 0.25);
+        assert_eq!(Params::default().beta_s(), DEFAULT_BETA_S_L0);
+        assert_eq!(
+            Params {
+                method: Method::L2,
+                ..Default::default()
+            }
+            .beta_s(),
+            DEFAULT_BETA_S_L2
+        );
         assert_eq!(p.kappa, Params::default().kappa);
         let text = toml::to_string(&Params::default()).unwrap();
         assert_eq!(Params::from_toml(&text).unwrap(), Params::default());

@@ -60,6 +60,18 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
     }
 }
 
+/// Scalar and vector fields [`LevelWork`] allocates (keep in step with it).
+const LEVEL_SCALARS: u64 = 3;
+const LEVEL_VECTORS: u64 = 12;
+
+/// Peak backend memory of a registration of `dims`: the raw pyramids of both inputs
+/// (≤ 16/15 of the finest grid each) plus the finest level's work buffers.
+pub fn memory_estimate(dims: Dims, mask_bytes: u64) -> u64 {
+    let n = dims.len() as u64;
+    let pyramids = 2 * 4 * n * 16 / 15;
+    pyramids + n * (4 * LEVEL_SCALARS + 16 * LEVEL_VECTORS + mask_bytes)
+}
+
 /// Per-level buffers, allocated once per level and reused by every iteration.
 struct LevelWork<B: Backend> {
     dims: Dims,
@@ -146,6 +158,10 @@ pub fn register<B: Backend>(
             target.dims()
         )));
     }
+    if dims.is_empty() {
+        return Err(Error::invalid("cannot register an empty grid"));
+    }
+    be.check_memory(memory_estimate(dims, be.mask_bytes()))?;
     let t0 = Instant::now();
     let grid = pyramid_dims(dims, params.levels);
     // Raw (unclamped) pyramids; each level is clamped to the band in its own cells.
@@ -243,7 +259,7 @@ pub fn register<B: Backend>(
             Method::L2 => "l2".into(),
         },
         backend: be.describe(),
-        params: params.clone(),
+        params: params.resolved(),
         dims,
         initial_error,
         final_error,
@@ -282,7 +298,7 @@ fn residual_iteration<B: Backend>(
             be.compose(&w.u, &w.du, &mut w.u_new);
             (s.iterations, 1, 0, w.error_of(be, true))
         }
-        Method::L0 => l0_increment(be, params, w)?,
+        Method::L0 => l0_increment(be, params, w, err)?,
     };
     let accepted = new_err < err;
     if accepted {
@@ -301,12 +317,15 @@ fn residual_iteration<B: Backend>(
 
 /// The L0 increment with the paper's error guard: half-quadratic steps with β_A growing by
 /// κ, each composed with `u` and measured; β_A keeps growing only while the error falls
-/// ("increase β_A … after each iteration when error was reduced"), and the best composed
-/// deformation is left in `u_new`. Returns (linear iterations, steps, kept cells, error).
+/// ("increase β_A … after each iteration when error was reduced"); while no step has
+/// improved on the `current` error yet, β_A keeps growing and the increment restarts from
+/// zero (a smoother, safer increment: a trust-region step).
+/// The best composed deformation is left in `u_new`. Returns (linear iterations, steps, kept cells, error).
 fn l0_increment<B: Backend>(
     be: &B,
     params: &Params,
     w: &mut LevelWork<B>,
+    current: f64,
 ) -> Result<(usize, usize, usize, f64)> {
     be.zero_vector(&mut w.du);
     let mut beta_a = params.beta_a0;
@@ -338,8 +357,15 @@ fn l0_increment<B: Backend>(
             best = e;
             kept_best = kept;
             std::mem::swap(&mut w.u_new, &mut w.u_try);
-        } else {
+        } else if best < current {
+            // The error rose after an improving step: stop growing β_A.
             break;
+        }
+        if best >= current {
+            // Nothing improved yet: the increment overshot. Restart from du = 0 so that
+            // the next, stiffer step is a fresh (more conservative) solve rather than
+            // one anchored (v = D du) to the overshoot.
+            be.zero_vector(&mut w.du);
         }
         beta_a *= params.kappa;
     }

@@ -746,6 +746,21 @@ impl Backend for GpuBackend {
         self.dot(v, v).is_finite()
     }
 
+    fn check_memory(&self, bytes: u64) -> Result<()> {
+        // wgpu cannot report free device memory; a software adapter uses host memory.
+        if crate::context::is_software(&self.ctx.info) {
+            return l0flow_core::cpu::check_host_memory(
+                bytes,
+                &format!("the software GPU {}", self.ctx.info.name),
+            );
+        }
+        Ok(())
+    }
+
+    fn mask_bytes(&self) -> u64 {
+        4
+    }
+
     fn end_level(&self) {
         self.bind_groups.borrow_mut().clear();
     }

@@ -4,6 +4,7 @@ pub mod demo;
 pub mod error;
 pub mod info;
 pub mod interpolate;
+pub mod preview;
 pub mod register;
 
 use std::path::{Path, PathBuf};
@@ -54,6 +55,8 @@ pub enum Command {
     Register(register::RegisterArgs),
     /// Make in-between animations from two animations and their deformations.
     Interpolate(interpolate::InterpolateArgs),
+    /// Draw a contact sheet (PNG): one row per animation, columns are frames.
+    Preview(preview::PreviewArgs),
     /// Register the bundled real pair both ways and interpolate it (no arguments needed).
     Demo(demo::DemoArgs),
 }
@@ -110,6 +113,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Error(a) => error::run(a),
         Command::Register(a) => register::run(a, v),
         Command::Interpolate(a) => interpolate::run(a, v),
+        Command::Preview(a) => preview::run(a),
         Command::Demo(a) => demo::run(a, v),
     }
 }

@@ -73,7 +73,6 @@ impl ParamArgs {
             method,
             gradient,
             band,
-            beta_s,
             beta_t,
             beta_a0,
             beta_max,
@@ -81,6 +80,9 @@ impl ParamArgs {
             solver,
             max_residual_iters
         );
+        if self.beta_s.is_some() {
+            p.beta_s = self.beta_s;
+        }
         if self.levels.is_some() {
             p.levels = self.levels;
         }

@@ -126,9 +126,11 @@ pub fn parse(path: &Path, buf: &[u8]) -> Result<UniGrid> {
                 "grid holds vec3 values (velocity?), not a float level set".into(),
             ))
         }
-        _ => return Err(bad(format!(
+        _ => {
+            return Err(bad(format!(
             "unsupported element type {element_type} with {bpe} bytes per element (need float32)"
-        ))),
+        )))
+        }
     }
     let header = UniHeader {
         magic: String::from_utf8_lossy(magic).into_owned(),

@@ -37,7 +37,7 @@ pub fn step<B: Backend>(
     du: &mut B::Vector,
     work: &mut LinearWork<B>,
 ) -> Result<(usize, usize)> {
-    let kept = be.vstep_mask(du, params.beta_s / beta_a, mask);
+    let kept = be.vstep_mask(du, params.beta_s() / beta_a, mask);
     be.copy_vector(data_b, b);
     be.add_dtv(du, mask, beta_a, b);
     let p = OpParams {

@@ -18,7 +18,7 @@ pub fn solve<B: Backend>(
     be.zero_vector(du);
     let p = OpParams {
         beta_t: params.beta_t,
-        beta: params.beta_s,
+        beta: params.beta_s(),
     };
     linear_solve(be, params, g, p, b, du, work)
 }
