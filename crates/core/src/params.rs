@@ -66,7 +66,7 @@ pub struct Params {
     pub method: Method,
     /// Gradient used in the data term.
     pub gradient: GradientChoice,
-    /// Pyramid levels; `None` halves until the shortest axis would drop below 12.
+    /// Pyramid levels; `None` halves until the shortest axis would drop below 8.
     pub levels: Option<usize>,
     /// Narrow band half-width `b` in cells of each level (SPEC §1).
     pub band: f32,
@@ -114,10 +114,10 @@ impl Default for Params {
             method: Method::L0,
             gradient: GradientChoice::Source,
             levels: None,
-            band: 3.0,
+            band: 5.0,
             beta_s: None,
             beta_t: 0.01,
-            beta_a0: 0.125,
+            beta_a0: 0.5,
             kappa: 2.0,
             beta_max: 2.0,
             l0_iters: 6,

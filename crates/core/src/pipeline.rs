@@ -42,13 +42,18 @@ pub struct Registration {
     pub report: Report,
 }
 
+/// The automatic pyramid halves while the shortest axis stays at least this long. SPEC §5
+/// suggests "about 16"; measured on the real pairs, a coarsest level of 8 (32⁴ → 8⁴) gives
+/// the far-moving drops a capture range that 16 does not (docs/tuning.md §6).
+pub const MIN_COARSEST: usize = 8;
+
 /// The pyramid's grid sizes, finest first.
 pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
     let mut out = vec![dims];
     loop {
         let last = *out.last().unwrap();
         let next = last.halved();
-        let auto_ok = next.min_axis() >= 12 && next != last;
+        let auto_ok = next.min_axis() >= MIN_COARSEST && next != last;
         let done = match levels {
             Some(n) => out.len() >= n || next == last,
             None => !auto_ok,

@@ -21,7 +21,7 @@ pub struct ParamArgs {
     /// Gradient of the data term: target, source or mean.
     #[arg(long)]
     pub gradient: Option<GradientChoice>,
-    /// Pyramid levels (default: halve until the shortest axis is about 16).
+    /// Pyramid levels (default: halve while the shortest axis stays at least 8).
     #[arg(long)]
     pub levels: Option<usize>,
     /// Narrow band half-width in cells.
