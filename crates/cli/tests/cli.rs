@@ -293,3 +293,42 @@ fn register_interpolate_roundtrip_small_synthetic() {
         "p.toml",
     );
 }
+
+#[test]
+fn ctrl_c_stops_cleanly_and_leaves_no_output() {
+    let d = tmpdir("sigint");
+    let flow = d.join("a2b.npz");
+    let (a, b) = (
+        repo().join("data/droplets/A"),
+        repo().join("data/droplets/B"),
+    );
+    let mut child = bin()
+        .args(["-q", "register"])
+        .arg(&a)
+        .arg(&b)
+        .arg("-o")
+        .arg(&flow)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let t0 = std::time::Instant::now();
+    let killed = Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let out = child.wait_with_output().unwrap();
+    let waited = t0.elapsed().as_secs_f64();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "stderr: {e}");
+    assert!(e.contains("interrupted"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(waited < 5.0, "took {waited} s to stop");
+    let left: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(left.is_empty(), "files left behind: {left:?}");
+}

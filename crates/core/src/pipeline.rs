@@ -285,6 +285,9 @@ fn residual_iteration<B: Backend>(
     w: &mut LevelWork<B>,
     err: f64,
 ) -> Result<IterationReport> {
+    if crate::cancel::requested() {
+        return Err(Error::Interrupted);
+    }
     let t0 = Instant::now();
     be.warp(&w.src, &w.u, 1.0, &mut w.warped);
     match params.gradient {
