@@ -53,7 +53,14 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
     loop {
         let last = *out.last().unwrap();
         let next = last.halved();
-        let auto_ok = next.min_axis() >= MIN_COARSEST && next != last;
+        // Axes of one cell (a single frame: a 3D registration) do not limit the depth.
+        let shortest = next
+            .as_array()
+            .into_iter()
+            .filter(|&n| n > 1)
+            .min()
+            .unwrap_or(1);
+        let auto_ok = shortest >= MIN_COARSEST && next != last;
         let done = match levels {
             Some(n) => out.len() >= n || next == last,
             None => !auto_ok,
@@ -416,4 +423,41 @@ fn project<B: Backend>(
     };
     on_event(Event::Projection { report: &report });
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pyramid_halves_to_a_coarsest_of_about_8() {
+        let p = pyramid_dims(Dims::cube(64), None);
+        assert_eq!(
+            p.iter().map(|d| d.nx).collect::<Vec<_>>(),
+            vec![64, 32, 16, 8]
+        );
+        assert_eq!(pyramid_dims(Dims::cube(32), None).len(), 3);
+        assert_eq!(pyramid_dims(Dims::cube(32), Some(1)), vec![Dims::cube(32)]);
+        assert_eq!(
+            pyramid_dims(Dims::new(33, 40, 20, 17), None)
+                .last()
+                .unwrap(),
+            &Dims::new(17, 20, 10, 9)
+        );
+        // A single frame (a 3D registration): time stays one frame, space still halves.
+        assert_eq!(pyramid_dims(Dims::new(32, 32, 32, 1), None).len(), 3);
+        assert_eq!(
+            pyramid_dims(Dims::new(32, 32, 32, 1), Some(3))
+                .last()
+                .unwrap(),
+            &Dims::new(8, 8, 8, 1)
+        );
+    }
+
+    #[test]
+    fn memory_estimate_of_64_cubed() {
+        // About 3.4 GiB at 64⁴ on the CPU (1-byte mask).
+        let gib = memory_estimate(Dims::cube(64), 1) as f64 / (1u64 << 30) as f64;
+        assert!((3.0..4.0).contains(&gib), "{gib}");
+    }
 }
