@@ -1,5 +1,6 @@
 //! The subcommands, one file each.
 
+pub mod bench;
 pub mod demo;
 pub mod error;
 pub mod info;
@@ -55,6 +56,8 @@ pub enum Command {
     Register(register::RegisterArgs),
     /// Make in-between animations from two animations and their deformations.
     Interpolate(interpolate::InterpolateArgs),
+    /// Kernel bandwidth against the machine's copy bandwidth.
+    Bench(bench::BenchArgs),
     /// Draw a contact sheet (PNG): one row per animation, columns are frames.
     Preview(preview::PreviewArgs),
     /// Register the bundled real pair both ways and interpolate it (no arguments needed).
@@ -114,6 +117,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Register(a) => register::run(a, v),
         Command::Interpolate(a) => interpolate::run(a, v),
         Command::Preview(a) => preview::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Demo(a) => demo::run(a, v),
     }
 }
