@@ -1,7 +1,7 @@
 //! Composition of backward maps (SPEC §5, the paper's alignVelocity). Twin of
 //! `shaders/compose.wgsl`.
 
-use super::{par_planes4, sample};
+use super::{par_planes4, sample_vec};
 use crate::field::VecField4;
 
 /// `out(p) = du(p) + u1(p − du(p))`, so that `W(W(ψ, u1), du) = W(ψ, out)`.
@@ -20,9 +20,9 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
                     z as f32 - v.z,
                     t as f32 - v.w,
                 ];
-                let dv = v.to_array();
+                let r = (v + sample_vec(u1, pos)).to_array();
                 for (c, o) in outs.iter_mut().enumerate() {
-                    o[j] = dv[c] + sample(u1.comp(c), d, pos);
+                    o[j] = r[c];
                 }
             }
         }

@@ -96,3 +96,30 @@ pub fn sample(data: &[f32], dims: Dims, pos: [f32; 4]) -> f32 {
     }
     acc
 }
+
+/// Quadrilinear sample of all four components of a vector field at `pos` (the taps are
+/// computed once): the same sums, in the same order, as four [`sample`] calls.
+#[inline]
+pub fn sample_vec(u: &VecField4, pos: [f32; 4]) -> glam::Vec4 {
+    let dims = u.dims();
+    let (x0, x1, fx) = taps(pos[0], dims.nx);
+    let (y0, y1, fy) = taps(pos[1], dims.ny);
+    let (z0, z1, fz) = taps(pos[2], dims.nz);
+    let (t0, t1, ft) = taps(pos[3], dims.nt);
+    let s = dims.strides();
+    let c = u.comps();
+    let mut acc = [0.0f32; 4];
+    for (t, wt) in [(t0, 1.0 - ft), (t1, ft)] {
+        for (z, wz) in [(z0, 1.0 - fz), (z1, fz)] {
+            let w_tz = wt * wz;
+            for (y, wy) in [(y0, 1.0 - fy), (y1, fy)] {
+                let row = t * s[3] + z * s[2] + y * s[1];
+                let w = w_tz * wy;
+                for k in 0..4 {
+                    acc[k] += w * ((1.0 - fx) * c[k][row + x0] + fx * c[k][row + x1]);
+                }
+            }
+        }
+    }
+    glam::Vec4::from_array(acc)
+}

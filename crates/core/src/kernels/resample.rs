@@ -5,7 +5,7 @@
 //! cell (odd sizes round up: the last coarse cell then has one child). An axis of one
 //! cell stays one cell. Cell centres map as `x_coarse = (x_fine + 0.5) / 2 − 0.5`.
 
-use super::{par_planes, par_planes4, sample};
+use super::{par_planes, par_planes4, sample, sample_vec};
 use crate::field::{Dims, Field4, VecField4};
 
 /// True when `coarse` is the pyramid level below `fine` (every axis halved, rounded up).
@@ -68,8 +68,9 @@ pub fn prolong(coarse: &VecField4, fine: &mut VecField4) {
         for y in 0..fd.ny {
             for x in 0..fd.nx {
                 let pos = [map(x, fd.nx), map(y, fd.ny), map(z, fd.nz), map(t, fd.nt)];
+                let v = sample_vec(coarse, pos).to_array();
                 for (c, o) in outs.iter_mut().enumerate() {
-                    o[y * fd.nx + x] = gain[c] * sample(coarse.comp(c), cd, pos);
+                    o[y * fd.nx + x] = gain[c] * v[c];
                 }
             }
         }
