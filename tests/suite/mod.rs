@@ -380,9 +380,9 @@ pub fn load(p: &Path) -> Field4 {
 }
 
 /// Where the default L0 is at least as good as the default L2 on the bundled 32⁴ pairs
-/// (docs/tuning.md §6): droplets A→B (0.0138 % vs 0.0170 %) and the dam break (a tie:
-/// the error guard keeps the v = 0 step, the L2 increment). Not droplets B→A (0.0110 % vs
-/// 0.0094 %). Kept as a measured regression, not a wish.
+/// (docs/tuning.md §7): droplets A→B (0.0152 % vs 0.0172 %) and the dam break (a tie:
+/// the error guard keeps the v = 0 step, the L2 increment). Not droplets B→A (0.0114 % vs
+/// 0.0093 %). Kept as a measured regression, not a wish.
 pub fn l0_beats_l2(pair: &str, dir: &str) -> bool {
     !(pair == "droplets" && dir == "b2a")
 }

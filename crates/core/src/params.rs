@@ -122,7 +122,7 @@ impl Default for Params {
             beta_max: 2.0,
             l0_iters: 6,
             solver: LinearSolver::Pcg,
-            tol: 1e-3,
+            tol: 1e-2,
             max_linear_iters: 200,
             jacobi_omega: 0.8,
             max_residual_iters: 8,
