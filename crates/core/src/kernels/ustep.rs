@@ -35,6 +35,14 @@ fn dot4(a: Vec4, b: Vec4) -> f64 {
     a.dot(b) as f64
 }
 
+/// `(A x)_i = g (g·x_i) + β_T x_i + β (deg_i x_i − Σ_n x_n)` at cell `i` of plane (t, z).
+#[inline(always)]
+fn op_at(g: &VecField4, p: OpParams, x: &VecField4, d: Dims, i: usize, c: [usize; 4]) -> Vec4 {
+    let (sum, deg) = neighbour_sum(x, d, i, c);
+    let (gi, xi) = (g.at(i), x.at(i));
+    gi * gi.dot(xi) + p.beta_t * xi + p.beta * (deg * xi - sum)
+}
+
 /// `out = A x`; returns `x·out` (the fused dot product CG needs).
 pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
     let d = x.dims();
@@ -42,9 +50,7 @@ pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> 
     par_planes4(d, out, |t, z, base, o| {
         for j in 0..n {
             let i = base + j;
-            let (sum, deg) = neighbour_sum(x, d, i, coords(d, t, z, j));
-            let (gi, xi) = (g.at(i), x.at(i));
-            let v = (gi * gi.dot(xi) + p.beta_t * xi + p.beta * (deg * xi - sum)).to_array();
+            let v = op_at(g, p, x, d, i, coords(d, t, z, j)).to_array();
             for c in 0..4 {
                 o[c][j] = v[c];
             }
@@ -158,10 +164,7 @@ pub fn residual(
     par_planes4(d, r, |t, z, base, o| {
         for j in 0..n {
             let i = base + j;
-            let (sum, deg) = neighbour_sum(x, d, i, coords(d, t, z, j));
-            let (gi, xi) = (g.at(i), x.at(i));
-            let ax = gi * gi.dot(xi) + p.beta_t * xi + p.beta * (deg * xi - sum);
-            let v = (b.at(i) - ax).to_array();
+            let v = (b.at(i) - op_at(g, p, x, d, i, coords(d, t, z, j))).to_array();
             for c in 0..4 {
                 o[c][j] = v[c];
             }
