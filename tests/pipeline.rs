@@ -30,3 +30,24 @@ fn gpu_matches_cpu_on_real_pairs() {
     let Some(gpu) = gpu_or_skip() else { return };
     suite::backends_agree(&CpuBackend, &gpu);
 }
+
+/// The CPU backend is bit-reproducible: the same inputs and parameters give the same
+/// flow, whatever the number of threads (reductions sum in plane order).
+#[test]
+fn cpu_results_are_bit_identical_across_runs_and_thread_counts() {
+    use l0flow::core::{pipeline::register, Dims, Params};
+    let d = Dims::cube(16);
+    let a = suite::ball4(d, [7.0, 7.5, 8.0, 7.5], 5.0);
+    let b = suite::ball4(d, [8.5, 7.0, 8.0, 8.0], 5.0);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| register(&CpuBackend, &a, &b, &Params::default(), &mut |_| {}).unwrap())
+    };
+    let (r1, r2, r3) = (run(2), run(2), run(1));
+    assert_eq!(r1.u, r2.u, "two runs with 2 threads differ");
+    assert_eq!(r1.u, r3.u, "1 and 2 threads differ");
+    assert_eq!(r1.report.final_error, r3.report.final_error);
+}

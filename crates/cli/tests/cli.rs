@@ -332,3 +332,17 @@ fn ctrl_c_stops_cleanly_and_leaves_no_output() {
         .collect();
     assert!(left.is_empty(), "files left behind: {left:?}");
 }
+
+#[test]
+fn a_field_without_a_surface_gets_a_warning() {
+    let d = tmpdir("nosurface");
+    let p = d.join("air.npy");
+    write_npy_f32(&p, &[2, 4, 4, 4], &[5.0; 128]);
+    let o = run(&[&"info", &p]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("warning") && e.contains("never change sign") && e.contains("air.npy"),
+        "{e}"
+    );
+}
