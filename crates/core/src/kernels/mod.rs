@@ -74,52 +74,71 @@ pub(crate) fn taps(pos: f32, n: usize) -> (usize, usize, f32) {
     (i0, i0 + 1, p - i0 as f32)
 }
 
+/// A quadrilinear sample position as 8 rows of two x-taps, in summation order t, then z,
+/// then y: `value = Σ_k w[k]·((1 − fx)·f[row[k] + x0] + fx·f[row[k] + x1])`. The twin of
+/// `stencil()` in `shaders/common.wgsl`.
+#[derive(Clone, Copy, Debug)]
+pub struct Stencil {
+    pub row: [usize; 8],
+    pub w: [f32; 8],
+    pub x0: usize,
+    pub x1: usize,
+    pub fx: f32,
+}
+
+impl Stencil {
+    /// The stencil at `pos = (x, y, z, t)` on `dims`, coordinates clamped to the grid.
+    #[inline]
+    pub fn new(dims: Dims, pos: [f32; 4]) -> Self {
+        let (x0, x1, fx) = taps(pos[0], dims.nx);
+        let (y0, y1, fy) = taps(pos[1], dims.ny);
+        let (z0, z1, fz) = taps(pos[2], dims.nz);
+        let (t0, t1, ft) = taps(pos[3], dims.nt);
+        let s = dims.strides();
+        let (mut row, mut w) = ([0usize; 8], [0.0f32; 8]);
+        let mut k = 0;
+        for (t, wt) in [(t0, 1.0 - ft), (t1, ft)] {
+            for (z, wz) in [(z0, 1.0 - fz), (z1, fz)] {
+                let w_tz = wt * wz;
+                for (y, wy) in [(y0, 1.0 - fy), (y1, fy)] {
+                    row[k] = t * s[3] + z * s[2] + y * s[1];
+                    w[k] = w_tz * wy;
+                    k += 1;
+                }
+            }
+        }
+        Stencil { row, w, x0, x1, fx }
+    }
+
+    /// The interpolated value of one plane set.
+    #[inline(always)]
+    pub fn apply(&self, data: &[f32]) -> f32 {
+        let mut acc = 0.0f32;
+        for k in 0..8 {
+            let r = self.row[k];
+            acc += self.w[k] * ((1.0 - self.fx) * data[r + self.x0] + self.fx * data[r + self.x1]);
+        }
+        acc
+    }
+}
+
 /// Quadrilinear (16-tap) sample of a scalar plane set at `pos = (x, y, z, t)`, coordinates
 /// clamped to the grid: the `W` of SPEC §2.
 #[inline]
 pub fn sample(data: &[f32], dims: Dims, pos: [f32; 4]) -> f32 {
-    let (x0, x1, fx) = taps(pos[0], dims.nx);
-    let (y0, y1, fy) = taps(pos[1], dims.ny);
-    let (z0, z1, fz) = taps(pos[2], dims.nz);
-    let (t0, t1, ft) = taps(pos[3], dims.nt);
-    let s = dims.strides();
-    let mut acc = 0.0f32;
-    for (t, wt) in [(t0, 1.0 - ft), (t1, ft)] {
-        for (z, wz) in [(z0, 1.0 - fz), (z1, fz)] {
-            let w_tz = wt * wz;
-            for (y, wy) in [(y0, 1.0 - fy), (y1, fy)] {
-                let row = t * s[3] + z * s[2] + y * s[1];
-                let w = w_tz * wy;
-                acc += w * ((1.0 - fx) * data[row + x0] + fx * data[row + x1]);
-            }
-        }
-    }
-    acc
+    Stencil::new(dims, pos).apply(data)
 }
 
-/// Quadrilinear sample of all four components of a vector field at `pos` (the taps are
-/// computed once): the same sums, in the same order, as four [`sample`] calls.
+/// Quadrilinear sample of all four components of a vector field at `pos`, with one
+/// stencil for all four.
 #[inline]
 pub fn sample_vec(u: &VecField4, pos: [f32; 4]) -> glam::Vec4 {
-    let dims = u.dims();
-    let (x0, x1, fx) = taps(pos[0], dims.nx);
-    let (y0, y1, fy) = taps(pos[1], dims.ny);
-    let (z0, z1, fz) = taps(pos[2], dims.nz);
-    let (t0, t1, ft) = taps(pos[3], dims.nt);
-    let s = dims.strides();
+    let st = Stencil::new(u.dims(), pos);
     let c = u.comps();
-    let mut acc = [0.0f32; 4];
-    for (t, wt) in [(t0, 1.0 - ft), (t1, ft)] {
-        for (z, wz) in [(z0, 1.0 - fz), (z1, fz)] {
-            let w_tz = wt * wz;
-            for (y, wy) in [(y0, 1.0 - fy), (y1, fy)] {
-                let row = t * s[3] + z * s[2] + y * s[1];
-                let w = w_tz * wy;
-                for k in 0..4 {
-                    acc[k] += w * ((1.0 - fx) * c[k][row + x0] + fx * c[k][row + x1]);
-                }
-            }
-        }
-    }
-    glam::Vec4::from_array(acc)
+    glam::Vec4::new(
+        st.apply(&c[0]),
+        st.apply(&c[1]),
+        st.apply(&c[2]),
+        st.apply(&c[3]),
+    )
 }
