@@ -10,6 +10,27 @@
 use crate::error::Result;
 use crate::field::{Dims, Field4, VecField4};
 use crate::kernels::ustep::OpParams;
+use crate::solve::LinearWork;
+
+/// The scalars PCG carries from one iteration to the next.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CgState {
+    /// `r·z` (z = M⁻¹ r).
+    pub rz: f64,
+    /// `r·r`.
+    pub rr: f64,
+}
+
+/// What one batch of [`Backend::cg_iterations`] did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CgBatch {
+    /// Iterations completed (a breakdown's iteration is not counted).
+    pub iterations: usize,
+    /// The state after them.
+    pub state: CgState,
+    /// `Some(d·Ad)` when the batch stopped at a breakdown.
+    pub breakdown: Option<f64>,
+}
 
 /// A compute backend. Buffers are created once per level and reused across iterations.
 pub trait Backend {
@@ -113,6 +134,60 @@ pub trait Backend {
         r: &mut Self::Vector,
         z: &mut Self::Vector,
     ) -> [f64; 2];
+    /// Runs up to `n` PCG iterations from the state `s` (SPEC §4.3), stopping after the
+    /// iteration that brings `r·r` to `target` or below, or at a breakdown
+    /// (`d·Ad ≤ 0` or not finite, which leaves `x` as it was before that iteration).
+    ///
+    /// The default runs [`apply`](Self::apply), [`cg_update`](Self::cg_update) and
+    /// [`xpay`](Self::xpay) with the scalars on the host. A device backend overrides it
+    /// to keep α and β on the device and read the scalars back once per batch, not twice
+    /// per iteration; both stop after exactly the same iteration.
+    #[allow(clippy::too_many_arguments)]
+    fn cg_iterations(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        s: CgState,
+        target: f64,
+        n: usize,
+        x: &mut Self::Vector,
+        w: &mut LinearWork<Self>,
+    ) -> CgBatch
+    where
+        Self: Sized,
+    {
+        let mut s = s;
+        for k in 0..n {
+            let dq = self.apply(g, p, &w.d, &mut w.q);
+            if dq.is_nan() || dq <= 0.0 {
+                return CgBatch {
+                    iterations: k,
+                    state: s,
+                    breakdown: Some(dq),
+                };
+            }
+            let alpha = (s.rz / dq) as f32;
+            let [rz_new, rr_new] = self.cg_update(g, p, alpha, &w.d, &w.q, x, &mut w.r, &mut w.z);
+            let beta = (rz_new / s.rz) as f32;
+            s = CgState {
+                rz: rz_new,
+                rr: rr_new,
+            };
+            self.xpay(&w.z, beta, &mut w.d);
+            if s.rr <= target {
+                return CgBatch {
+                    iterations: k + 1,
+                    state: s,
+                    breakdown: None,
+                };
+            }
+        }
+        CgBatch {
+            iterations: n,
+            state: s,
+            breakdown: None,
+        }
+    }
     /// `d = z + β d`.
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector);
     /// `Σ a·b`.

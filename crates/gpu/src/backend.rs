@@ -7,14 +7,18 @@
 //!   ([`Backend::end_level`]).
 //! - Each kernel call writes its own uniform block and is one queue submission;
 //!   reductions end with a second, single-workgroup pass (`reduce.wgsl`) and a 16-byte
-//!   read-back: the only data that comes back during a solve.
+//!   read-back. PCG runs its iterations in batches with α, β and the stop test on the
+//!   device (`cg.wgsl`): one submission and one 32-byte read-back per batch — the only
+//!   data that comes back during a solve.
 //! - Workgroups are 256 invocations; past 65 535 workgroups the grid of workgroups is 2D.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
 
 use bytemuck::{Pod, Zeroable};
+use l0flow_core::backend::{CgBatch, CgState};
 use l0flow_core::kernels::ustep::OpParams;
+use l0flow_core::solve::LinearWork;
 use l0flow_core::{Backend, Dims, Error, Field4, Result, VecField4};
 use wgpu::util::DeviceExt;
 
@@ -112,6 +116,11 @@ const KERNELS: &[(&str, &str, &[u32])] = &[
     ("vstep.wgsl", "vstep_mask", &[1, 2, 3, 4, 5, 6]),
     ("vstep.wgsl", "add_dtv", &[1, 2, 3, 4, 7, 8, 9, 10, 11]),
     ("project.wgsl", "project_step", &[1, 2, 3, 4, 5, 6]),
+    ("cg.wgsl", "cg_alpha", &[1, 11]),
+    ("cg.wgsl", "cg_beta", &[2, 11]),
+    ("cg.wgsl", "cg_step_x", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
+    ("cg.wgsl", "cg_step_r", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
+    ("cg.wgsl", "cg_direction", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
 ];
 
 struct Kernel {
@@ -156,6 +165,11 @@ pub struct GpuBackend {
     bind_groups: RefCell<HashMap<(&'static str, Vec<wgpu::Buffer>), wgpu::BindGroup>>,
     partials: RefCell<wgpu::Buffer>,
     result: wgpu::Buffer,
+    /// The reductions CG's device-side scalars read: `d·Ad`, and `(r·z, r·r)`.
+    dq_sum: wgpu::Buffer,
+    rz_sum: wgpu::Buffer,
+    /// CG's state (`cg.wgsl`): `(r·z, r·r, α, β)`, `(stop, iterations, target, d·Ad)`.
+    cg_state: wgpu::Buffer,
     readback: wgpu::Buffer,
 }
 
@@ -208,15 +222,21 @@ impl GpuBackend {
             usage: STORAGE,
             mapped_at_creation: false,
         });
-        let result = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("result"),
-            size: 16,
-            usage: STORAGE,
-            mapped_at_creation: false,
-        });
+        let small = |label, size| {
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: STORAGE,
+                mapped_at_creation: false,
+            })
+        };
+        let result = small("result", 16);
+        let dq_sum = small("dq_sum", 16);
+        let rz_sum = small("rz_sum", 16);
+        let cg_state = small("cg_state", 32);
         let readback = dev.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: 16,
+            size: 32,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
@@ -227,6 +247,9 @@ impl GpuBackend {
             bind_groups: RefCell::new(HashMap::new()),
             partials: RefCell::new(partials),
             result,
+            dq_sum,
+            rz_sum,
+            cg_state,
             readback,
         })
     }
@@ -339,38 +362,36 @@ impl GpuBackend {
     /// Runs a kernel whose last binding is a partials buffer, sums the partials in a
     /// second pass and reads the four sums back.
     fn run_reduce(&self, name: &'static str, p: Params, bufs: &[&wgpu::Buffer]) -> [f64; 4] {
-        let (gx, gy) = self.groups(p.n as usize);
-        let partials = self.partials(gx * gy);
-        let mut all: Vec<&wgpu::Buffer> = bufs.to_vec();
-        all.push(&partials);
         let mut enc = self.encoder();
-        let groups = self.encode(&mut enc, name, p, &all, p.n as usize);
-        self.ctx.queue.submit([enc.finish()]);
-        let mut enc = self.encoder();
-        let rp = Params {
-            count: groups,
-            n: 256,
-            ..Default::default()
-        };
-        {
-            let k = &self.kernels["reduce"];
-            self.ctx
-                .queue
-                .write_buffer(&k.uniform, 0, bytemuck::bytes_of(&rp));
-            let bg = self.bind_group("reduce", &[&partials, &self.result]);
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("reduce"),
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(&k.pipeline);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(1, 1, 1);
-        }
+        self.encode_reduce(&mut enc, name, p, bufs, &self.result);
         enc.copy_buffer_to_buffer(&self.result, 0, &self.readback, 0, 16);
         self.ctx.queue.submit([enc.finish()]);
         let bytes = self.read_buffer(&self.readback, 16);
         let v: &[f32] = bytemuck::cast_slice(&bytes);
         [v[0] as f64, v[1] as f64, v[2] as f64, v[3] as f64]
+    }
+
+    /// Encodes a kernel whose last binding is a partials buffer, then the single-workgroup
+    /// pass that sums the partials (in a fixed order) into `dest[0]`.
+    fn encode_reduce(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        name: &'static str,
+        p: Params,
+        bufs: &[&wgpu::Buffer],
+        dest: &wgpu::Buffer,
+    ) {
+        let (gx, gy) = self.groups(p.n as usize);
+        let partials = self.partials(gx * gy);
+        let mut all: Vec<&wgpu::Buffer> = bufs.to_vec();
+        all.push(&partials);
+        let groups = self.encode(enc, name, p, &all, p.n as usize);
+        let rp = Params {
+            count: groups,
+            n: 256,
+            ..Default::default()
+        };
+        self.encode(enc, "reduce", rp, &[&partials, dest], 1);
     }
 
     /// Maps a MAP_READ buffer and copies its first `len` bytes out.
@@ -460,6 +481,13 @@ impl GpuBackend {
         let raw = self.read_buffer(&staging, bytes);
         bytemuck::cast_slice(&raw).to_vec()
     }
+}
+
+/// The buffers of `vs`, then CG's state buffer.
+fn with_state<'a>(vs: &[&'a GpuVector], state: &'a wgpu::Buffer) -> Vec<&'a wgpu::Buffer> {
+    let mut b = vec_bufs(vs);
+    b.push(state);
+    b
 }
 
 fn vec_bufs<'a>(vs: &[&'a GpuVector]) -> Vec<&'a wgpu::Buffer> {
@@ -692,6 +720,89 @@ impl Backend for GpuBackend {
         self.run("axpy", grid.with(alpha, 0.0, 0.0), &vec_bufs(&[d, x]));
         self.run("axpy", grid.with(-alpha, 0.0, 0.0), &vec_bufs(&[q, r]));
         self.precondition(g, p, r, z)
+    }
+
+    /// The whole batch is one submission and one 32-byte read-back: α, β and the stop
+    /// test live on the device (`cg.wgsl`), so no iteration waits for the host.
+    fn cg_iterations(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        s: CgState,
+        target: f64,
+        n: usize,
+        x: &mut GpuVector,
+        w: &mut LinearWork<Self>,
+    ) -> CgBatch {
+        let init: [f32; 8] = [
+            s.rz as f32,
+            s.rr as f32,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            target as f32,
+            0.0,
+        ];
+        self.ctx
+            .queue
+            .write_buffer(&self.cg_state, 0, bytemuck::cast_slice(&init));
+        let grid = Params::grid(g.dims);
+        let op = grid.with(p.beta_t, p.beta, 0.0);
+        let cells = g.dims.len();
+        let st = &self.cg_state;
+        let mut enc = self.encoder();
+        for _ in 0..n {
+            self.encode_reduce(
+                &mut enc,
+                "apply",
+                op,
+                &vec_bufs(&[g, &w.d, &w.q]),
+                &self.dq_sum,
+            );
+            self.encode(&mut enc, "cg_alpha", grid, &[&self.dq_sum, st], 1);
+            self.encode(
+                &mut enc,
+                "cg_step_x",
+                grid,
+                &with_state(&[&w.d, x], st),
+                cells,
+            );
+            self.encode(
+                &mut enc,
+                "cg_step_r",
+                grid,
+                &with_state(&[&w.q, &w.r], st),
+                cells,
+            );
+            self.encode_reduce(
+                &mut enc,
+                "precondition",
+                op,
+                &vec_bufs(&[g, &w.r, &w.z]),
+                &self.rz_sum,
+            );
+            self.encode(&mut enc, "cg_beta", grid, &[&self.rz_sum, st], 1);
+            self.encode(
+                &mut enc,
+                "cg_direction",
+                grid,
+                &with_state(&[&w.z, &w.d], st),
+                cells,
+            );
+        }
+        enc.copy_buffer_to_buffer(st, 0, &self.readback, 0, 32);
+        self.ctx.queue.submit([enc.finish()]);
+        let bytes = self.read_buffer(&self.readback, 32);
+        let v: &[f32] = bytemuck::cast_slice(&bytes);
+        CgBatch {
+            iterations: v[5] as usize,
+            state: CgState {
+                rz: v[0] as f64,
+                rr: v[1] as f64,
+            },
+            breakdown: (v[4] == 2.0).then_some(v[7] as f64),
+        }
     }
 
     fn xpay(&self, z: &GpuVector, beta: f32, d: &mut GpuVector) {

@@ -9,6 +9,7 @@ pub const COMMON: &str = include_str!("../../../shaders/common.wgsl");
 pub const FILES: &[(&str, &str)] = &[
     ("band.wgsl", include_str!("../../../shaders/band.wgsl")),
     ("blend.wgsl", include_str!("../../../shaders/blend.wgsl")),
+    ("cg.wgsl", include_str!("../../../shaders/cg.wgsl")),
     (
         "compose.wgsl",
         include_str!("../../../shaders/compose.wgsl"),

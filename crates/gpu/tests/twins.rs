@@ -312,3 +312,85 @@ fn large_grids_dispatch_in_2d() {
         a.data()[d.len() - 1].clamp(-0.5, 0.5)
     );
 }
+
+/// `cg.wgsl` (α, β and the stop test on the device) against the host loop it replaces:
+/// the same iteration counts, a stop in the middle of a batch, and a breakdown.
+#[test]
+fn cg_batches_match_the_host_loop() {
+    use l0flow_core::backend::CgState;
+    use l0flow_core::solve::LinearWork;
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let mut grad = VecField4::zeros(d);
+        c.gradient(&b, &mut grad);
+        let rhs = rand_vector(d, 7, 1.0);
+        let p = OpParams {
+            beta_t: 0.01,
+            beta: 0.3,
+        };
+        let gg = g.upload_vector(&grad).unwrap();
+        let grhs = g.upload_vector(&rhs).unwrap();
+        // Start both from x = 0: r = b, z = M⁻¹ r, d = z.
+        let start_cpu = || {
+            let mut w = LinearWork::new(&c, d).unwrap();
+            let x = VecField4::zeros(d);
+            let rr = c.residual(&grad, p, &rhs, &x, &mut w.r);
+            let [rz, _] = c.precondition(&grad, p, &w.r, &mut w.z);
+            c.copy_vector(&w.z, &mut w.d);
+            (x, w, CgState { rz, rr })
+        };
+        let start_gpu = || {
+            let mut w = LinearWork::new(&g, d).unwrap();
+            let x = g.vector(d).unwrap();
+            let rr = g.residual(&gg, p, &grhs, &x, &mut w.r);
+            let [rz, _] = g.precondition(&gg, p, &w.r, &mut w.z);
+            g.copy_vector(&w.z, &mut w.d);
+            (x, w, CgState { rz, rr })
+        };
+        // Ten iterations, no stop.
+        let (mut cx, mut cw, cs) = start_cpu();
+        let (mut gx, mut gw, gs) = start_gpu();
+        let cb = c.cg_iterations(&grad, p, cs, 0.0, 10, &mut cx, &mut cw);
+        let gb = g.cg_iterations(&gg, p, gs, 0.0, 10, &mut gx, &mut gw);
+        assert_eq!((cb.iterations, gb.iterations), (10, 10));
+        assert_eq!((cb.breakdown, gb.breakdown), (None, None));
+        close_f("cg r·r after 10", cb.state.rr, gb.state.rr, 1e-3);
+        close_f("cg r·z after 10", cb.state.rz, gb.state.rz, 1e-3);
+        close_v("cg x after 10", &cx, &g.download_vector(&gx).unwrap(), 1e-3);
+        // A target reached at the sixth iteration stops a batch of twelve there.
+        let (mut cx, mut cw, cs) = start_cpu();
+        let six = c.cg_iterations(&grad, p, cs, 0.0, 6, &mut cx, &mut cw);
+        let target = six.state.rr * 1.05;
+        let (mut cx, mut cw, cs) = start_cpu();
+        let (mut gx, mut gw, gs) = start_gpu();
+        let cb = c.cg_iterations(&grad, p, cs, target, 12, &mut cx, &mut cw);
+        let gb = g.cg_iterations(&gg, p, gs, target, 12, &mut gx, &mut gw);
+        assert!(cb.iterations <= 6 && cb.state.rr <= target);
+        assert_eq!(cb.iterations, gb.iterations, "iterations to the target");
+        close_v(
+            "cg x at the stop",
+            &cx,
+            &g.download_vector(&gx).unwrap(),
+            1e-3,
+        );
+        // d = 0: d·Ad = 0 is a breakdown before the first update; x is untouched.
+        let (mut cx, mut cw, cs) = start_cpu();
+        let (mut gx, mut gw, gs) = start_gpu();
+        c.zero_vector(&mut cw.d);
+        g.zero_vector(&mut gw.d);
+        let cb = c.cg_iterations(&grad, p, cs, 0.0, 5, &mut cx, &mut cw);
+        let gb = g.cg_iterations(&gg, p, gs, 0.0, 5, &mut gx, &mut gw);
+        assert_eq!(cb.iterations, 0);
+        assert_eq!(cb.breakdown, Some(0.0));
+        assert_eq!(gb.iterations, 0);
+        assert_eq!(gb.breakdown, Some(0.0));
+        assert!(g
+            .download_vector(&gx)
+            .unwrap()
+            .comp(0)
+            .iter()
+            .all(|&v| v == 0.0));
+    }
+}

@@ -45,9 +45,8 @@ fn npy_problem(e: ReadNpyError, want: &str) -> String {
 
 /// Reads the bytes of array `name` from a `.npz`, or its only array when `name` is absent
 /// and the archive holds exactly one.
-fn npz_member(path: &Path, preferred: &[&str]) -> Result<(String, Vec<u8>)> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut zip = zip::ZipArchive::new(file)
+fn npz_member(path: &Path, archive: &[u8], preferred: &[&str]) -> Result<(String, Vec<u8>)> {
+    let mut zip = zip::ZipArchive::new(Cursor::new(archive))
         .map_err(|e| Error::file(path, format!("not a valid .npz archive: {e}")))?;
     let names: Vec<String> = zip.file_names().map(str::to_string).collect();
     let strip = |n: &str| n.strip_suffix(".npy").unwrap_or(n).to_string();
@@ -79,19 +78,117 @@ fn npz_member(path: &Path, preferred: &[&str]) -> Result<(String, Vec<u8>)> {
     let mut member = zip
         .by_name(&chosen)
         .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
+    // A member's declared size is not trusted: read at most what a 4D float grid may hold.
     let mut bytes = Vec::new();
-    std::io::Read::read_to_end(&mut member, &mut bytes)
-        .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
+    std::io::Read::read_to_end(
+        &mut std::io::Read::take(&mut member, MAX_MEMBER + 1),
+        &mut bytes,
+    )
+    .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
+    if bytes.len() as u64 > MAX_MEMBER {
+        return Err(Error::file(
+            path,
+            format!(".npz member {chosen} expands past {} GiB", MAX_MEMBER >> 30),
+        ));
+    }
     Ok((strip(&chosen), bytes))
+}
+
+/// The largest `.npz` member accepted (16 GiB: far past anything that fits a solve).
+pub const MAX_MEMBER: u64 = 16 << 30;
+
+/// A zip archive (`.npz`) starts with a local file header (or, empty, an end record).
+fn is_zip(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06")
+}
+
+/// The `.npy` bytes of the array to read: the file itself, or its member `names` when it
+/// is an `.npz` (recognised by content, so a misnamed file still reads).
+fn npy_bytes<'a>(
+    path: &Path,
+    bytes: &'a [u8],
+    names: &[&str],
+) -> Result<std::borrow::Cow<'a, [u8]>> {
+    if is_zip(bytes) {
+        Ok(npz_member(path, bytes, names)?.1.into())
+    } else {
+        Ok(bytes.into())
+    }
+}
+
+/// Checks that the data an `.npy` header declares is present before `ndarray-npy`
+/// allocates it: that crate sizes its buffer from the header's shape, so a 100-byte file
+/// claiming a (10⁶)⁴ array would abort the process instead of failing. Anything this
+/// does not recognise is left to `ndarray-npy`'s own, complete, parser.
+fn check_npy_size(path: &Path, bytes: &[u8]) -> Result<()> {
+    let Some((header, data_len)) = npy_header(bytes) else {
+        return Ok(());
+    };
+    let shape_at = header.find("'shape'").or_else(|| header.find("\"shape\""));
+    let Some(at) = shape_at else { return Ok(()) };
+    let rest = &header[at..];
+    let (Some(open), Some(close)) = (rest.find('('), rest.find(')')) else {
+        return Ok(());
+    };
+    if close < open {
+        return Ok(());
+    }
+    let mut cells: u64 = 1;
+    for part in rest[open + 1..close].split(',').map(str::trim) {
+        if part.is_empty() {
+            continue;
+        }
+        let Ok(n) = part.trim_end_matches('L').parse::<u64>() else {
+            return Ok(());
+        };
+        cells = cells.saturating_mul(n);
+    }
+    // The widest element we read is float64.
+    let item = if header.contains("f4") { 4 } else { 8 };
+    let need = cells.saturating_mul(item);
+    if need > data_len as u64 {
+        return Err(Error::file(
+            path,
+            format!(
+                "array header declares {need} bytes of data but the file holds {data_len} (truncated?)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The header text of an `.npy` and the number of bytes after it, if it has one.
+fn npy_header(bytes: &[u8]) -> Option<(String, usize)> {
+    if !bytes.starts_with(b"\x93NUMPY") || bytes.len() < 10 {
+        return None;
+    }
+    let (len, start): (usize, usize) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes(bytes[8..12].try_into().ok()?) as usize,
+            12,
+        ),
+        _ => return None,
+    };
+    let end = start.checked_add(len)?;
+    let text = bytes.get(start..end)?;
+    Some((
+        String::from_utf8_lossy(text).into_owned(),
+        bytes.len() - end,
+    ))
 }
 
 /// Reads an animation `(T, Z, Y, X)` from a `.npy` or `.npz` file.
 pub fn read_field(path: &Path) -> Result<Field4> {
-    let bytes = if is_npz(path) {
-        npz_member(path, &["phi", "psi", "sdf"])?.1
-    } else {
-        std::fs::read(path).map_err(|e| Error::io(path, e))?
-    };
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_field(path, &bytes)
+}
+
+/// Decodes an animation from the bytes of a `.npy` or `.npz`; `path` only names it in
+/// errors. Any byte string gives a field or an error, never a panic (fuzzed: `fuzz/`).
+pub fn decode_field(path: &Path, bytes: &[u8]) -> Result<Field4> {
+    let bytes = npy_bytes(path, bytes, &["phi", "psi", "sdf"])?;
+    check_npy_size(path, &bytes)?;
     let a: Array4<f32> = read_f32_array(&bytes)
         .map_err(|e| Error::file(path, npy_problem(e, "an animation is (T, Z, Y, X)")))?;
     if a.is_empty() {
@@ -114,11 +211,15 @@ pub fn write_field(path: &Path, f: &Field4) -> Result<()> {
 
 /// Reads a deformation `u` (shape `(4, T, Z, Y, X)`) from a flow `.npz` (or `.npy`).
 pub fn read_flow(path: &Path) -> Result<VecField4> {
-    let bytes = if is_npz(path) {
-        npz_member(path, &["u"])?.1
-    } else {
-        std::fs::read(path).map_err(|e| Error::io(path, e))?
-    };
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_flow(path, &bytes)
+}
+
+/// Decodes a deformation from the bytes of a flow `.npz` (or `.npy`); `path` only names
+/// it in errors. Never panics (fuzzed: `fuzz/`).
+pub fn decode_flow(path: &Path, bytes: &[u8]) -> Result<VecField4> {
+    let bytes = npy_bytes(path, bytes, &["u"])?;
+    check_npy_size(path, &bytes)?;
     let a: Array5<f32> = read_f32_array(&bytes)
         .map_err(|e| Error::file(path, npy_problem(e, "a flow's u is (4, T, Z, Y, X)")))?;
     if a.shape()[0] != 4 {

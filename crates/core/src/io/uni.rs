@@ -171,21 +171,36 @@ pub fn parse(path: &Path, buf: &[u8]) -> Result<UniGrid> {
 /// Reads one `.uni` file (gzip, or uncompressed as mantaflow's gzopen also accepts).
 pub fn read(path: &Path) -> Result<UniGrid> {
     let raw = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let buf = if raw.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::with_capacity(HEADER_SIZE + 4 * 64 * 64 * 64);
-        // Guard the decompressed size so a gzip bomb cannot exhaust memory: no valid
-        // grid is larger than MAX_AXIS³ floats, and real ones are far smaller.
-        let limit = (HEADER_SIZE + 4 * 1024 * 1024 * 1024) as u64;
-        GzDecoder::new(&raw[..])
-            .take(limit)
-            .read_to_end(&mut out)
-            .map_err(|e| Error::file(path, format!("corrupt or truncated gzip stream ({e})")))?;
-        out
-    } else {
-        raw
-    };
-    parse(path, &buf)
+    decode(path, &raw)
 }
+
+/// Decodes the bytes of a `.uni` file (gzip or plain); `path` only names it in errors.
+/// Any byte string gives a grid or an error, never a panic (fuzzed: `fuzz/`).
+pub fn decode(path: &Path, raw: &[u8]) -> Result<UniGrid> {
+    if !raw.starts_with(&[0x1f, 0x8b]) {
+        return parse(path, raw);
+    }
+    let mut out = Vec::with_capacity(HEADER_SIZE + 4 * 64 * 64 * 64);
+    // Guard the decompressed size so a gzip bomb cannot exhaust memory: no valid grid is
+    // larger than MAX_DECODED bytes, and real ones are far smaller.
+    let mut decoder = GzDecoder::new(raw).take(MAX_DECODED + 1);
+    decoder
+        .read_to_end(&mut out)
+        .map_err(|e| Error::file(path, format!("corrupt or truncated gzip stream ({e})")))?;
+    if out.len() as u64 > MAX_DECODED {
+        return Err(Error::file(
+            path,
+            format!(
+                "gzip stream expands past {} GiB: not a level-set frame",
+                MAX_DECODED >> 30
+            ),
+        ));
+    }
+    parse(path, &out)
+}
+
+/// The largest decompressed `.uni` accepted (a 1024³ float frame and its header).
+pub const MAX_DECODED: u64 = (HEADER_SIZE + 4 * 1024 * 1024 * 1024) as u64;
 
 /// Encodes one frame as a `.uni` file: `MNT3`, gridType Real|Levelset, float32, gzip.
 /// The header fields are the ones mantaflow's `readGridUni` checks, so mantaflow and

@@ -1,12 +1,34 @@
 //! Preconditioned conjugate gradients with the block-Jacobi (Sherman–Morrison)
 //! preconditioner (SPEC §4.3), over [`Backend`]. Three kernel passes per iteration:
 //! `q = A d` (+ `d·q`), the fused update (`x`, `r`, `z = M⁻¹ r`, + `r·z`, `r·r`), and
-//! `d = z + β d`. Only those scalars are read back.
+//! `d = z + β d`. The iterations run in batches ([`Backend::cg_iterations`]) so that a
+//! device backend reads its scalars back once per batch.
 
 use super::{LinearWork, SolveStats};
-use crate::backend::Backend;
+use crate::backend::{Backend, CgState};
 use crate::error::{Error, Result};
 use crate::kernels::ustep::OpParams;
+
+/// Iterations before the first convergence check.
+const FIRST_BATCH: usize = 4;
+/// The most iterations between two convergence checks.
+const MAX_BATCH: usize = 16;
+
+/// Iterations to run before the next check: as many as the residual's mean rate of decay
+/// so far predicts are still needed (CG's decay is close to geometric), at least one.
+/// This only schedules read-backs: every backend stops after the same iteration.
+fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
+    if k == 0 || !(rr > 0.0) || !(rr < rr0) {
+        return MAX_BATCH;
+    }
+    let rate = (rr / rr0).ln() / k as f64; // < 0
+    let left = (target / rr).ln() / rate;
+    if left.is_finite() {
+        (left.ceil() as usize).clamp(1, MAX_BATCH)
+    } else {
+        MAX_BATCH
+    }
+}
 
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations, starting from `x`.
 pub fn pcg<B: Backend>(
@@ -35,13 +57,18 @@ pub fn pcg<B: Backend>(
     let [mut rz, _] = be.precondition(g, p, &w.r, &mut w.z);
     be.copy_vector(&w.z, &mut w.d);
     let target = tol * tol * bb;
+    let rr0 = rr;
     let mut k = 0;
+    let mut batch = FIRST_BATCH;
     while k < max_iter && rr > target {
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
         }
-        let dq = be.apply(g, p, &w.d, &mut w.q);
-        if !(dq > 0.0) {
+        let n = batch.min(max_iter - k);
+        let done = be.cg_iterations(g, p, CgState { rz, rr }, target, n, x, w);
+        k += done.iterations;
+        (rz, rr) = (done.state.rz, done.state.rr);
+        if let Some(dq) = done.breakdown {
             // A is SPD, so d·Ad ≤ 0 means d vanished or the numbers broke down.
             if dq.is_finite() {
                 break;
@@ -50,13 +77,7 @@ pub fn pcg<B: Backend>(
                 "CG breakdown at iteration {k} (d·Ad = {dq})"
             )));
         }
-        let alpha = (rz / dq) as f32;
-        let [rz_new, rr_new] = be.cg_update(g, p, alpha, &w.d, &w.q, x, &mut w.r, &mut w.z);
-        rr = rr_new;
-        let beta = (rz_new / rz) as f32;
-        rz = rz_new;
-        be.xpay(&w.z, beta, &mut w.d);
-        k += 1;
+        batch = next_batch(rr0, rr, target, k);
     }
     let rel = (rr / bb).sqrt();
     Ok(SolveStats {
