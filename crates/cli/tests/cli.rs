@@ -346,3 +346,132 @@ fn a_field_without_a_surface_gets_a_warning() {
         "{e}"
     );
 }
+
+#[test]
+fn production_resolution_solves_on_a_coarse_grid_and_applies_at_full_resolution() {
+    let d = tmpdir("grid");
+    let (a, b) = (
+        repo().join("data/droplets/A"),
+        repo().join("data/droplets/B"),
+    );
+    // Solve on 16⁴ for the 32⁴ pair.
+    let flow = d.join("a2b.npz");
+    let o = run(&[
+        &"register",
+        &a,
+        &b,
+        &"--grid",
+        &"16x16x16x16",
+        &"-o",
+        &flow,
+        &"--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rep: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rep["dims"]["nx"], 16);
+    assert_eq!(rep["full_dims"]["nx"], 32);
+    assert_eq!(rep["full_dims"]["nt"], 32);
+    // The error at full resolution, streamed, with the full-resolution projection.
+    let o = run(&[&"error", &a, &b, &"--flow", &flow, &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (e, e0) = (
+        j["error"].as_f64().unwrap(),
+        j["initial_error"].as_f64().unwrap(),
+    );
+    assert_eq!(j["dims"]["x"], 32);
+    assert!((e0 - 1.685180).abs() < 1e-5, "initial error at 32⁴: {e0}");
+    assert!(e < 0.2 * e0, "{e} vs initial {e0}");
+    // interpolate writes full-resolution frames.
+    let out = d.join("out");
+    let o = run(&[
+        &"interpolate",
+        &a,
+        &b,
+        &"--flow-ab",
+        &flow,
+        &"--alpha",
+        &"0.5",
+        &"-o",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[&"info", &out.join("alpha_0.50"), &"--json"]);
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["dims"]["x"], 32, "{info}");
+    assert_eq!(info["dims"]["t"], 32, "{info}");
+    // Another resolution of B's domain: resample, then use it as B.
+    let b24 = d.join("b24");
+    let o = run(&[&"resample", &b, &"--grid", &"24x24x24x24", &"-o", &b24]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let flow24 = d.join("a2b24.npz");
+    let o = run(&[
+        &"register",
+        &a,
+        &b24,
+        &"--grid",
+        &"16x16x16x16",
+        &"-o",
+        &flow24,
+        &"-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[&"error", &a, &b24, &"--flow", &flow24, &"--json"]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["dims"]["x"], 24, "measured at B resolution");
+    assert!(
+        j["error"].as_f64().unwrap() < 0.3 * j["initial_error"].as_f64().unwrap(),
+        "{j}"
+    );
+    let out24 = d.join("out24");
+    let o = run(&[
+        &"interpolate",
+        &a,
+        &b24,
+        &"--flow-ab",
+        &flow24,
+        &"--alpha",
+        &"0.5",
+        &"-o",
+        &out24,
+        &"--format",
+        &"npy",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out24.join("alpha_0.50.npy").is_file());
+    // A flow applied to an animation of another size than its source is refused.
+    assert_clean_failure(
+        &run(&[
+            &"interpolate",
+            &b24,
+            &b,
+            &"--flow-ab",
+            &flow,
+            &"--alpha",
+            &"0.5",
+            &"-o",
+            &out,
+        ]),
+        "flow maps a source of 32x32x32",
+    );
+    // Grids that cannot be one domain are refused, naming the file.
+    let flat = d.join("flat");
+    let o = run(&[&"resample", &b, &"--grid", &"32x16x32x32", &"-o", &flat]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_clean_failure(
+        &run(&[
+            &"register",
+            &a,
+            &flat,
+            &"--grid",
+            &"16x16x16x16",
+            &"-o",
+            &flow,
+        ]),
+        "proportions",
+    );
+    // A malformed grid is a usage error (clap's exit code 2) that says the form.
+    let o = run(&[&"register", &a, &b, &"--grid", &"16x16x16", &"-o", &flow]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("XxYxZxT") && !stderr(&o).contains("panicked"));
+}

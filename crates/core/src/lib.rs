@@ -24,6 +24,7 @@ pub mod kernels;
 pub mod params;
 pub mod pipeline;
 pub mod report;
+pub mod resolution;
 pub mod solve;
 
 pub use backend::Backend;

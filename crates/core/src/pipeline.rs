@@ -273,6 +273,7 @@ pub fn register<B: Backend>(
         backend: be.describe(),
         params: params.resolved(),
         dims,
+        full_dims: None,
         initial_error,
         final_error,
         seconds: t0.elapsed().as_secs_f64(),

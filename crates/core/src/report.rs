@@ -50,6 +50,10 @@ pub struct Report {
     pub backend: String,
     pub params: Params,
     pub dims: Dims,
+    /// The source's full-resolution grid, when the solve ran on a coarser one
+    /// (`register --grid`); the errors below are on the solve grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub full_dims: Option<Dims>,
     /// SPEC §6 error of source vs target on the finest grid, percent.
     pub initial_error: f64,
     /// SPEC §6 error of W(source, u) vs target on the finest grid, percent.

@@ -85,3 +85,12 @@ fn a_header_that_claims_more_data_than_the_file_holds_is_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn a_deeply_nested_header_is_refused_before_parsing() {
+    let f = fuzz_dir().join("regressions/npy_field/slow_nested_header.npy");
+    let e = npy::decode_field(&f, &std::fs::read(&f).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nested"), "{e}");
+}

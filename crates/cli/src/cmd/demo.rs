@@ -53,7 +53,7 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
             },
         )?;
         let out = a.output.join(format!("{name}.npz"));
-        let rp = write_registration(&out, &reg)?;
+        let rp = write_registration(&out, &reg, s.field.dims())?;
         println!(
             "{name}: error {:.4} % -> {:.4} % in {:.1} s",
             reg.report.initial_error, reg.report.final_error, reg.report.seconds

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use l0flow_core::{io::npy, kernels, Field4};
+use l0flow_core::{io::npy, kernels, resolution, Dims, Field4, VecField4};
 
 use super::{load_pair, LoadArgs};
 
@@ -24,7 +24,39 @@ pub struct ErrorArgs {
     pub json: bool,
 }
 
+/// The streaming path, for a flow solved on a coarser grid or A and B of different sizes:
+/// the errors at B's full resolution, frame by frame.
+fn run_streaming(a: &ErrorArgs) -> anyhow::Result<()> {
+    let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+    resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
+    let identity = VecField4::zeros(Dims::new(1, 1, 1, 1));
+    let initial = resolution::error_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
+    let after = match &a.flow {
+        Some(p) => {
+            let f = super::interpolate::load_flow_for(p, ra.dims(), "A")?;
+            let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+            Some(resolution::error_frames(&mut ra, &mut rb, f.apply())?)
+        }
+        None => None,
+    };
+    print_errors(a, initial, after, rb.dims())
+}
+
 pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
+    let coarse_flow = match &a.flow {
+        Some(p) => {
+            let f = npy::read_flow_file(p)?;
+            f.full != f.u.dims()
+        }
+        None => false,
+    };
+    let sizes_differ = {
+        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+        ra.dims() != rb.dims()
+    };
+    if coarse_flow || sizes_differ {
+        return run_streaming(&a);
+    }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let initial = kernels::metric::error(&fa.field, &fb.field);
     let warped = match &a.flow {
@@ -47,7 +79,10 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
     let after = warped
         .as_ref()
         .map(|w| kernels::metric::error(w, &fb.field));
-    let d = fa.field.dims();
+    print_errors(&a, initial, after, fa.field.dims())
+}
+
+fn print_errors(a: &ErrorArgs, initial: f64, after: Option<f64>, d: Dims) -> anyhow::Result<()> {
     if a.json {
         let mut j = serde_json::json!({
             "error": after.unwrap_or(initial),

@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use l0flow_core::io::{anim, npy};
-use l0flow_core::{interpolate, Backend, Field4, VecField4};
+use l0flow_core::io::{anim, npy, uni};
+use l0flow_core::{interpolate, resolution, Backend, Dims, Field4, VecField4};
 
 use super::{ensure_dir, load_pair, LoadArgs};
 use crate::backend::{with_backend, BackendChoice, Job};
@@ -42,6 +42,11 @@ pub struct InterpolateArgs {
     /// Compute backend.
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
+    /// Work frame by frame on the CPU, holding only the input frames each output frame
+    /// needs (automatic when a flow was solved on a coarser grid, or A and B differ in
+    /// size): for long sequences at full resolution.
+    #[arg(long)]
+    pub stream: bool,
     #[command(flatten)]
     pub load: LoadArgs,
 }
@@ -66,6 +71,97 @@ impl Job for InterpJob<'_> {
             })
             .collect()
     }
+}
+
+/// Reads a flow file and checks that it maps an animation of `full` cells.
+pub fn load_flow_for(path: &Path, full: Dims, what: &str) -> anyhow::Result<npy::FlowFile> {
+    let f = npy::read_flow_file(path)?;
+    if f.full != full {
+        anyhow::bail!(
+            "{}: flow maps a source of {} but {what} is {} (was it made from other inputs?)",
+            path.display(),
+            f.full,
+            full
+        );
+    }
+    Ok(f)
+}
+
+/// The streaming path: any resolutions of one domain, output on A's grid, frame by frame.
+fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
+    if a.backend == BackendChoice::Gpu {
+        eprintln!("l0flow: note: frame-by-frame interpolation runs on the CPU");
+    }
+    let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+    let out = ra.dims();
+    resolution::check_same_domain(out, &a.a, rb.dims(), &a.b)?;
+    let fab = load_flow_for(&a.flow_ab, out, "A")?;
+    let fba = a
+        .flow_ba
+        .as_deref()
+        .map(|p| load_flow_for(p, rb.dims(), "B"))
+        .transpose()?;
+    ensure_dir(&a.output)?;
+    let first = if ra.source.folder.is_some() {
+        ra.source.first_frame
+    } else {
+        1
+    };
+    for &al in &a.alpha {
+        let u21 = fba.as_ref().map(|f| f.apply());
+        let written = match a.format {
+            Format::Uni => {
+                let dir = a.output.join(alpha_name(al)).join("data");
+                ensure_dir(&dir)?;
+                resolution::interpolate_frames(
+                    &mut ra,
+                    &mut rb,
+                    fab.apply(),
+                    u21,
+                    al,
+                    out,
+                    |t, f| {
+                        let p = dir.join(format!("phi_{:04}.uni", first as usize + t));
+                        uni::write(&p, [out.nx, out.ny, out.nz], &f)
+                    },
+                )?;
+                dir
+            }
+            Format::Npy => {
+                let mut field = Field4::zeros(out);
+                let n = out.frame_len();
+                resolution::interpolate_frames(
+                    &mut ra,
+                    &mut rb,
+                    fab.apply(),
+                    u21,
+                    al,
+                    out,
+                    |t, f| {
+                        field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
+                        Ok(())
+                    },
+                )?;
+                write_result(&a.output, a.format, al, &field, first)?
+            }
+        };
+        if v != Verbosity::Quiet {
+            println!(
+                "alpha {al:.2} ({}, {out}, flow solved on {}): {}",
+                if fba.is_some() { "two-way" } else { "one-way" },
+                fab.u.dims(),
+                written.display()
+            );
+        }
+    }
+    if v == Verbosity::Verbose {
+        eprintln!(
+            "frames held at once: A {}, B {}",
+            ra.peak_held(),
+            rb.peak_held()
+        );
+    }
+    Ok(())
 }
 
 /// Loads a flow and checks it against the animations' size.
@@ -112,6 +208,23 @@ pub fn write_result(
 pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
         anyhow::bail!("--alpha {bad} is outside [0, 1]");
+    }
+    // A flow solved on a coarser grid, or inputs of different sizes, take the streaming
+    // path; so does --stream.
+    let coarse = |p: &Path| -> anyhow::Result<bool> {
+        let f = npy::read_flow_file(p)?;
+        Ok(f.full != f.u.dims())
+    };
+    let mut stream = a.stream || coarse(&a.flow_ab)?;
+    if let Some(p) = &a.flow_ba {
+        stream |= coarse(p)?;
+    }
+    if !stream {
+        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+        stream = ra.dims() != rb.dims();
+    }
+    if stream {
+        return run_streaming(&a, v);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let d = fa.field.dims();

@@ -7,6 +7,7 @@ pub mod info;
 pub mod interpolate;
 pub mod preview;
 pub mod register;
+pub mod resample;
 
 use std::path::{Path, PathBuf};
 
@@ -62,6 +63,8 @@ pub enum Command {
     Preview(preview::PreviewArgs),
     /// Register the bundled real pair both ways and interpolate it (no arguments needed).
     Demo(demo::DemoArgs),
+    /// Resample an animation onto another grid (space and time), frame by frame.
+    Resample(resample::ResampleArgs),
 }
 
 /// Options shared by every command that reads animations.
@@ -96,6 +99,19 @@ impl LoadArgs {
     }
 }
 
+impl LoadArgs {
+    /// Opens an animation for frame-by-frame reading (production resolution).
+    pub fn reader(&self, path: &Path) -> anyhow::Result<io::FrameReader> {
+        Ok(io::FrameReader::open(
+            path,
+            LoadOptions {
+                frames: self.frames,
+                sanitize: self.sanitize,
+            },
+        )?)
+    }
+}
+
 /// A field with no sign change has no surface: registration has nothing to align.
 fn warn_if_not_level_set(path: &Path, anim: &Animation) {
     let (lo, hi) = anim.field.min_max();
@@ -119,6 +135,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Preview(a) => preview::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Demo(a) => demo::run(a, v),
+        Command::Resample(a) => resample::run(a, v),
     }
 }
 

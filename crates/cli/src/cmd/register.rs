@@ -6,7 +6,9 @@ use anyhow::Context;
 use clap::Args;
 use l0flow_core::io::{atomic, npy};
 use l0flow_core::pipeline::{self, Registration};
-use l0flow_core::{Backend, Field4, GradientChoice, LinearSolver, Method, Params};
+use l0flow_core::{
+    resolution, Backend, Dims, Field4, GradientChoice, LinearSolver, Method, Params,
+};
 
 use super::{load_pair, report_path, LoadArgs};
 use crate::backend::{with_backend, BackendChoice, Job};
@@ -113,9 +115,52 @@ pub struct RegisterArgs {
     pub params: ParamArgs,
     #[command(flatten)]
     pub load: LoadArgs,
+    /// Solve on this 4D grid, XxYxZxT (e.g. 64x64x64x64): both inputs, at any resolution
+    /// of one domain, are resampled onto it frame by frame; the flow maps back to SRC's
+    /// full resolution (`interpolate` and `error` apply it there).
+    #[arg(long, value_name = "XxYxZxT", value_parser = parse_grid, conflicts_with = "max_cells")]
+    pub grid: Option<Dims>,
+    /// Solve on the largest grid of SRC's proportions with at most N cells.
+    #[arg(long, value_name = "N")]
+    pub max_cells: Option<usize>,
     /// Print the JSON report on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_grid(s: &str) -> Result<Dims, String> {
+    resolution::parse_grid(s)
+}
+
+/// Source and target on the grid to solve on, and the source's full-resolution grid.
+fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4, Dims)> {
+    if a.grid.is_none() && a.max_cells.is_none() {
+        let (src, tgt) = load_pair(&a.load, &a.src, &a.tgt)?;
+        let full = src.field.dims();
+        return Ok((src.field, tgt.field, full));
+    }
+    let (mut rs, mut rt) = (a.load.reader(&a.src)?, a.load.reader(&a.tgt)?);
+    let full = rs.dims();
+    resolution::check_same_domain(full, &a.src, rt.dims(), &a.tgt)?;
+    let grid = match (a.grid, a.max_cells) {
+        (Some(g), _) => g,
+        (None, Some(n)) => resolution::grid_for_max_cells(full, n),
+        (None, None) => unreachable!("checked above"),
+    };
+    if v != Verbosity::Quiet {
+        eprintln!(
+            "resampling {} ({}) and {} ({}) onto the solve grid {grid}",
+            a.src.display(),
+            full,
+            a.tgt.display(),
+            rt.dims()
+        );
+    }
+    let (s, t) = rayon::join(
+        || resolution::downsample(&mut rs, grid),
+        || resolution::downsample(&mut rt, grid),
+    );
+    Ok((s?, t?, full))
 }
 
 /// A registration as a backend-generic job.
@@ -174,9 +219,16 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes `u` and its report next to each other.
-pub fn write_registration(out: &Path, reg: &Registration) -> anyhow::Result<PathBuf> {
-    npy::write_flow(out, &reg.u)?;
+/// Writes `u` (mapping a source of `full` cells) and its report next to each other. A
+/// flow solved on a coarser grid carries the projection settings, so that applying it at
+/// full resolution refines it there (see `resolution::Refine`).
+pub fn write_registration(out: &Path, reg: &Registration, full: Dims) -> anyhow::Result<PathBuf> {
+    let p = &reg.report.params;
+    let refine = (full != reg.u.dims() && p.project).then_some(resolution::Refine {
+        passes: p.project_iters,
+        max_step: p.project_max_step,
+    });
+    npy::write_flow_for(out, &reg.u, full, refine)?;
     let rp = report_path(out);
     let json = serde_json::to_string_pretty(&reg.report)?;
     atomic::write_bytes(&rp, json.as_bytes())?;
@@ -189,19 +241,22 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
         anyhow::bail!("{}: the flow file must end in .npz", a.output.display());
     }
     check_output_file(&a.output)?;
-    let (src, tgt) = load_pair(&a.load, &a.src, &a.tgt)?;
+    let (src, tgt, full) = load_inputs(&a, v)?;
     let mut reg = with_backend(
         a.backend,
         RegisterJob {
-            source: &src.field,
-            target: &tgt.field,
+            source: &src,
+            target: &tgt,
             params: &params,
             verbosity: v,
         },
     )?;
     reg.report.source = Some(a.src.display().to_string());
     reg.report.target = Some(a.tgt.display().to_string());
-    let rp = write_registration(&a.output, &reg)?;
+    if full != src.dims() {
+        reg.report.full_dims = Some(full);
+    }
+    let rp = write_registration(&a.output, &reg, full)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&reg.report)?);
     } else {

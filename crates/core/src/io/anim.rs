@@ -148,7 +148,12 @@ pub fn load(path: &Path, opts: LoadOptions) -> Result<Animation> {
     Ok(anim)
 }
 
-fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
+/// The folder and the numbered frame files of a sequence, restricted to `range`, checked
+/// to be consecutive.
+pub fn sequence_frames(
+    path: &Path,
+    range: Option<FrameRange>,
+) -> Result<(PathBuf, Vec<(u32, PathBuf)>)> {
     let (folder, mut frames) = frame_folder(path)?;
     if let Some(r) = range {
         frames.retain(|(n, _)| (r.first..=r.last).contains(n));
@@ -181,6 +186,11 @@ fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
             ));
         }
     }
+    Ok((folder, frames))
+}
+
+fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
+    let (folder, frames) = sequence_frames(path, range)?;
     let grids: Vec<uni::UniGrid> = frames
         .par_iter()
         .map(|(_, p)| uni::read(p))
@@ -223,7 +233,7 @@ fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
     })
 }
 
-fn load_array(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
+pub(crate) fn load_array(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
     let mut field = npy::read_field(path)?;
     let nt = field.dims().nt as u32;
     let (first, last) = match range {
@@ -272,7 +282,7 @@ fn load_array(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
 }
 
 /// Fails on the first NaN/Inf (naming the cell), or replaces them all when `sanitize`.
-fn check_finite(field: &mut Field4, path: &Path, sanitize: bool) -> Result<usize> {
+pub(crate) fn check_finite(field: &mut Field4, path: &Path, sanitize: bool) -> Result<usize> {
     let Some((i, v)) = field.first_non_finite() else {
         return Ok(0);
     };

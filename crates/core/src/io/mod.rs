@@ -2,8 +2,10 @@
 
 pub mod anim;
 pub mod atomic;
+pub mod frames;
 pub mod npy;
 pub mod preview;
 pub mod uni;
 
 pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions};
+pub use frames::FrameReader;

@@ -12,7 +12,7 @@ use ndarray::{Array4, Array5, Dimension};
 use ndarray_npy::{NpzWriter, ReadNpyError, ReadNpyExt, WriteNpyExt};
 
 use crate::error::{Error, Result};
-use crate::field::{Field4, VecField4};
+use crate::field::{Dims, Field4, VecField4};
 
 fn read_f32_array<D: Dimension>(
     bytes: &[u8],
@@ -120,10 +120,40 @@ fn npy_bytes<'a>(
 /// allocates it: that crate sizes its buffer from the header's shape, so a 100-byte file
 /// claiming a (10⁶)⁴ array would abort the process instead of failing. Anything this
 /// does not recognise is left to `ndarray-npy`'s own, complete, parser.
+///
+/// It also refuses headers no NumPy writes — longer than NumPy's own 10 000-byte limit, or
+/// nested deeper than a dict holding a tuple — because the Python-literal parser behind
+/// `ndarray-npy` backtracks exponentially on nesting: the fuzzer found a 138-byte header
+/// that took 35 s (`fuzz/regressions/npy_field/slow_nested_header.npy`).
 fn check_npy_size(path: &Path, bytes: &[u8]) -> Result<()> {
     let Some((header, data_len)) = npy_header(bytes) else {
         return Ok(());
     };
+    if header.len() > MAX_NPY_HEADER {
+        return Err(Error::file(
+            path,
+            format!(
+                "array header is {} bytes (NumPy writes at most {MAX_NPY_HEADER}): not an .npy",
+                header.len()
+            ),
+        ));
+    }
+    let mut depth = 0usize;
+    for c in header.chars() {
+        match c {
+            '(' | '[' | '{' => {
+                depth += 1;
+                if depth > 3 {
+                    return Err(Error::file(
+                        path,
+                        "array header is nested deeper than an .npy header can be (corrupt?)",
+                    ));
+                }
+            }
+            ')' | ']' | '}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
     let shape_at = header.find("'shape'").or_else(|| header.find("\"shape\""));
     let Some(at) = shape_at else { return Ok(()) };
     let rest = &header[at..];
@@ -156,6 +186,9 @@ fn check_npy_size(path: &Path, bytes: &[u8]) -> Result<()> {
     }
     Ok(())
 }
+
+/// NumPy's limit on the header of an `.npy` it reads (`max_header_size`).
+const MAX_NPY_HEADER: usize = 10_000;
 
 /// The header text of an `.npy` and the number of bytes after it, if it has one.
 fn npy_header(bytes: &[u8]) -> Option<(String, usize)> {
@@ -244,15 +277,107 @@ pub fn decode_flow(path: &Path, bytes: &[u8]) -> Result<VecField4> {
     Ok(u)
 }
 
+/// A flow file: the deformation and the full-resolution grid of the animation it warps.
+#[derive(Clone, Debug)]
+pub struct FlowFile {
+    /// `u` on the grid it was solved on, in that grid's cells and frames.
+    pub u: VecField4,
+    /// The grid of the source animation it maps (equal to `u.dims()` unless the
+    /// registration was solved on a coarser grid, `register --grid`).
+    pub full: Dims,
+    /// The full-resolution projection to apply with it (`refine`: passes, max step).
+    pub refine: Option<crate::resolution::Refine>,
+}
+
+impl FlowFile {
+    /// How to apply it at full resolution.
+    pub fn apply(&self) -> crate::resolution::Apply<'_> {
+        crate::resolution::Apply {
+            u: &self.u,
+            refine: self.refine,
+        }
+    }
+}
+
+/// Reads a flow file with its full-resolution grid (`full_dims`, when present).
+pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let u = decode_flow(path, &bytes)?;
+    let mut full = u.dims();
+    let mut refine = None;
+    if is_zip(&bytes) {
+        if let Some(b) = npz_exact(path, &bytes, "full_dims")? {
+            let a = ndarray::Array1::<i64>::read_npy(Cursor::new(&b[..]))
+                .map_err(|e| Error::file(path, npy_problem(e, "full_dims is (X, Y, Z, T)")))?;
+            let n: Vec<i64> = a.to_vec();
+            if n.len() != 4 || n.iter().any(|&v| v < 1 || v > 1 << 20) {
+                return Err(Error::file(
+                    path,
+                    format!("full_dims {n:?} is not four positive cell counts (X, Y, Z, T)"),
+                ));
+            }
+            full = Dims::new(n[0] as usize, n[1] as usize, n[2] as usize, n[3] as usize);
+        }
+        if let Some(b) = npz_exact(path, &bytes, "refine")? {
+            let a = ndarray::Array1::<f32>::read_npy(Cursor::new(&b[..]))
+                .map_err(|e| Error::file(path, npy_problem(e, "refine is (passes, max_step)")))?;
+            let r = a.to_vec();
+            if r.len() != 2 || !(0.0..=100.0).contains(&r[0]) || !(r[1] > 0.0 && r[1] <= 10.0) {
+                return Err(Error::file(
+                    path,
+                    format!("refine {r:?} is not (passes 0..=100, max_step in (0, 10] cells)"),
+                ));
+            }
+            refine = Some(crate::resolution::Refine {
+                passes: r[0] as usize,
+                max_step: r[1],
+            });
+        }
+    }
+    Ok(FlowFile { u, full, refine })
+}
+
+/// The bytes of member `name` of an `.npz`, if it has one.
+fn npz_exact(path: &Path, archive: &[u8], name: &str) -> Result<Option<Vec<u8>>> {
+    let zip = zip::ZipArchive::new(Cursor::new(archive))
+        .map_err(|e| Error::file(path, format!("not a valid .npz archive: {e}")))?;
+    let found = zip
+        .file_names()
+        .any(|n| n == name || n.strip_suffix(".npy") == Some(name));
+    if !found {
+        return Ok(None);
+    }
+    Ok(Some(npz_member(path, archive, &[name])?.1))
+}
+
 /// Writes a flow `.npz` holding `u` (float32, `(4, T, Z, Y, X)`), atomically.
 pub fn write_flow(path: &Path, u: &VecField4) -> Result<()> {
+    write_flow_for(path, u, u.dims(), None)
+}
+
+/// Writes a flow `.npz` holding `u` and, as int64 `(X, Y, Z, T)`, `solve_dims` (u's grid)
+/// and `full_dims` (the grid of the animation it warps), and the full-resolution
+/// projection to apply with it as float32 `refine = (passes, max_step)`, atomically.
+pub fn write_flow_for(
+    path: &Path,
+    u: &VecField4,
+    full: Dims,
+    refine: Option<crate::resolution::Refine>,
+) -> Result<()> {
     let arr = u.to_array();
+    let dims = |d: Dims| ndarray::Array1::from(d.as_array().map(|n| n as i64).to_vec());
     super::atomic::write_with(path, |file| {
         let mut npz = NpzWriter::new(file);
-        npz.add_array("u", &arr)
-            .map_err(|e| Error::file(path, format!("cannot write .npz: {e}")))?;
-        npz.finish()
-            .map_err(|e| Error::file(path, format!("cannot write .npz: {e}")))?;
+        let bad =
+            |e: ndarray_npy::WriteNpzError| Error::file(path, format!("cannot write .npz: {e}"));
+        npz.add_array("u", &arr).map_err(bad)?;
+        npz.add_array("solve_dims", &dims(u.dims())).map_err(bad)?;
+        npz.add_array("full_dims", &dims(full)).map_err(bad)?;
+        if let Some(r) = refine {
+            let a = ndarray::Array1::from(vec![r.passes as f32, r.max_step]);
+            npz.add_array("refine", &a).map_err(bad)?;
+        }
+        npz.finish().map_err(bad)?;
         Ok(())
     })
 }
