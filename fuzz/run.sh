@@ -9,7 +9,7 @@ shift || true
 targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=(uni npy_field flow)
 mkdir -p logs
-cargo +nightly fuzz build -O "${targets[@]/#/}" >/dev/null 2>&1 || cargo +nightly fuzz build -O
+cargo +nightly fuzz build -O >logs/build.log 2>&1 || { cat logs/build.log; exit 1; }
 for t in "${targets[@]}"; do
   mkdir -p corpus/$t artifacts/$t
   cargo +nightly fuzz run -O "$t" corpus/$t seeds/$t -- \

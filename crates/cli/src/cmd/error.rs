@@ -17,6 +17,10 @@ pub struct ErrorArgs {
     /// Measure W(A, u) against B, with u from this flow file.
     #[arg(long, value_name = "FLOW.npz")]
     pub flow: Option<PathBuf>,
+    /// Full-resolution projection passes for a flow solved on a coarser grid (default:
+    /// what the flow file records; 0 disables).
+    #[arg(long, value_name = "PASSES")]
+    pub refine: Option<usize>,
     #[command(flatten)]
     pub load: LoadArgs,
     /// Print JSON on stdout.
@@ -33,7 +37,7 @@ fn run_streaming(a: &ErrorArgs) -> anyhow::Result<()> {
     let initial = resolution::error_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
     let after = match &a.flow {
         Some(p) => {
-            let f = super::interpolate::load_flow_for(p, ra.dims(), "A")?;
+            let f = super::interpolate::load_flow_for(p, ra.dims(), "A", a.refine)?;
             let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
             Some(resolution::error_frames(&mut ra, &mut rb, f.apply())?)
         }

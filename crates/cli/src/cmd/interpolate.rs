@@ -47,6 +47,10 @@ pub struct InterpolateArgs {
     /// size): for long sequences at full resolution.
     #[arg(long)]
     pub stream: bool,
+    /// Full-resolution projection passes for flows solved on a coarser grid (default: what
+    /// the flow file records, from the registration's projection settings; 0 disables).
+    #[arg(long, value_name = "PASSES")]
+    pub refine: Option<usize>,
     #[command(flatten)]
     pub load: LoadArgs,
 }
@@ -73,9 +77,21 @@ impl Job for InterpJob<'_> {
     }
 }
 
-/// Reads a flow file and checks that it maps an animation of `full` cells.
-pub fn load_flow_for(path: &Path, full: Dims, what: &str) -> anyhow::Result<npy::FlowFile> {
-    let f = npy::read_flow_file(path)?;
+/// Reads a flow file and checks that it maps an animation of `full` cells; `refine`
+/// overrides the number of full-resolution projection passes it records.
+pub fn load_flow_for(
+    path: &Path,
+    full: Dims,
+    what: &str,
+    refine: Option<usize>,
+) -> anyhow::Result<npy::FlowFile> {
+    let mut f = npy::read_flow_file(path)?;
+    if let Some(passes) = refine {
+        f.refine = Some(resolution::Refine {
+            passes,
+            max_step: f.refine.map_or(0.5, |r| r.max_step),
+        });
+    }
     if f.full != full {
         anyhow::bail!(
             "{}: flow maps a source of {} but {what} is {} (was it made from other inputs?)",
@@ -95,11 +111,11 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     let out = ra.dims();
     resolution::check_same_domain(out, &a.a, rb.dims(), &a.b)?;
-    let fab = load_flow_for(&a.flow_ab, out, "A")?;
+    let fab = load_flow_for(&a.flow_ab, out, "A", a.refine)?;
     let fba = a
         .flow_ba
         .as_deref()
-        .map(|p| load_flow_for(p, rb.dims(), "B"))
+        .map(|p| load_flow_for(p, rb.dims(), "B", a.refine))
         .transpose()?;
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
