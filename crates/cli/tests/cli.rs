@@ -475,3 +475,95 @@ fn production_resolution_solves_on_a_coarse_grid_and_applies_at_full_resolution(
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("XxYxZxT") && !stderr(&o).contains("panicked"));
 }
+
+#[test]
+fn a_coarse_grid_solve_runs_on_the_gpu_too() {
+    // The solve of `register --grid` is the ordinary pipeline on the resampled grid, so it
+    // runs on either backend and both agree; the full-resolution apply is CPU code.
+    let d = tmpdir("grid-gpu");
+    let (a, b) = (
+        repo().join("data/droplets/A"),
+        repo().join("data/droplets/B"),
+    );
+    let reg = |backend: &str| {
+        let f = d.join(format!("{backend}.npz"));
+        let o = run(&[
+            &"register",
+            &a,
+            &b,
+            &"--grid",
+            &"16x16x16x16",
+            &"--method",
+            &"l2",
+            &"--backend",
+            &backend,
+            &"-o",
+            &f,
+            &"--json",
+        ]);
+        (o, f)
+    };
+    let (o, _) = reg("gpu");
+    if !o.status.success() {
+        let required = std::env::var("L0FLOW_REQUIRE_GPU").is_ok_and(|v| v == "1");
+        assert!(!required, "L0FLOW_REQUIRE_GPU=1 but: {}", stderr(&o));
+        eprintln!("!!!!! no GPU adapter: skipping ({})", stderr(&o).trim());
+        return;
+    }
+    let g: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (o, f) = reg("cpu");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (eg, ec) = (
+        g["final_error"].as_f64().unwrap(),
+        c["final_error"].as_f64().unwrap(),
+    );
+    assert!((eg - ec).abs() <= 1e-3 * ec, "GPU {eg} vs CPU {ec}");
+    assert_eq!(g["full_dims"], c["full_dims"]);
+    let o = run(&[&"error", &a, &b, &"--flow", &f, &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn the_experiment_harness_runs_at_16() {
+    // issue 8's harness at 16⁴ (the bundled droplets pair resampled), so it does not rot.
+    let d = tmpdir("experiment");
+    let o = run(&[
+        &"experiment",
+        &repo().join("data/droplets"),
+        &"--grid",
+        &"16x16x16x16",
+        &"--kappas",
+        &"1.5,2",
+        &"-o",
+        &d,
+        &"-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(d.join("results.md")).unwrap();
+    for section in ["Table 1", "Table 2", "Figure 3", "simulated in-between", "paper's Table 1"] {
+        assert!(md.contains(section), "results.md lacks {section}");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("results.json")).unwrap()).unwrap();
+    let rows = j["table1"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "both directions");
+    for r in rows {
+        let f = |k: &str| r[k].as_f64().unwrap();
+        assert!(f("l2") < f("initial") && f("l0") < f("initial"), "{r}");
+        // The projection keeps only passes that lower the error.
+        assert!(f("l0_projected") <= f("l0"), "{r}");
+    }
+    assert_eq!(j["kappa_curves"].as_array().unwrap().len(), 2);
+    let mid = &j["alpha05_vs_simulated"][0];
+    assert!(mid["two_way"].as_f64().unwrap() < mid["a"].as_f64().unwrap(), "{mid}");
+    for png in [
+        "kappa_convergence.png",
+        "droplets_l2_vs_l0.png",
+        "droplets_alpha_sweep.png",
+        "droplets_alpha05_vs_simulated.png",
+    ] {
+        let bytes = std::fs::read(d.join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{png}");
+    }
+}

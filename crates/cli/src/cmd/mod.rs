@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod demo;
 pub mod error;
+pub mod experiment;
 pub mod info;
 pub mod interpolate;
 pub mod preview;
@@ -65,6 +66,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Resample an animation onto another grid (space and time), frame by frame.
     Resample(resample::ResampleArgs),
+    /// Reproduce the paper's evaluation (tables, convergence plot, contact sheets).
+    Experiment(experiment::ExperimentArgs),
 }
 
 /// Options shared by every command that reads animations.
@@ -136,6 +139,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Demo(a) => demo::run(a, v),
         Command::Resample(a) => resample::run(a, v),
+        Command::Experiment(a) => experiment::run(a, v),
     }
 }
 

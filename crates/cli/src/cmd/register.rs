@@ -224,8 +224,13 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
 /// full resolution refines it there (see `resolution::Refine`).
 pub fn write_registration(out: &Path, reg: &Registration, full: Dims) -> anyhow::Result<PathBuf> {
     let p = &reg.report.params;
-    let refine = (full != reg.u.dims() && p.project).then_some(resolution::Refine {
-        passes: p.project_iters,
+    // The same physical correction is `ratio` times more full-resolution cells, each pass
+    // moving at most `max_step` cells: scale the passes with the resolution ratio
+    // (measured on the shared 64⁴ pairs from a 32⁴ solve: 3 passes 0.0449 %, 6 passes
+    // 0.0347 %, 12 passes 0.0331 % on the dam break A→B).
+    let ratio = 1.0 / resolution::sdf_scale(full, reg.u.dims());
+    let refine = (full != reg.u.dims() && p.project).then(|| resolution::Refine {
+        passes: ((p.project_iters as f32 * ratio).ceil() as usize).clamp(p.project_iters, 16),
         max_step: p.project_max_step,
     });
     npy::write_flow_for(out, &reg.u, full, refine)?;
