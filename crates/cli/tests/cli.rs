@@ -541,7 +541,13 @@ fn the_experiment_harness_runs_at_16() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(d.join("results.md")).unwrap();
-    for section in ["Table 1", "Table 2", "Figure 3", "simulated in-between", "paper's Table 1"] {
+    for section in [
+        "Table 1",
+        "Table 2",
+        "Figure 3",
+        "simulated in-between",
+        "paper's Table 1",
+    ] {
         assert!(md.contains(section), "results.md lacks {section}");
     }
     let j: serde_json::Value =
@@ -556,7 +562,10 @@ fn the_experiment_harness_runs_at_16() {
     }
     assert_eq!(j["kappa_curves"].as_array().unwrap().len(), 2);
     let mid = &j["alpha05_vs_simulated"][0];
-    assert!(mid["two_way"].as_f64().unwrap() < mid["a"].as_f64().unwrap(), "{mid}");
+    assert!(
+        mid["two_way"].as_f64().unwrap() < mid["a"].as_f64().unwrap(),
+        "{mid}"
+    );
     for png in [
         "kappa_convergence.png",
         "droplets_l2_vs_l0.png",

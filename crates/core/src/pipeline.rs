@@ -247,15 +247,22 @@ pub fn register<B: Backend>(
     }
     let mut w = finest.expect("the pyramid has a finest level");
 
+    // Errors are reported on the raw finest grids (the levels work on band-clamped ones).
+    let raw_error = |w: &mut LevelWork<B>| {
+        be.warp(&raw_src[0], &w.u, 1.0, &mut w.warped);
+        be.error(&w.warped, &raw_tgt[0])
+    };
     let projection = if params.project {
-        Some(project(be, params, &mut w, on_event)?)
+        let before = raw_error(&mut w);
+        let mut report = project(be, params, &mut w)?;
+        report.error_before = before;
+        report.error_after = raw_error(&mut w);
+        on_event(Event::Projection { report: &report });
+        Some(report)
     } else {
         None
     };
-
-    // Final error on the raw finest grids.
-    be.warp(&raw_src[0], &w.u, 1.0, &mut w.warped);
-    let final_error = be.error(&w.warped, &raw_tgt[0]);
+    let final_error = raw_error(&mut w);
     let u = be.download_vector(&w.u)?;
     be.check()?;
     if let Some((c, i)) = u.first_non_finite() {
@@ -390,12 +397,7 @@ fn l0_increment<B: Backend>(
 
 /// The projection step on the finest level (SPEC §5): bounded per-cell corrections,
 /// composed with `u`, each pass kept only if the error fell.
-fn project<B: Backend>(
-    be: &B,
-    params: &Params,
-    w: &mut LevelWork<B>,
-    on_event: &mut dyn FnMut(Event<'_>),
-) -> Result<ProjectionReport> {
+fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<ProjectionReport> {
     let t0 = Instant::now();
     let before = w.error_of(be, false);
     let mut err = before;
@@ -422,7 +424,6 @@ fn project<B: Backend>(
         passes_accepted: kept,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    on_event(Event::Projection { report: &report });
     Ok(report)
 }
 

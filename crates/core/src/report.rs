@@ -36,6 +36,8 @@ pub struct LevelReport {
 /// The projection step.
 #[derive(Clone, Debug, Serialize)]
 pub struct ProjectionReport {
+    /// SPEC §6 error before and after the projection, on the raw finest grids (as
+    /// `Report::final_error`; the passes are accepted on the band-clamped level grids).
     pub error_before: f64,
     pub error_after: f64,
     pub passes_accepted: usize,

@@ -28,8 +28,8 @@ pub struct ErrorArgs {
     pub json: bool,
 }
 
-/// The streaming path, for a flow solved on a coarser grid or A and B of different sizes:
-/// the errors at B's full resolution, frame by frame.
+/// The streaming path, for a flow solved on a coarser grid (`register --grid`): the errors
+/// at B's full resolution, frame by frame.
 fn run_streaming(a: &ErrorArgs) -> anyhow::Result<()> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
@@ -54,11 +54,9 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         }
         None => false,
     };
-    let sizes_differ = {
-        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
-        ra.dims() != rb.dims()
-    };
-    if coarse_flow || sizes_differ {
+    // A flow solved on a coarser grid is measured at full resolution, frame by frame (A
+    // and B may then differ in size); otherwise A and B must match.
+    if coarse_flow {
         return run_streaming(&a);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;

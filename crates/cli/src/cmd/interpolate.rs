@@ -43,8 +43,8 @@ pub struct InterpolateArgs {
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
     /// Work frame by frame on the CPU, holding only the input frames each output frame
-    /// needs (automatic when a flow was solved on a coarser grid, or A and B differ in
-    /// size): for long sequences at full resolution.
+    /// needs (automatic when a flow was solved on a coarser grid): for long sequences at
+    /// full resolution.
     #[arg(long)]
     pub stream: bool,
     /// Full-resolution projection passes for flows solved on a coarser grid (default: what
@@ -225,8 +225,8 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
         anyhow::bail!("--alpha {bad} is outside [0, 1]");
     }
-    // A flow solved on a coarser grid, or inputs of different sizes, take the streaming
-    // path; so does --stream.
+    // Flows solved on a coarser grid (which may map takes of different sizes) take the
+    // streaming path; so does --stream.
     let coarse = |p: &Path| -> anyhow::Result<bool> {
         let f = npy::read_flow_file(p)?;
         Ok(f.full != f.u.dims())
@@ -234,10 +234,6 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     let mut stream = a.stream || coarse(&a.flow_ab)?;
     if let Some(p) = &a.flow_ba {
         stream |= coarse(p)?;
-    }
-    if !stream {
-        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
-        stream = ra.dims() != rb.dims();
     }
     if stream {
         return run_streaming(&a, v);

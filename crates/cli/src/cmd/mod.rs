@@ -149,7 +149,8 @@ pub fn load_pair(la: &LoadArgs, a: &Path, b: &Path) -> anyhow::Result<(Animation
     let (a_anim, b_anim) = (ra?, rb?);
     if a_anim.field.dims() != b_anim.field.dims() {
         anyhow::bail!(
-            "{} is {} but {} is {}: the two animations must have the same size",
+            "{} is {} but {} is {}: the two animations must have the same size \
+             (register takes of different resolutions on a common grid with --grid)",
             a.display(),
             a_anim.field.dims(),
             b.display(),
