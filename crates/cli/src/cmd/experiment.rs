@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use l0flow_core::io::preview::{self, SheetOptions, View};
+use l0flow_core::io::preview::{self, SheetOptions};
 use l0flow_core::pipeline::Registration;
 use l0flow_core::report::Report;
 use l0flow_core::{interpolate, kernels, resolution, Dims, Field4, Method, Params};
@@ -251,6 +251,11 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
         let name = pair_name(pair);
         let (fa, fb) = load(pair, a.grid)?;
         let d = fa.dims();
+        // About 128 pixels a tile, whatever the grid: small PNGs to commit.
+        let sheet = SheetOptions {
+            scale: (128 / d.nx.max(d.nz)).max(1),
+            ..SheetOptions::default()
+        };
         let mut l0_flows = Vec::new();
         for (dir, s, t) in [("A→B", &fa, &fb), ("B→A", &fb, &fa)] {
             if v != Verbosity::Quiet {
@@ -287,7 +292,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 preview::contact_sheet(
                     &p,
                     &[("source A", s), ("L2", &w2), ("L0", &w0), ("target B", t)],
-                    &SheetOptions::default(),
+                    &sheet,
                 )?;
                 sheets.push(p);
             }
@@ -361,8 +366,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             &[("α 0 .. 1", &sweep)],
             &SheetOptions {
                 columns: alphas.len(),
-                scale: 4,
-                view: View::Silhouette,
+                ..sheet.clone()
             },
         )?;
         sheets.push(p);
