@@ -470,6 +470,33 @@ fn production_resolution_solves_on_a_coarse_grid_and_applies_at_full_resolution(
         ]),
         "proportions",
     );
+    // Many projection passes with --grid (the full-resolution passes are capped at 16).
+    let cfg = d.join("p.toml");
+    std::fs::write(&cfg, "project_iters = 20\nmax_residual_iters = 1\n").unwrap();
+    let o = run(&[
+        &"register",
+        &a,
+        &b,
+        &"--grid",
+        &"8x8x8x8",
+        &"--config",
+        &cfg,
+        &"-o",
+        &flow,
+        &"-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A grid too large to hold is refused before anything is allocated.
+    let o = run(&[
+        &"register",
+        &a,
+        &b,
+        &"--grid",
+        &"1024x1024x1024x2",
+        &"-o",
+        &flow,
+    ]);
+    assert_clean_failure(&o, "GiB");
     // A malformed grid is a usage error (clap's exit code 2) that says the form.
     let o = run(&[&"register", &a, &b, &"--grid", &"16x16x16", &"-o", &flow]);
     assert_eq!(o.status.code(), Some(2));

@@ -29,6 +29,11 @@ use crate::field::{Dims, Field4, VecField4};
 use crate::io::FrameReader;
 use crate::kernels::{self, metric, sample_vec, taps, Stencil};
 
+/// The longest axis a grid given on the command line may have.
+pub const MAX_GRID_AXIS: usize = 8192;
+/// The most cells a grid may have: the GPU kernels index cells with u32.
+pub const MAX_GRID_CELLS: u64 = 1 << 32;
+
 /// Parses a solve grid `XxYxZxT` (e.g. `64x64x64x64`; `×` also accepted).
 pub fn parse_grid(s: &str) -> std::result::Result<Dims, String> {
     let parts: Vec<&str> = s.split(['x', 'X', '×']).map(str::trim).collect();
@@ -42,6 +47,18 @@ pub fn parse_grid(s: &str) -> std::result::Result<Dims, String> {
         if n[k] == 0 {
             return Err(format!("grid {s:?} has an empty axis"));
         }
+        if n[k] > MAX_GRID_AXIS {
+            return Err(format!(
+                "grid {s:?}: an axis of {} cells is past the {MAX_GRID_AXIS} l0flow accepts",
+                n[k]
+            ));
+        }
+    }
+    let cells = n.iter().try_fold(1u64, |a, &v| a.checked_mul(v as u64));
+    if !matches!(cells, Some(c) if c <= MAX_GRID_CELLS) {
+        return Err(format!(
+            "grid {s:?} has more than {MAX_GRID_CELLS} cells (2³²: the indexing limit of the kernels)"
+        ));
     }
     Ok(Dims::from_array(n))
 }
@@ -75,10 +92,13 @@ pub fn grid_for_max_cells(full: Dims, max_cells: usize) -> Dims {
 /// rounding): they cannot cover the same domain. Frame counts may differ.
 pub fn check_same_domain(a: Dims, path_a: &Path, b: Dims, path_b: &Path) -> Result<()> {
     let (fa, fb) = ([a.nx, a.ny, a.nz], [b.nx, b.ny, b.nz]);
-    for k in 1..3 {
-        // b_k predicted from a_k by the x ratio, within a cell of rounding on either side.
-        let want = fa[k] as f64 * fb[0] as f64 / fa[0] as f64;
-        let slack = 1.0 + fb[0] as f64 / fa[0] as f64;
+    // The ratio of the longest axis (an axis of one cell says nothing).
+    let r = (0..3).max_by_key(|&k| fa[k]).unwrap();
+    let ratio = fb[r] as f64 / fa[r] as f64;
+    for k in 0..3 {
+        // b_k predicted from a_k by that ratio, within a cell of rounding on either side.
+        let want = fa[k] as f64 * ratio;
+        let slack = 1.0 + ratio;
         if (fb[k] as f64 - want).abs() > slack {
             return Err(Error::file(
                 path_b,
@@ -377,6 +397,11 @@ fn frame_on(anim: &mut FrameReader, out: Dims, t: usize) -> Result<Vec<f32>> {
     warp_frame(anim, &VecField4::zeros(Dims::new(1, 1, 1, 1)), 0.0, out, t)
 }
 
+/// The first frame of an animation of `dims` that output frame `t + 1` of `out` may read.
+fn next_frame(t: usize, out: Dims, dims: Dims) -> usize {
+    map_axis(t + 1, out.nt, dims.nt).floor().max(0.0) as usize
+}
+
 fn frame_error(a: &[f32], b: &[f32], nx: usize) -> f64 {
     // Row sums in f64, added in row order: deterministic for any thread count.
     let rows: Vec<f64> = a
@@ -456,8 +481,8 @@ pub fn interpolate_frames(
                 .zip(wb.par_iter())
                 .for_each(|(x, &y)| *x = (1.0 - alpha) * *x + alpha * y);
         } else {
-            // B served only as the refinement's target: its frames are done with.
-            b.keep(t + 1, usize::MAX);
+            // B served only as the refinement's target: drop the frames before the next.
+            b.keep(next_frame(t, out, b.dims()), usize::MAX);
         }
         emit(t, wa)?;
     }
@@ -475,7 +500,7 @@ pub fn error_frames(a: &mut FrameReader, b: &mut FrameReader, ap: Apply<'_>) -> 
         let flow = applied_flow(a, ap, b, out, t)?;
         let wa = sample_frame(a, &flow, 1.0, out, t)?;
         let fb = b.frame(t)?;
-        b.keep(t + 1, usize::MAX);
+        b.keep(next_frame(t, out, b.dims()), usize::MAX);
         sum += frame_error(&wa, &fb, out.nx);
     }
     Ok(100.0 * sum / out.len() as f64)
@@ -501,6 +526,10 @@ mod tests {
         assert_eq!(parse_grid("8×8×8×8").unwrap(), Dims::cube(8));
         assert!(parse_grid("64x64x64").is_err());
         assert!(parse_grid("64x0x64x64").is_err());
+        assert!(parse_grid("100000x1x1x1").unwrap_err().contains("axis"));
+        assert!(parse_grid("8192x8192x8192x8192")
+            .unwrap_err()
+            .contains("cells"));
         let g = grid_for_max_cells(Dims::new(128, 128, 64, 100), 1 << 20);
         assert!(g.len() <= 1 << 20 && g.len() > (1 << 20) * 6 / 10, "{g}");
         assert_eq!(grid_for_max_cells(Dims::cube(16), 1 << 20), Dims::cube(16));

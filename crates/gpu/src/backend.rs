@@ -734,16 +734,13 @@ impl Backend for GpuBackend {
         x: &mut GpuVector,
         w: &mut LinearWork<Self>,
     ) -> CgBatch {
-        let init: [f32; 8] = [
-            s.rz as f32,
-            s.rr as f32,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            target as f32,
-            0.0,
-        ];
+        // The largest f32 not above the target: the device's r·r is an f32, so it meets
+        // this exactly when the host's test `r·r ≤ target` holds, and both stop together.
+        let mut t32 = target as f32;
+        if t32 as f64 > target && t32 > 0.0 {
+            t32 = f32::from_bits(t32.to_bits() - 1);
+        }
+        let init: [f32; 8] = [s.rz as f32, s.rr as f32, 0.0, 0.0, 0.0, 0.0, t32, 0.0];
         self.ctx
             .queue
             .write_buffer(&self.cg_state, 0, bytemuck::cast_slice(&init));

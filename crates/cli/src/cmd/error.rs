@@ -54,9 +54,14 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         }
         None => false,
     };
-    // A flow solved on a coarser grid is measured at full resolution, frame by frame (A
-    // and B may then differ in size); otherwise A and B must match.
-    if coarse_flow {
+    // A flow solved on a coarser grid is measured at full resolution, frame by frame, and
+    // so is a flow between takes of different sizes (`register --grid`); without a flow,
+    // A and B must match.
+    let sizes_differ = a.flow.is_some() && {
+        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+        ra.dims() != rb.dims()
+    };
+    if coarse_flow || sizes_differ {
         return run_streaming(&a);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;

@@ -235,6 +235,12 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     if let Some(p) = &a.flow_ba {
         stream |= coarse(p)?;
     }
+    if !stream {
+        // Takes of different sizes can only come from `register --grid`: the streaming
+        // path checks the flows against them.
+        let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
+        stream = ra.dims() != rb.dims();
+    }
     if stream {
         return run_streaming(&a, v);
     }

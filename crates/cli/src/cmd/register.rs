@@ -147,6 +147,12 @@ fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4
         (None, Some(n)) => resolution::grid_for_max_cells(full, n),
         (None, None) => unreachable!("checked above"),
     };
+    // Refuse a solve grid that cannot fit before allocating it (the backend checks its own
+    // memory again once the grid exists).
+    l0flow_core::cpu::check_host_memory(
+        pipeline::memory_estimate(grid, 1),
+        &format!("the solve grid {grid}"),
+    )?;
     if v != Verbosity::Quiet {
         eprintln!(
             "resampling {} ({}) and {} ({}) onto the solve grid {grid}",
@@ -230,7 +236,8 @@ pub fn write_registration(out: &Path, reg: &Registration, full: Dims) -> anyhow:
     // 0.0347 %, 12 passes 0.0331 % on the dam break A→B).
     let ratio = 1.0 / resolution::sdf_scale(full, reg.u.dims());
     let refine = (full != reg.u.dims() && p.project).then(|| resolution::Refine {
-        passes: ((p.project_iters as f32 * ratio).ceil() as usize).clamp(p.project_iters, 16),
+        passes: ((p.project_iters as f32 * ratio).ceil() as usize)
+            .clamp(p.project_iters.min(16), 16),
         max_step: p.project_max_step,
     });
     npy::write_flow_for(out, &reg.u, full, refine)?;

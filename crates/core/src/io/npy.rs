@@ -78,10 +78,22 @@ fn npz_member(path: &Path, archive: &[u8], preferred: &[&str]) -> Result<(String
     let mut member = zip
         .by_name(&chosen)
         .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
-    // A member's declared size is not trusted: read at most what a 4D float grid may hold.
+    // A member's declared size is not trusted (a small deflate stream can expand without
+    // bound): read its .npy header first, then at most the data that header declares.
     let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut std::io::Read::take(&mut member, 64 * 1024), &mut bytes)
+        .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
+    let limit = match npy_header(&bytes) {
+        Some((header, data_len)) => {
+            let start = (bytes.len() - data_len) as u64;
+            declared_data_bytes(&header)
+                .map_or(MAX_MEMBER, |d| d.saturating_add(start).min(MAX_MEMBER))
+        }
+        None => MAX_MEMBER,
+    };
+    let already = bytes.len() as u64;
     std::io::Read::read_to_end(
-        &mut std::io::Read::take(&mut member, MAX_MEMBER + 1),
+        &mut std::io::Read::take(&mut member, (limit + 1).saturating_sub(already)),
         &mut bytes,
     )
     .map_err(|e| Error::file(path, format!("corrupt .npz member {chosen}: {e}")))?;
@@ -154,28 +166,9 @@ fn check_npy_size(path: &Path, bytes: &[u8]) -> Result<()> {
             _ => {}
         }
     }
-    let shape_at = header.find("'shape'").or_else(|| header.find("\"shape\""));
-    let Some(at) = shape_at else { return Ok(()) };
-    let rest = &header[at..];
-    let (Some(open), Some(close)) = (rest.find('('), rest.find(')')) else {
+    let Some(need) = declared_data_bytes(&header) else {
         return Ok(());
     };
-    if close < open {
-        return Ok(());
-    }
-    let mut cells: u64 = 1;
-    for part in rest[open + 1..close].split(',').map(str::trim) {
-        if part.is_empty() {
-            continue;
-        }
-        let Ok(n) = part.trim_end_matches('L').parse::<u64>() else {
-            return Ok(());
-        };
-        cells = cells.saturating_mul(n);
-    }
-    // The widest element we read is float64.
-    let item = if header.contains("f4") { 4 } else { 8 };
-    let need = cells.saturating_mul(item);
     if need > data_len as u64 {
         return Err(Error::file(
             path,
@@ -185,6 +178,28 @@ fn check_npy_size(path: &Path, bytes: &[u8]) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// The data bytes an `.npy` header's shape declares (at the widest element we read,
+/// float64, unless it says float32), if its shape can be read.
+fn declared_data_bytes(header: &str) -> Option<u64> {
+    let at = header
+        .find("'shape'")
+        .or_else(|| header.find("\"shape\""))?;
+    let rest = &header[at..];
+    let (open, close) = (rest.find('(')?, rest.find(')')?);
+    if close < open {
+        return None;
+    }
+    let mut cells: u64 = 1;
+    for part in rest[open + 1..close].split(',').map(str::trim) {
+        if part.is_empty() {
+            continue;
+        }
+        cells = cells.saturating_mul(part.trim_end_matches('L').parse::<u64>().ok()?);
+    }
+    let item = if header.contains("f4") { 4 } else { 8 };
+    Some(cells.saturating_mul(item))
 }
 
 /// NumPy's limit on the header of an `.npy` it reads (`max_header_size`).
