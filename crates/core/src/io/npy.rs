@@ -325,7 +325,7 @@ pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
             let a = ndarray::Array1::<i64>::read_npy(Cursor::new(&b[..]))
                 .map_err(|e| Error::file(path, npy_problem(e, "full_dims is (X, Y, Z, T)")))?;
             let n: Vec<i64> = a.to_vec();
-            if n.len() != 4 || n.iter().any(|&v| v < 1 || v > 1 << 20) {
+            if n.len() != 4 || n.iter().any(|&v| !(1..=1 << 20).contains(&v)) {
                 return Err(Error::file(
                     path,
                     format!("full_dims {n:?} is not four positive cell counts (X, Y, Z, T)"),

@@ -18,7 +18,7 @@ const MAX_BATCH: usize = 16;
 /// so far predicts are still needed (CG's decay is close to geometric), at least one.
 /// This only schedules read-backs: every backend stops after the same iteration.
 fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
-    if k == 0 || !(rr > 0.0) || !(rr < rr0) {
+    if k == 0 || rr.is_nan() || rr <= 0.0 || rr >= rr0 {
         return MAX_BATCH;
     }
     let rate = (rr / rr0).ln() / k as f64; // < 0
