@@ -79,13 +79,18 @@ pub struct Animation {
 
 /// Frame files `prefix_####.ext` in `dir`, sorted by number.
 pub fn list_frames(dir: &Path, prefix: &str, ext: &str) -> Result<Vec<(u32, PathBuf)>> {
+    list_frames_sep(dir, prefix, '_', ext)
+}
+
+/// Frame files `prefix{sep}####.ext` in `dir`, sorted by number.
+fn list_frames_sep(dir: &Path, prefix: &str, sep: char, ext: &str) -> Result<Vec<(u32, PathBuf)>> {
     let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut out = Vec::new();
     for entry in rd {
         let entry = entry.map_err(|e| Error::io(dir, e))?;
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        let Some(rest) = name.strip_prefix(prefix).and_then(|r| r.strip_prefix('_')) else {
+        let Some(rest) = name.strip_prefix(prefix).and_then(|r| r.strip_prefix(sep)) else {
             continue;
         };
         let Some(num) = rest.strip_suffix(ext) else {
@@ -102,23 +107,211 @@ pub fn list_frames(dir: &Path, prefix: &str, ext: &str) -> Result<Vec<(u32, Path
     Ok(out)
 }
 
+/// How the frame files of a sequence are named: `{prefix}{sep}####{ext}`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FramePattern {
+    pub prefix: String,
+    pub sep: char,
+    pub ext: String,
+}
+
+impl FramePattern {
+    fn new(prefix: &str, sep: char, ext: &str) -> Self {
+        FramePattern {
+            prefix: prefix.into(),
+            sep,
+            ext: ext.into(),
+        }
+    }
+
+    /// The file name of frame `n`.
+    pub fn name(&self, n: u32) -> String {
+        format!("{}{}{n:04}{}", self.prefix, self.sep, self.ext)
+    }
+}
+
+/// The most common `stem{sep}####.vdb` pattern in `dir` (Houdini writes `name.0001.vdb`).
+fn vdb_pattern(dir: &Path) -> Result<Option<FramePattern>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut counts: std::collections::HashMap<(String, char), usize> = Default::default();
+    for entry in rd {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(".vdb") else {
+            continue;
+        };
+        let digits = stem
+            .bytes()
+            .rev()
+            .take_while(|b| b.is_ascii_digit())
+            .count();
+        if digits == 0 || digits == stem.len() {
+            continue;
+        }
+        let (head, _) = stem.split_at(stem.len() - digits);
+        let Some(sep) = head.chars().last().filter(|c| *c == '_' || *c == '.') else {
+            continue;
+        };
+        *counts
+            .entry((head[..head.len() - 1].to_string(), sep))
+            .or_default() += 1;
+    }
+    Ok(counts
+        .into_iter()
+        .max_by(|a, b| a.1.cmp(&b.1).then_with(|| b.0.cmp(&a.0)))
+        .map(|((prefix, sep), _)| FramePattern::new(&prefix, sep, ".vdb")))
+}
+
+/// The frames of a folder: mantaflow `.uni` (`phi_####.uni`), or OpenVDB — `phi_####.vdb`,
+/// Blender's `fluid_data_####.vdb`, or any `name_####.vdb` / `name.####.vdb`.
+fn frames_in(dir: &Path) -> Result<Option<(FramePattern, Vec<(u32, PathBuf)>)>> {
+    for pat in [
+        FramePattern::new("phi", '_', ".uni"),
+        FramePattern::new("phi", '_', ".vdb"),
+        FramePattern::new("fluid_data", '_', ".vdb"),
+    ] {
+        let f = list_frames_sep(dir, &pat.prefix, pat.sep, &pat.ext)?;
+        if !f.is_empty() {
+            return Ok(Some((pat, f)));
+        }
+    }
+    if let Some(pat) = vdb_pattern(dir)? {
+        let f = list_frames_sep(dir, &pat.prefix, pat.sep, &pat.ext)?;
+        return Ok(Some((pat, f)));
+    }
+    Ok(None)
+}
+
 /// The folder holding the frames: `path` itself, or `path/data` for a Blender cache folder.
-fn frame_folder(path: &Path) -> Result<(PathBuf, Vec<(u32, PathBuf)>)> {
-    let here = list_frames(path, "phi", ".uni")?;
-    if !here.is_empty() {
-        return Ok((path.to_path_buf(), here));
+fn frame_folder(path: &Path) -> Result<(PathBuf, FramePattern, Vec<(u32, PathBuf)>)> {
+    if let Some((pat, f)) = frames_in(path)? {
+        return Ok((path.to_path_buf(), pat, f));
     }
     let data = path.join("data");
     if data.is_dir() {
-        let there = list_frames(&data, "phi", ".uni")?;
-        if !there.is_empty() {
-            return Ok((data, there));
+        if let Some((pat, f)) = frames_in(&data)? {
+            return Ok((data, pat, f));
         }
     }
     Err(Error::file(
         path,
-        "no phi_####.uni frames here or in data/ (expected a Blender/mantaflow UNI liquid cache)",
+        "no phi_####.uni or .vdb frames here or in data/ (expected a Blender/mantaflow liquid \
+         cache, or a folder of per-frame level sets)",
     ))
+}
+
+/// One frame of a sequence, whatever its format: x fastest, values in cells.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub dims: [usize; 3],
+    /// Index-space position of cell (0, 0, 0) (non-zero for sparse VDB level sets).
+    pub origin: [i32; 3],
+    pub data: Vec<f32>,
+    /// e.g. `mantaflow .uni (MNT3)`, `OpenVDB (grid phi, half float)`.
+    pub format: String,
+    pub grid_type: Vec<String>,
+    /// A sparse level set whose box follows the liquid (frames are embedded in the union
+    /// of their boxes, the outside filled with `+band`).
+    pub sparse: bool,
+    pub band: f32,
+}
+
+/// Reads one frame file (`.uni` or `.vdb`).
+pub fn read_frame(path: &Path) -> Result<Frame> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("vdb"))
+    {
+        let v = super::vdb::read(path)?;
+        return Ok(Frame {
+            dims: v.dims,
+            origin: v.origin,
+            format: format!(
+                "OpenVDB (grid {}, {}{})",
+                v.grid,
+                if v.half { "half float" } else { "float" },
+                if v.mantaflow {
+                    ", mantaflow"
+                } else {
+                    ", sparse, world units"
+                }
+            ),
+            data: v.data,
+            grid_type: vec!["level set".into()],
+            sparse: !v.mantaflow,
+            band: v.band,
+        });
+    }
+    let g = uni::read(path)?;
+    let h = &g.header;
+    Ok(Frame {
+        dims: [h.dim_x, h.dim_y, h.dim_z],
+        origin: [0; 3],
+        format: format!("mantaflow .uni ({})", h.magic),
+        grid_type: h.grid_type_names().iter().map(|s| s.to_string()).collect(),
+        data: g.data,
+        sparse: false,
+        band: 0.0,
+    })
+}
+
+/// Frames of one grid: the same box for all, or — for sparse level sets — each embedded in
+/// the union of their boxes. Other mismatches are an error naming the frame.
+fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec<f32>)> {
+    let f0 = &read[0];
+    let same = read
+        .iter()
+        .all(|f| f.dims == f0.dims && f.origin == f0.origin);
+    if same {
+        let dims = Dims::new(f0.dims[0], f0.dims[1], f0.dims[2], read.len());
+        let mut data = Vec::with_capacity(dims.len());
+        for f in &read {
+            data.extend_from_slice(&f.data);
+        }
+        return Ok((dims, data));
+    }
+    if let Some(((_, p), f)) = frames
+        .iter()
+        .zip(&read)
+        .find(|(_, f)| !(f.sparse && f0.sparse) && f.dims != f0.dims)
+    {
+        return Err(Error::file(
+            p,
+            format!(
+                "frame is {}x{}x{} but the first frame ({}) is {}x{}x{}",
+                f.dims[0],
+                f.dims[1],
+                f.dims[2],
+                frames[0].1.display(),
+                f0.dims[0],
+                f0.dims[1],
+                f0.dims[2]
+            ),
+        ));
+    }
+    let mut lo = [i32::MAX; 3];
+    let mut hi = [i32::MIN; 3];
+    for f in &read {
+        for k in 0..3 {
+            lo[k] = lo[k].min(f.origin[k]);
+            hi[k] = hi[k].max(f.origin[k] + f.dims[k] as i32);
+        }
+    }
+    let d3 = [0, 1, 2].map(|k| (hi[k] - lo[k]) as usize);
+    let dims = Dims::new(d3[0], d3[1], d3[2], read.len());
+    let band = read.iter().map(|f| f.band).fold(1.0f32, f32::max);
+    let mut data = vec![band; dims.len()];
+    for (t, f) in read.iter().enumerate() {
+        let off = [0, 1, 2].map(|k| (f.origin[k] - lo[k]) as usize);
+        for z in 0..f.dims[2] {
+            for y in 0..f.dims[1] {
+                let src = &f.data[(z * f.dims[1] + y) * f.dims[0]..][..f.dims[0]];
+                let at = dims.idx(off[0], off[1] + y, off[2] + z, t);
+                data[at..at + f.dims[0]].copy_from_slice(src);
+            }
+        }
+    }
+    Ok((dims, data))
 }
 
 /// Loads an animation from a folder of frames or a `.npy`/`.npz` file.
@@ -154,7 +347,7 @@ pub fn sequence_frames(
     path: &Path,
     range: Option<FrameRange>,
 ) -> Result<(PathBuf, Vec<(u32, PathBuf)>)> {
-    let (folder, mut frames) = frame_folder(path)?;
+    let (folder, pat, mut frames) = frame_folder(path)?;
     if let Some(r) = range {
         frames.retain(|(n, _)| (r.first..=r.last).contains(n));
         if frames.is_empty() {
@@ -170,7 +363,7 @@ pub fn sequence_frames(
                 r.last
             };
             return Err(Error::file(
-                folder.join(format!("phi_{missing:04}.uni")),
+                folder.join(pat.name(missing)),
                 "frame requested by --frames is missing",
             ));
         }
@@ -178,7 +371,7 @@ pub fn sequence_frames(
     for w in frames.windows(2) {
         if w[1].0 != w[0].0 + 1 {
             return Err(Error::file(
-                folder.join(format!("phi_{:04}.uni", w[0].0 + 1)),
+                folder.join(pat.name(w[0].0 + 1)),
                 format!(
                     "missing frame: the sequence jumps from frame {} to {}",
                     w[0].0, w[1].0
@@ -191,43 +384,21 @@ pub fn sequence_frames(
 
 fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
     let (folder, frames) = sequence_frames(path, range)?;
-    let grids: Vec<uni::UniGrid> = frames
+    let read: Vec<Frame> = frames
         .par_iter()
-        .map(|(_, p)| uni::read(p))
+        .map(|(_, p)| read_frame(p))
         .collect::<Result<_>>()?;
-    let h0 = &grids[0].header;
-    for ((_, p), g) in frames.iter().zip(&grids).skip(1) {
-        let h = &g.header;
-        if (h.dim_x, h.dim_y, h.dim_z) != (h0.dim_x, h0.dim_y, h0.dim_z) {
-            return Err(Error::file(
-                p,
-                format!(
-                    "frame is {}x{}x{} but the first frame ({}) is {}x{}x{}",
-                    h.dim_x,
-                    h.dim_y,
-                    h.dim_z,
-                    frames[0].1.display(),
-                    h0.dim_x,
-                    h0.dim_y,
-                    h0.dim_z
-                ),
-            ));
-        }
-    }
-    let dims = Dims::new(h0.dim_x, h0.dim_y, h0.dim_z, grids.len());
-    let mut data = Vec::with_capacity(dims.len());
-    for g in &grids {
-        data.extend_from_slice(&g.data);
-    }
+    let (format, grid_type) = (read[0].format.clone(), read[0].grid_type.clone());
+    let (dims, data) = common_grid(&frames, read)?;
     Ok(Animation {
         field: Field4::from_vec(dims, data)?,
         source: AnimSource {
             path: path.to_path_buf(),
-            format: format!("mantaflow .uni ({})", h0.magic),
+            format,
             folder: Some(folder),
             first_frame: frames[0].0,
             last_frame: frames.last().unwrap().0,
-            grid_type: h0.grid_type_names().iter().map(|s| s.to_string()).collect(),
+            grid_type,
             sanitized: 0,
         },
     })

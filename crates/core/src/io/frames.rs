@@ -11,7 +11,6 @@ use crate::error::{Error, Result};
 use crate::field::Dims;
 
 use super::anim::{self, AnimSource, LoadOptions};
-use super::uni;
 
 enum Frames {
     /// The frame files, in order.
@@ -53,16 +52,32 @@ impl FrameReader {
             });
         }
         let (folder, frames) = anim::sequence_frames(path, opts.frames)?;
-        let first = uni::read(&frames[0].1)?;
-        let h = &first.header;
-        let dims = Dims::new(h.dim_x, h.dim_y, h.dim_z, frames.len());
+        let first = anim::read_frame(&frames[0].1)?;
+        if first.sparse {
+            // A sparse level set's box follows the liquid: the sequence's grid is the union
+            // of every frame's box, known only once all are read.
+            let a = anim::load(path, opts)?;
+            let d = a.field.dims();
+            let frames = (0..d.nt)
+                .map(|t| Arc::new(a.field.frame(t).to_vec()))
+                .collect();
+            return Ok(FrameReader {
+                dims: d,
+                frames: Frames::Memory(frames),
+                cache: BTreeMap::new(),
+                peak: 0,
+                sanitize: opts.sanitize,
+                source: a.source,
+            });
+        }
+        let dims = Dims::new(first.dims[0], first.dims[1], first.dims[2], frames.len());
         let source = AnimSource {
             path: path.to_path_buf(),
-            format: format!("mantaflow .uni ({})", h.magic),
+            format: first.format.clone(),
             folder: Some(folder),
             first_frame: frames[0].0,
             last_frame: frames.last().unwrap().0,
-            grid_type: h.grid_type_names().iter().map(|s| s.to_string()).collect(),
+            grid_type: first.grid_type.clone(),
             sanitized: 0,
         };
         Ok(FrameReader {
@@ -120,19 +135,18 @@ impl FrameReader {
     }
 
     fn read_file(&self, path: &Path) -> Result<Vec<f32>> {
-        let g = uni::read(path)?;
-        let h = &g.header;
+        let f = anim::read_frame(path)?;
         let d = self.dims;
-        if (h.dim_x, h.dim_y, h.dim_z) != (d.nx, d.ny, d.nz) {
+        if f.dims != [d.nx, d.ny, d.nz] {
             return Err(Error::file(
                 path,
                 format!(
                     "frame is {}x{}x{} but the first frame is {}x{}x{}",
-                    h.dim_x, h.dim_y, h.dim_z, d.nx, d.ny, d.nz
+                    f.dims[0], f.dims[1], f.dims[2], d.nx, d.ny, d.nz
                 ),
             ));
         }
-        let mut data = g.data;
+        let mut data = f.data;
         sanitize_frame(&mut data, d, path, self.sanitize)?;
         Ok(data)
     }

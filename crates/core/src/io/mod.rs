@@ -6,6 +6,7 @@ pub mod frames;
 pub mod npy;
 pub mod preview;
 pub mod uni;
+pub mod vdb;
 
 pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions};
 pub use frames::FrameReader;
