@@ -7,7 +7,7 @@ cd "$(dirname "$0")"
 secs=${1:-300}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(uni npy_field flow)
+[ ${#targets[@]} -eq 0 ] && targets=(uni npy_field flow vdb)
 mkdir -p logs
 cargo +nightly fuzz build -O >logs/build.log 2>&1 || { cat logs/build.log; exit 1; }
 for t in "${targets[@]}"; do

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use l0flow_core::io::{npy, uni};
+use l0flow_core::io::{npy, uni, vdb};
 
 fn fuzz_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz")
@@ -64,6 +64,12 @@ fn npy_field_inputs_decode_or_fail_cleanly() {
 #[test]
 fn flow_inputs_decode_or_fail_cleanly() {
     assert!(replay("flow", npy::decode_flow) >= 3);
+}
+
+#[test]
+fn vdb_inputs_decode_or_fail_cleanly() {
+    // The seeds are cut Blender caches and a sparse sphere: errors, or a frame.
+    replay("vdb", vdb::decode_bytes);
 }
 
 #[test]

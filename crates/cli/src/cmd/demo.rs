@@ -72,6 +72,8 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
     )?;
     let dir = write_result(&a.output, Format::Uni, 0.5, &half, fa.source.first_frame)?;
     written.push(dir);
+    let meshes = write_result(&a.output, Format::Obj, 0.5, &half, fa.source.first_frame)?;
+    written.push(meshes.join("mesh_####.obj"));
     let sheet = a.output.join("sheet.png");
     preview::contact_sheet(
         &sheet,

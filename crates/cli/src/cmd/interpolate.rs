@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use l0flow_core::io::{anim, npy, uni};
+use l0flow_core::io::{anim, mesh, npy, uni};
 use l0flow_core::{interpolate, resolution, Backend, Dims, Field4, VecField4};
 
 use super::{ensure_dir, load_pair, LoadArgs};
@@ -16,6 +16,40 @@ pub enum Format {
     Uni,
     /// One (T, Z, Y, X) float32 array per α: OUT/alpha_0.50.npy.
     Npy,
+    /// One closed surface mesh per frame (Wavefront OBJ): OUT/alpha_0.50/mesh_####.obj,
+    /// in Blender's axes and default 2 m domain.
+    Obj,
+    /// The same as binary PLY: OUT/alpha_0.50/mesh_####.ply.
+    Ply,
+}
+
+impl Format {
+    /// The mesh file extension, for the mesh formats.
+    pub fn mesh_ext(self) -> Option<&'static str> {
+        match self {
+            Format::Obj => Some("obj"),
+            Format::Ply => Some("ply"),
+            _ => None,
+        }
+    }
+}
+
+/// Writes the mesh of one frame (`dims` cells) as `dir/mesh_####.ext`.
+pub fn write_mesh_frame(
+    dir: &Path,
+    ext: &str,
+    frame_number: usize,
+    dims: [usize; 3],
+    values: &[f32],
+) -> l0flow_core::Result<PathBuf> {
+    let m = mesh::surface_mesh(values, dims, mesh::Placement::blender_default(dims));
+    let p = dir.join(format!("mesh_{frame_number:04}.{ext}"));
+    if ext == "obj" {
+        m.write_obj(&p)?;
+    } else {
+        m.write_ply(&p)?;
+    }
+    Ok(p)
 }
 
 #[derive(Debug, Args)]
@@ -143,6 +177,30 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                 )?;
                 dir
             }
+            Format::Obj | Format::Ply => {
+                let dir = a.output.join(alpha_name(al));
+                ensure_dir(&dir)?;
+                let ext = a.format.mesh_ext().unwrap();
+                resolution::interpolate_frames(
+                    &mut ra,
+                    &mut rb,
+                    fab.apply(),
+                    u21,
+                    al,
+                    out,
+                    |t, f| {
+                        write_mesh_frame(
+                            &dir,
+                            ext,
+                            first as usize + t,
+                            [out.nx, out.ny, out.nz],
+                            &f,
+                        )
+                        .map(|_| ())
+                    },
+                )?;
+                dir
+            }
             Format::Npy => {
                 let mut field = Field4::zeros(out);
                 let n = out.frame_len();
@@ -218,7 +276,37 @@ pub fn write_result(
             npy::write_field(&p, field)?;
             p
         }
+        Format::Obj | Format::Ply => {
+            let dir = out.join(alpha_name(alpha));
+            std::fs::create_dir_all(&dir).map_err(|e| l0flow_core::Error::io(&dir, e))?;
+            write_meshes(&dir, format.mesh_ext().unwrap(), field, first_frame)?;
+            dir
+        }
     })
+}
+
+/// Writes one mesh per frame of `field` into `dir` (frames numbered from `first`), in
+/// parallel.
+pub fn write_meshes(
+    dir: &Path,
+    ext: &str,
+    field: &Field4,
+    first: u32,
+) -> anyhow::Result<Vec<PathBuf>> {
+    use rayon::prelude::*;
+    let d = field.dims();
+    Ok((0..d.nt)
+        .into_par_iter()
+        .map(|t| {
+            write_mesh_frame(
+                dir,
+                ext,
+                first as usize + t,
+                [d.nx, d.ny, d.nz],
+                field.frame(t),
+            )
+        })
+        .collect::<l0flow_core::Result<Vec<_>>>()?)
 }
 
 pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {

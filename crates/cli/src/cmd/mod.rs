@@ -6,6 +6,7 @@ pub mod error;
 pub mod experiment;
 pub mod info;
 pub mod interpolate;
+pub mod mesh;
 pub mod preview;
 pub mod register;
 pub mod resample;
@@ -66,6 +67,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Resample an animation onto another grid (space and time), frame by frame.
     Resample(resample::ResampleArgs),
+    /// Write one closed surface mesh (OBJ or PLY) per frame.
+    Mesh(mesh::MeshArgs),
     /// Reproduce the paper's evaluation (tables, convergence plot, contact sheets).
     Experiment(experiment::ExperimentArgs),
 }
@@ -139,6 +142,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Demo(a) => demo::run(a, v),
         Command::Resample(a) => resample::run(a, v),
+        Command::Mesh(a) => mesh::run(a, v),
         Command::Experiment(a) => experiment::run(a, v),
     }
 }

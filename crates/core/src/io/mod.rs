@@ -3,6 +3,7 @@
 pub mod anim;
 pub mod atomic;
 pub mod frames;
+pub mod mesh;
 pub mod npy;
 pub mod preview;
 pub mod uni;

@@ -48,15 +48,22 @@ const MAX_FRAME_CELLS: u64 = 1 << 30;
 /// Reads the level set of one `.vdb` file.
 pub fn read(path: &Path) -> Result<VdbFrame> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    guarded(path, || decode(path, BufReader::new(file)))
+}
+
+/// Decodes the bytes of a `.vdb` file; `path` only names it in errors (fuzzed: `fuzz/`).
+pub fn decode_bytes(path: &Path, bytes: &[u8]) -> Result<VdbFrame> {
+    guarded(path, || decode(path, std::io::Cursor::new(bytes)))
+}
+
+fn guarded(path: &Path, f: impl FnOnce() -> Result<VdbFrame>) -> Result<VdbFrame> {
     // vdb-rs asserts on some malformed input: a panic there is a bad file, not a crash.
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(path, file))).unwrap_or_else(
-        |_| {
-            Err(Error::file(
-                path,
-                "the OpenVDB reader failed on this file (corrupt, or a layout vdb-rs does not support)",
-            ))
-        },
-    )
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|_| {
+        Err(Error::file(
+            path,
+            "the OpenVDB reader failed on this file (corrupt, or a layout vdb-rs does not support)",
+        ))
+    })
 }
 
 fn choose_grid(path: &Path, names: &[String]) -> Result<String> {
@@ -79,9 +86,9 @@ fn choose_grid(path: &Path, names: &[String]) -> Result<String> {
     ))
 }
 
-fn decode(path: &Path, file: std::fs::File) -> Result<VdbFrame> {
+fn decode<R: std::io::Read + std::io::Seek>(path: &Path, input: R) -> Result<VdbFrame> {
     let bad = |p: String| Error::file(path, p);
-    let mut reader = VdbReader::new(BufReader::new(file)).map_err(|e| {
+    let mut reader = VdbReader::new(input).map_err(|e| {
         bad(format!(
             "not a readable OpenVDB file ({e}; truncated or corrupt?)"
         ))
