@@ -603,3 +603,32 @@ fn the_experiment_harness_runs_at_16() {
         assert!(bytes.starts_with(b"\x89PNG"), "{png}");
     }
 }
+
+#[test]
+fn meshes_are_written_per_frame_for_blender() {
+    let d = tmpdir("mesh");
+    let a = repo().join("data/droplets/A");
+    let o = run(&[&"mesh", &a, &"--frames", &"3..5", &"-o", &d]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in 3..=5 {
+        let obj = std::fs::read_to_string(d.join(format!("mesh_{f:04}.obj"))).unwrap();
+        assert!(obj.lines().filter(|l| l.starts_with("v ")).count() > 100);
+        assert!(obj.lines().any(|l| l.starts_with("f ")));
+        // Blender's default domain: every vertex within the 2 m cube at the origin.
+        for l in obj.lines().filter(|l| l.starts_with("v ")) {
+            for c in l[2..].split(' ') {
+                let v: f32 = c.parse().unwrap();
+                assert!(v.abs() <= 1.0, "{l}");
+            }
+        }
+    }
+    let o = run(&[&"mesh", &a, &"--format", &"ply", &"-o", &d.join("ply")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(d.join("ply/mesh_0001.ply"))
+        .unwrap()
+        .starts_with(b"ply\n"));
+    assert_clean_failure(
+        &run(&[&"mesh", &a, &"--format", &"npy", &"-o", &d]),
+        "obj or ply",
+    );
+}
