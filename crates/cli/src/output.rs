@@ -1,5 +1,12 @@
-//! Output helpers: progress lines on stderr (never stdout, so `--json` stays clean).
+//! Output helpers: progress on stderr (never stdout, so `--json` stays clean). On a
+//! terminal, indicatif bars — a line per pyramid level that updates with each residual
+//! iteration, and frame counters for the frame-by-frame commands; elsewhere (logs, CI,
+//! `-v`) plain lines, one per event.
 
+use std::io::IsTerminal;
+use std::time::Duration;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use l0flow_core::pipeline::Event;
 
 /// How chatty a command is.
@@ -10,8 +17,33 @@ pub enum Verbosity {
     Verbose,
 }
 
-/// Prints pipeline events to stderr.
+/// Bars are drawn only for a person watching: stderr a terminal, not `-q` or `-v`.
+fn bars(v: Verbosity) -> bool {
+    v == Verbosity::Normal && std::io::stderr().is_terminal()
+}
+
+/// A bar over `len` steps (frames) labelled `what`; hidden unless [`bars`].
+pub fn frame_bar(len: u64, what: &str, v: Verbosity) -> ProgressBar {
+    if !bars(v) {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
+    b.set_style(
+        ProgressStyle::with_template(
+            "{msg:>12} [{bar:30}] {pos}/{len} frames  {elapsed} (eta {eta})",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    b.set_message(what.to_string());
+    b
+}
+
+/// Reports pipeline events on stderr.
 pub fn progress(v: Verbosity) -> impl FnMut(Event<'_>) {
+    let live = bars(v);
+    let mut level_bar: Option<ProgressBar> = None;
+    let mut level_name = String::new();
     move |e| {
         if v == Verbosity::Quiet {
             return;
@@ -23,28 +55,48 @@ pub fn progress(v: Verbosity) -> impl FnMut(Event<'_>) {
                 dims,
                 error,
             } => {
-                eprintln!(
-                    "level {}/{} {}: error {:.4} %",
-                    index + 1,
-                    count,
-                    dims,
-                    error
-                )
+                level_name = format!("level {}/{} {}", index + 1, count, dims);
+                if live {
+                    if let Some(b) = level_bar.take() {
+                        b.finish();
+                    }
+                    let b = ProgressBar::new_spinner();
+                    b.set_style(
+                        ProgressStyle::with_template("{spinner} {msg}  {elapsed}")
+                            .expect("a valid template"),
+                    );
+                    b.enable_steady_tick(Duration::from_millis(120));
+                    b.set_message(format!("{level_name}: error {error:.4} %"));
+                    level_bar = Some(b);
+                } else {
+                    eprintln!("{level_name}: error {error:.4} %");
+                }
             }
             Event::Iteration {
                 iteration, report, ..
-            } => eprintln!(
-                "  iteration {iteration}: error {:.4} % (factor {:.1}%, {} linear its, {:.2} s){}",
-                report.error,
-                100.0 * report.factor,
-                report.linear_iters,
-                report.seconds,
-                if report.accepted { "" } else { ", discarded" }
-            ),
-            Event::Projection { report } => eprintln!(
-                "projection: error {:.4} % -> {:.4} % ({} passes)",
-                report.error_before, report.error_after, report.passes_accepted
-            ),
+            } => {
+                let line = format!(
+                    "iteration {iteration}: error {:.4} % (factor {:.1}%, {} linear its, {:.2} s){}",
+                    report.error,
+                    100.0 * report.factor,
+                    report.linear_iters,
+                    report.seconds,
+                    if report.accepted { "" } else { ", discarded" }
+                );
+                match &level_bar {
+                    Some(b) => b.set_message(format!("{level_name}: {line}")),
+                    None => eprintln!("  {line}"),
+                }
+            }
+            Event::Projection { report } => {
+                if let Some(b) = level_bar.take() {
+                    b.finish();
+                }
+                eprintln!(
+                    "projection: error {:.4} % -> {:.4} % ({} passes)",
+                    report.error_before, report.error_after, report.passes_accepted
+                )
+            }
         }
     }
 }

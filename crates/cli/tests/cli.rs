@@ -271,6 +271,43 @@ fn register_interpolate_roundtrip_small_synthetic() {
     let o = run(&[&"error", &out.join("alpha_0.00"), &a, &"--json"]);
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["error"].as_f64().unwrap(), 0.0);
+    // Previews: the register sheet, and float EXR slices with the deformation's channels.
+    let sheet = d.join("reg.png");
+    let o = run(&[
+        &"register",
+        &a,
+        &b,
+        &"-o",
+        &d.join("again.npz"),
+        &"--preview",
+        &sheet,
+        &"-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(&sheet).unwrap().starts_with(b"\x89PNG"));
+    let exr = d.join("exr");
+    let o = run(&[
+        &"preview",
+        &a,
+        &b,
+        &"-o",
+        &d.join("pv.png"),
+        &"--columns",
+        &"2",
+        &"--exr",
+        &exr,
+        &"--flow",
+        &flow,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let slices: Vec<_> = std::fs::read_dir(&exr)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(slices.len(), 4, "2 animations x 2 frames: {slices:?}");
+    assert!(slices.iter().all(|p| std::fs::read(p)
+        .unwrap()
+        .starts_with(&[0x76, 0x2f, 0x31, 0x01])));
     // A flow of the wrong size is refused.
     let small = d.join("s.npy");
     write_npy_f32(&small, &[2, 2, 2, 2], &[1.0; 16]);

@@ -159,6 +159,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     };
     for &al in &a.alpha {
         let u21 = fba.as_ref().map(|f| f.apply());
+        let bar = crate::output::frame_bar(out.nt as u64, &alpha_name(al), v);
         let written = match a.format {
             Format::Uni => {
                 let dir = a.output.join(alpha_name(al)).join("data");
@@ -172,6 +173,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                     out,
                     |t, f| {
                         let p = dir.join(format!("phi_{:04}.uni", first as usize + t));
+                        bar.inc(1);
                         uni::write(&p, [out.nx, out.ny, out.nz], &f)
                     },
                 )?;
@@ -189,6 +191,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                     al,
                     out,
                     |t, f| {
+                        bar.inc(1);
                         write_mesh_frame(
                             &dir,
                             ext,
@@ -212,6 +215,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                     al,
                     out,
                     |t, f| {
+                        bar.inc(1);
                         field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
                         Ok(())
                     },
@@ -219,6 +223,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                 write_result(&a.output, a.format, al, &field, first)?
             }
         };
+        bar.finish_and_clear();
         if v != Verbosity::Quiet {
             println!(
                 "alpha {al:.2} ({}, {out}, flow solved on {}): {}",

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use l0flow_core::io::preview::{contact_sheet, SheetOptions, View};
+use l0flow_core::io::preview::{self, contact_sheet, SheetOptions, View};
 
 use super::LoadArgs;
 
@@ -24,6 +24,14 @@ pub struct PreviewArgs {
     /// Show the mid-y slice instead of the silhouette (minimum over y).
     #[arg(long)]
     pub slice: bool,
+    /// Also write float OpenEXR slices (mid-y, x–z, z up; channel phi) of the sheet's
+    /// frames into this folder: ROW_NAME_####.exr.
+    #[arg(long, value_name = "DIR")]
+    pub exr: Option<PathBuf>,
+    /// With --exr: add the deformation of this flow file (channels u.x, u.y, u.z, u.t,
+    /// u.mag) to the first animation's slices.
+    #[arg(long, value_name = "FLOW.npz", requires = "exr")]
+    pub flow: Option<PathBuf>,
     #[command(flatten)]
     pub load: LoadArgs,
 }
@@ -66,5 +74,32 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<()> {
     };
     contact_sheet(&a.output, &rows, &opt)?;
     println!("wrote {}", a.output.display());
+    if let Some(dir) = &a.exr {
+        super::ensure_dir(dir)?;
+        let flow = match &a.flow {
+            Some(p) => Some(super::interpolate::load_flow(p, d)?),
+            None => None,
+        };
+        let frames = preview::sheet_frames(d.nt, a.columns);
+        let mut n = 0;
+        for (k, (p, x)) in a.anims.iter().zip(&anims).enumerate() {
+            let stem = p
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| format!("anim{k}"));
+            let first = if x.source.folder.is_some() {
+                x.source.first_frame
+            } else {
+                0
+            };
+            for &t in &frames {
+                let path = dir.join(format!("{k}_{stem}_{:04}.exr", first as usize + t));
+                let u = if k == 0 { flow.as_ref() } else { None };
+                l0flow_core::io::exr::write_slice(&path, &x.field, t, u)?;
+                n += 1;
+            }
+        }
+        println!("wrote {n} OpenEXR slices in {}", dir.display());
+    }
     Ok(())
 }

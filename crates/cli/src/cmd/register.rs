@@ -123,6 +123,10 @@ pub struct RegisterArgs {
     /// Solve on the largest grid of SRC's proportions with at most N cells.
     #[arg(long, value_name = "N")]
     pub max_cells: Option<usize>,
+    /// Also draw a contact sheet (PNG) of the source, the warped source W(source, u) and
+    /// the target (on the solve grid).
+    #[arg(long, value_name = "SHEET.png")]
+    pub preview: Option<PathBuf>,
     /// Print the JSON report on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -269,6 +273,22 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
         reg.report.full_dims = Some(full);
     }
     let rp = write_registration(&a.output, &reg, full)?;
+    if let Some(sheet) = &a.preview {
+        let mut warped = Field4::zeros(src.dims());
+        l0flow_core::kernels::warp::warp(&src, &reg.u, 1.0, &mut warped);
+        l0flow_core::io::preview::contact_sheet(
+            sheet,
+            &[
+                ("source", &src),
+                ("warped source", &warped),
+                ("target", &tgt),
+            ],
+            &Default::default(),
+        )?;
+        if v != Verbosity::Quiet {
+            eprintln!("wrote {}", sheet.display());
+        }
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&reg.report)?);
     } else {

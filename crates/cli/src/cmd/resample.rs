@@ -36,12 +36,15 @@ pub fn run(a: ResampleArgs, v: Verbosity) -> anyhow::Result<()> {
     };
     let g = a.grid;
     let mut written = 0;
+    let bar = crate::output::frame_bar(g.nt as u64, "resample", v);
     resolution::resample_frames(&mut r, g, |t, f| {
+        bar.inc(1);
         let p = a.output.join(format!("phi_{:04}.uni", first as usize + t));
         uni::write(&p, [g.nx, g.ny, g.nz], &f)?;
         written += 1;
         Ok(())
     })?;
+    bar.finish_and_clear();
     if v != Verbosity::Quiet {
         println!(
             "{} ({}) -> {} ({g}): {written} frames",

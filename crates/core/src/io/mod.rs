@@ -2,6 +2,7 @@
 
 pub mod anim;
 pub mod atomic;
+pub mod exr;
 pub mod frames;
 pub mod mesh;
 pub mod npy;

@@ -64,6 +64,20 @@ fn tile_value(f: &Field4, view: View, x: usize, z: usize, t: usize) -> f32 {
     }
 }
 
+/// The frames a sheet of `columns` columns shows: evenly spaced, first and last included.
+pub fn sheet_frames(nt: usize, columns: usize) -> Vec<usize> {
+    let cols = columns.clamp(1, nt.max(1));
+    (0..cols)
+        .map(|c| {
+            if cols == 1 {
+                0
+            } else {
+                c * (nt - 1) / (cols - 1)
+            }
+        })
+        .collect()
+}
+
 /// Renders rows of animations (all of the same size) into an RGB image.
 pub fn render_sheet(
     rows: &[(&str, &Field4)],
@@ -78,16 +92,8 @@ pub fn render_sheet(
             "contact sheet: {name} differs in size from the first row"
         )));
     }
-    let cols = opt.columns.clamp(1, d.nt);
-    let frames: Vec<usize> = (0..cols)
-        .map(|c| {
-            if cols == 1 {
-                0
-            } else {
-                c * (d.nt - 1) / (cols - 1)
-            }
-        })
-        .collect();
+    let frames = sheet_frames(d.nt, opt.columns);
+    let cols = frames.len();
     let (s, gap) = (opt.scale.max(1), 2);
     let (tw, th) = (d.nx * s, d.nz * s);
     let (w, h) = (cols * (tw + gap) + gap, rows.len() * (th + gap) + gap);
