@@ -8,7 +8,12 @@ use std::path::{Path, PathBuf};
 pub enum Error {
     /// A file could not be read or written, or its contents are not what they claim.
     #[error("{}: {problem}", path.display())]
-    File { path: PathBuf, problem: String },
+    File {
+        /// The file concerned.
+        path: PathBuf,
+        /// What is wrong with it, in one line.
+        problem: String,
+    },
     /// An argument or a combination of inputs is invalid (sizes that disagree, …).
     #[error("{0}")]
     Invalid(String),

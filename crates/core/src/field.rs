@@ -19,9 +19,13 @@ use crate::error::{Error, Result};
 /// The size of a 4D grid: `nx × ny × nz` cells per frame, `nt` frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct Dims {
+    /// Cells along x (the fastest axis in storage).
     pub nx: usize,
+    /// Cells along y.
     pub ny: usize,
+    /// Cells along z (up).
     pub nz: usize,
+    /// Frames along t (the slowest axis in storage).
     pub nt: usize,
 }
 

@@ -13,6 +13,8 @@
 //! # Ok::<(), l0flow_core::Error>(())
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod backend;
 pub mod cancel;
 pub mod cpu;

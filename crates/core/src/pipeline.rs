@@ -19,19 +19,29 @@ use crate::solve::{self, LinearWork};
 pub enum Event<'a> {
     /// A level starts.
     Level {
+        /// 0-based position in the pyramid, counted from the coarsest level.
         index: usize,
+        /// Number of levels.
         count: usize,
+        /// The level's grid.
         dims: Dims,
+        /// SPEC §6 error (percent, this level's grid) when the level starts.
         error: f64,
     },
     /// A residual iteration finished.
     Iteration {
+        /// The level, numbered as in [`Event::Level`]'s `index`.
         level: usize,
+        /// 1-based number of the iteration within its level.
         iteration: usize,
+        /// What the iteration did.
         report: &'a IterationReport,
     },
     /// The projection step finished.
-    Projection { report: &'a ProjectionReport },
+    Projection {
+        /// What the projection did.
+        report: &'a ProjectionReport,
+    },
 }
 
 /// The result of [`register`]: the deformation on the input grid and the report.
@@ -39,6 +49,7 @@ pub enum Event<'a> {
 pub struct Registration {
     /// `u12`, backward convention: `W(source, u) ≈ target`.
     pub u: VecField4,
+    /// What the registration did (the `a2b.json` report).
     pub report: Report,
 }
 

@@ -27,9 +27,11 @@ pub struct IterationReport {
 /// One pyramid level.
 #[derive(Clone, Debug, Serialize)]
 pub struct LevelReport {
+    /// The level's grid.
     pub dims: Dims,
     /// Error when the level started (after prolongation).
     pub start_error: f64,
+    /// The residual iterations run on this level, in order.
     pub iterations: Vec<IterationReport>,
 }
 
@@ -39,18 +41,27 @@ pub struct ProjectionReport {
     /// SPEC §6 error before and after the projection, on the raw finest grids (as
     /// `Report::final_error`; the passes are accepted on the band-clamped level grids).
     pub error_before: f64,
+    /// SPEC §6 error after the projection, percent (see `error_before`).
     pub error_after: f64,
+    /// Passes kept (each pass is kept only if the error fell; the first rejected one ends
+    /// the step).
     pub passes_accepted: usize,
+    /// Wall time of the projection, seconds.
     pub seconds: f64,
 }
 
 /// Everything a registration did.
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
+    /// Version of l0flow-core that ran the registration.
     pub l0flow_version: String,
+    /// The regulariser: `l0` or `l2`.
     pub method: String,
+    /// The backend, as [`Backend::describe`](crate::Backend::describe) gives it.
     pub backend: String,
+    /// The parameters used, method-dependent defaults made explicit.
     pub params: Params,
+    /// The solve grid (the finest pyramid level).
     pub dims: Dims,
     /// The source's full-resolution grid, when the solve ran on a coarser one
     /// (`register --grid`); the errors below are on the solve grid.
@@ -60,12 +71,16 @@ pub struct Report {
     pub initial_error: f64,
     /// SPEC §6 error of W(source, u) vs target on the finest grid, percent.
     pub final_error: f64,
+    /// Wall time of the whole registration, seconds.
     pub seconds: f64,
+    /// The pyramid levels, coarsest first.
     pub levels: Vec<LevelReport>,
+    /// The projection step, when `params.project` ran it.
     pub projection: Option<ProjectionReport>,
-    /// Inputs, as the caller describes them (paths).
+    /// The source input, as the caller describes it (a path).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
+    /// The target input, as the caller describes it (a path).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub target: Option<String>,
 }

@@ -274,7 +274,9 @@ pub fn downsample(src: &mut FrameReader, to: Dims) -> Result<Field4> {
 /// sub-cell alignment the solve grid could not represent.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Refine {
+    /// The most correction passes per frame.
     pub passes: usize,
+    /// The largest correction of one pass, in cells of the output grid.
     pub max_step: f32,
 }
 
@@ -282,7 +284,9 @@ pub struct Refine {
 /// the per-frame projection against the animation it maps onto.
 #[derive(Clone, Copy, Debug)]
 pub struct Apply<'a> {
+    /// The deformation on its solve grid, in that grid's cells.
     pub u: &'a VecField4,
+    /// The per-frame projection to run at full resolution, if any.
     pub refine: Option<Refine>,
 }
 

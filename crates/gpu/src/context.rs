@@ -19,9 +19,13 @@ pub const STORAGE_BUFFERS_NEEDED: u32 = 17;
 
 /// The device, its queue, and what we know about it.
 pub struct GpuContext {
+    /// The logical device all buffers and pipelines live on.
     pub device: wgpu::Device,
+    /// The device's queue: kernel submissions and buffer writes.
     pub queue: wgpu::Queue,
+    /// The chosen adapter: name, device type, backend, driver.
     pub info: wgpu::AdapterInfo,
+    /// The adapter's own limits, as requested for the device.
     pub limits: wgpu::Limits,
     /// The first uncaptured device error, if any (validation, out of memory, …).
     pub errors: Arc<Mutex<Option<String>>>,

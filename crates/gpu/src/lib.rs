@@ -14,6 +14,8 @@
 //! # Ok::<(), l0flow_core::Error>(())
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod backend;
 pub mod context;
 pub mod shaders;

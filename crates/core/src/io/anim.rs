@@ -19,7 +19,9 @@ use super::{npy, uni};
 /// An inclusive range of frame numbers, `FIRST..LAST` on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FrameRange {
+    /// The first frame kept.
     pub first: u32,
+    /// The last frame kept (inclusive, `>= first`).
     pub last: u32,
 }
 
@@ -61,8 +63,9 @@ pub struct AnimSource {
     pub format: String,
     /// The folder the frames were read from (for sequences).
     pub folder: Option<PathBuf>,
-    /// Frame numbers of the first and last frame (sequences), or array indices.
+    /// Frame number of the first frame (sequences), or its 0-based array index.
     pub first_frame: u32,
+    /// Frame number of the last frame (sequences), or its 0-based array index.
     pub last_frame: u32,
     /// mantaflow gridType names of the first frame (sequences).
     pub grid_type: Vec<String>,
@@ -73,7 +76,9 @@ pub struct AnimSource {
 /// A loaded animation: the 4D level set and where it came from.
 #[derive(Clone, Debug)]
 pub struct Animation {
+    /// The level set ψ in cells (negative inside the liquid), one frame per t.
     pub field: Field4,
+    /// The file or folder it was read from and how.
     pub source: AnimSource,
 }
 
@@ -110,8 +115,11 @@ fn list_frames_sep(dir: &Path, prefix: &str, sep: char, ext: &str) -> Result<Vec
 /// How the frame files of a sequence are named: `{prefix}{sep}####{ext}`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FramePattern {
+    /// The name before the separator, e.g. `phi` or `fluid_data`.
     pub prefix: String,
+    /// The character between prefix and number: `_` or `.`.
     pub sep: char,
+    /// The extension with its dot, e.g. `.uni` or `.vdb`.
     pub ext: String,
 }
 
@@ -203,16 +211,20 @@ fn frame_folder(path: &Path) -> Result<(PathBuf, FramePattern, Vec<(u32, PathBuf
 /// One frame of a sequence, whatever its format: x fastest, values in cells.
 #[derive(Clone, Debug)]
 pub struct Frame {
+    /// Cells along x, y, z.
     pub dims: [usize; 3],
     /// Index-space position of cell (0, 0, 0) (non-zero for sparse VDB level sets).
     pub origin: [i32; 3],
+    /// The level-set values in cells, `dims[0]·dims[1]·dims[2]` of them, x fastest.
     pub data: Vec<f32>,
     /// e.g. `mantaflow .uni (MNT3)`, `OpenVDB (grid phi, half float)`.
     pub format: String,
+    /// mantaflow gridType names (`.uni`), or `level set` for `.vdb`.
     pub grid_type: Vec<String>,
     /// A sparse level set whose box follows the liquid (frames are embedded in the union
     /// of their boxes, the outside filled with `+band`).
     pub sparse: bool,
+    /// Width of the narrow band in cells (0 for `.uni`).
     pub band: f32,
 }
 
@@ -315,6 +327,14 @@ fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec
 }
 
 /// Loads an animation from a folder of frames or a `.npy`/`.npz` file.
+///
+/// ```
+/// let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/droplets/A");
+/// let anim = l0flow_core::io::load(path.as_ref(), Default::default())?;
+/// // The bundled pair: 32³ cells × 32 frames.
+/// assert_eq!(anim.field.dims(), l0flow_core::Dims::cube(32));
+/// # Ok::<(), l0flow_core::Error>(())
+/// ```
 pub fn load(path: &Path, opts: LoadOptions) -> Result<Animation> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     let mut anim = if meta.is_dir() {

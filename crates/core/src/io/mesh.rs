@@ -18,7 +18,9 @@ use crate::error::{Error, Result};
 /// A triangle mesh.
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
+    /// Vertex positions in scene units (see [`Placement`]), x, y, z with z up.
     pub positions: Vec<[f32; 3]>,
+    /// Vertex indices into `positions`, three per triangle.
     pub triangles: Vec<[u32; 3]>,
 }
 

@@ -25,6 +25,7 @@ pub struct SheetOptions {
     pub columns: usize,
     /// Pixels per cell.
     pub scale: usize,
+    /// What each tile shows.
     pub view: View,
 }
 

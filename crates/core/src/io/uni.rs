@@ -25,16 +25,25 @@ pub const MAX_AXIS: usize = 8192;
 /// The parsed header of a `.uni` grid.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct UniHeader {
+    /// The format tag: `MNT3`, or the older `MNT2`.
     pub magic: String,
+    /// Cells along x.
     pub dim_x: usize,
+    /// Cells along y.
     pub dim_y: usize,
+    /// Cells along z (up).
     pub dim_z: usize,
+    /// mantaflow's gridType bit flags (17 = Real | Levelset for `phi`).
     pub grid_type: i32,
+    /// 0 int32, 1 float32, 2 vec3 of float32; only 1 is accepted.
     pub element_type: i32,
+    /// Bytes per value; 4 for the float32 grids accepted.
     pub bytes_per_element: i32,
     /// The build string before its NUL (the bytes after it are stack garbage).
     pub info: String,
+    /// Frames of a 4D grid; 0 for the 3D grids accepted (and for `MNT2`, which lacks it).
     pub dim_t: i32,
+    /// When mantaflow wrote the file, in milliseconds since the Unix epoch.
     pub timestamp_ms: u64,
 }
 
@@ -59,7 +68,9 @@ impl UniHeader {
 /// One frame read from a `.uni` file: x fastest, then y, then z.
 #[derive(Clone, Debug)]
 pub struct UniGrid {
+    /// The parsed header.
     pub header: UniHeader,
+    /// `dim_x·dim_y·dim_z` values (for a level set: ψ in cells).
     pub data: Vec<f32>,
 }
 

@@ -31,6 +31,7 @@ pub struct VdbFrame {
     pub dims: [usize; 3],
     /// Index-space position of cell (0, 0, 0).
     pub origin: [i32; 3],
+    /// The level-set values in cells, `dims[0]·dims[1]·dims[2]` of them, x fastest.
     pub data: Vec<f32>,
     /// The grid read (`phi`, `surface`, ...).
     pub grid: String,

@@ -79,10 +79,15 @@ pub(crate) fn taps(pos: f32, n: usize) -> (usize, usize, f32) {
 /// `stencil()` in `shaders/common.wgsl`.
 #[derive(Clone, Copy, Debug)]
 pub struct Stencil {
+    /// Linear index of x = 0 in each of the 8 (t, z, y) tap rows.
     pub row: [usize; 8],
+    /// Weight of each row: the product of its t, z and y weights.
     pub w: [f32; 8],
+    /// The lower x tap.
     pub x0: usize,
+    /// The upper x tap.
     pub x1: usize,
+    /// Weight of `x1` (`x0` gets `1 − fx`).
     pub fx: f32,
 }
 

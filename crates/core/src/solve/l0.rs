@@ -17,7 +17,9 @@ use crate::params::Params;
 /// What one L0 increment solve did.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct L0Stats {
+    /// Half-quadratic (v/u) steps run.
     pub steps: usize,
+    /// Linear-solver iterations, summed over the u-steps.
     pub linear_iters: usize,
     /// Kept cells of the last v-step.
     pub kept: usize,

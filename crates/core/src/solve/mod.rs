@@ -14,9 +14,13 @@ use crate::params::{LinearSolver, Params};
 
 /// Scratch vectors of a linear solve, allocated once per level.
 pub struct LinearWork<B: Backend> {
+    /// The residual `b − A x`.
     pub r: B::Vector,
+    /// The preconditioned residual `M⁻¹ r` (PCG), or the next iterate (Jacobi).
     pub z: B::Vector,
+    /// The search direction (PCG).
     pub d: B::Vector,
+    /// `A d` (PCG).
     pub q: B::Vector,
 }
 
@@ -35,9 +39,11 @@ impl<B: Backend> LinearWork<B> {
 /// What a linear solve did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SolveStats {
+    /// Iterations run.
     pub iterations: usize,
     /// Final relative residual `|b − A x| / |b|`.
     pub rel_residual: f64,
+    /// The residual reached the tolerance within the iteration limit.
     pub converged: bool,
 }
 
