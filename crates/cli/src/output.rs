@@ -22,6 +22,28 @@ fn bars(v: Verbosity) -> bool {
     v == Verbosity::Normal && std::io::stderr().is_terminal()
 }
 
+static VERBOSITY: std::sync::OnceLock<Verbosity> = std::sync::OnceLock::new();
+
+/// Records the command line's verbosity for helpers that are not handed it.
+pub fn set_verbosity(v: Verbosity) {
+    let _ = VERBOSITY.set(v);
+}
+
+/// A spinner with `what` while a step without a known length runs (reading a cache,
+/// writing a sequence); hidden unless bars are on. Finish it with `finish_and_clear`.
+pub fn spinner(what: String) -> ProgressBar {
+    if !bars(*VERBOSITY.get().unwrap_or(&Verbosity::Normal)) {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new_spinner();
+    b.set_style(
+        ProgressStyle::with_template("{spinner} {msg}  {elapsed}").expect("a valid template"),
+    );
+    b.enable_steady_tick(Duration::from_millis(120));
+    b.set_message(what);
+    b
+}
+
 /// A bar over `len` steps (frames) labelled `what`; hidden unless [`bars`].
 pub fn frame_bar(len: u64, what: &str, v: Verbosity) -> ProgressBar {
     if !bars(v) {

@@ -34,15 +34,18 @@ impl Format {
     }
 }
 
-/// Writes the mesh of one frame (`dims` cells) as `dir/mesh_####.ext`.
+/// Writes the mesh of one frame (`dims` cells) as `dir/mesh_####.ext`, placed by `at`
+/// (default: Blender's default domain).
 pub fn write_mesh_frame(
     dir: &Path,
     ext: &str,
     frame_number: usize,
     dims: [usize; 3],
     values: &[f32],
+    at: Option<mesh::Placement>,
 ) -> l0flow_core::Result<PathBuf> {
-    let m = mesh::surface_mesh(values, dims, mesh::Placement::blender_default(dims));
+    let at = at.unwrap_or_else(|| mesh::Placement::blender_default(dims));
+    let m = mesh::surface_mesh(values, dims, at);
     let p = dir.join(format!("mesh_{frame_number:04}.{ext}"));
     if ext == "obj" {
         m.write_obj(&p)?;
@@ -198,6 +201,7 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                             first as usize + t,
                             [out.nx, out.ny, out.nz],
                             &f,
+                            None,
                         )
                         .map(|_| ())
                     },
@@ -270,6 +274,19 @@ pub fn write_result(
     field: &Field4,
     first_frame: u32,
 ) -> anyhow::Result<PathBuf> {
+    let spin = crate::output::spinner(format!("writing {}", alpha_name(alpha)));
+    let written = write_result_quietly(out, format, alpha, field, first_frame);
+    spin.finish_and_clear();
+    written
+}
+
+fn write_result_quietly(
+    out: &Path,
+    format: Format,
+    alpha: f32,
+    field: &Field4,
+    first_frame: u32,
+) -> anyhow::Result<PathBuf> {
     Ok(match format {
         Format::Uni => {
             let dir = out.join(alpha_name(alpha)).join("data");
@@ -284,7 +301,12 @@ pub fn write_result(
         Format::Obj | Format::Ply => {
             let dir = out.join(alpha_name(alpha));
             std::fs::create_dir_all(&dir).map_err(|e| l0flow_core::Error::io(&dir, e))?;
-            write_meshes(&dir, format.mesh_ext().unwrap(), field, first_frame)?;
+            let at = mesh::Placement::blender_default([
+                field.dims().nx,
+                field.dims().ny,
+                field.dims().nz,
+            ]);
+            write_meshes(&dir, format.mesh_ext().unwrap(), field, first_frame, at)?;
             dir
         }
     })
@@ -297,6 +319,7 @@ pub fn write_meshes(
     ext: &str,
     field: &Field4,
     first: u32,
+    at: mesh::Placement,
 ) -> anyhow::Result<Vec<PathBuf>> {
     use rayon::prelude::*;
     let d = field.dims();
@@ -309,6 +332,7 @@ pub fn write_meshes(
                 first as usize + t,
                 [d.nx, d.ny, d.nz],
                 field.frame(t),
+                Some(at),
             )
         })
         .collect::<l0flow_core::Result<Vec<_>>>()?)

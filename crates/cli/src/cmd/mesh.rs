@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use l0flow_core::io::mesh;
 
 use super::interpolate::{write_meshes, Format};
 use super::{ensure_dir, LoadArgs};
@@ -20,6 +21,13 @@ pub struct MeshArgs {
     /// obj or ply.
     #[arg(long, value_enum, default_value_t = Format::Obj)]
     pub format: Format,
+    /// Edge of one cell in scene units (default: Blender's 2 m domain over the longest
+    /// axis, i.e. 2 / cells).
+    #[arg(long, value_name = "SIZE")]
+    pub cell_size: Option<f32>,
+    /// The domain's low corner X,Y,Z (default: the domain centred at the origin).
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',')]
+    pub origin: Option<Vec<f32>>,
     #[command(flatten)]
     pub load: LoadArgs,
 }
@@ -36,7 +44,20 @@ pub fn run(a: MeshArgs, v: Verbosity) -> anyhow::Result<()> {
     } else {
         1
     };
-    let written = write_meshes(&a.output, ext, &anim.field, first)?;
+    let d = anim.field.dims();
+    let mut at = mesh::Placement::blender_default([d.nx, d.ny, d.nz]);
+    if let Some(c) = a.cell_size {
+        anyhow::ensure!(c > 0.0 && c.is_finite(), "--cell-size {c} must be positive");
+        at = mesh::Placement {
+            origin: [0, 1, 2].map(|k| -0.5 * [d.nx, d.ny, d.nz][k] as f32 * c),
+            cell: c,
+        };
+    }
+    if let Some(o) = &a.origin {
+        anyhow::ensure!(o.len() == 3, "--origin takes three numbers, X,Y,Z");
+        at.origin = [o[0], o[1], o[2]];
+    }
+    let written = write_meshes(&a.output, ext, &anim.field, first, at)?;
     if v != Verbosity::Quiet {
         println!("{} meshes in {}", written.len(), a.output.display());
     }

@@ -86,13 +86,16 @@ pub struct LoadArgs {
 
 impl LoadArgs {
     pub fn load(&self, path: &Path) -> anyhow::Result<Animation> {
+        let spin = crate::output::spinner(format!("reading {}", path.display()));
         let anim = io::load(
             path,
             LoadOptions {
                 frames: self.frames,
                 sanitize: self.sanitize,
             },
-        )?;
+        );
+        spin.finish_and_clear();
+        let anim = anim?;
         if anim.source.sanitized > 0 {
             eprintln!(
                 "l0flow: warning: {}: replaced {} non-finite values (--sanitize)",
@@ -133,6 +136,7 @@ fn warn_if_not_level_set(path: &Path, anim: &Animation) {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     let v = cli.verbosity();
+    crate::output::set_verbosity(v);
     match cli.command {
         Command::Info(a) => info::run(a),
         Command::Error(a) => error::run(a),
