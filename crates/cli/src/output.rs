@@ -44,7 +44,8 @@ pub fn spinner(what: String) -> ProgressBar {
     b
 }
 
-/// A bar over `len` steps (frames) labelled `what`; hidden unless [`bars`].
+/// A bar over `len` steps (frames) labelled `what`; hidden unless stderr is a terminal
+/// and the verbosity is normal.
 pub fn frame_bar(len: u64, what: &str, v: Verbosity) -> ProgressBar {
     if !bars(v) {
         return ProgressBar::hidden();
