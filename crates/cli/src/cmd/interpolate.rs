@@ -163,69 +163,32 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     for &al in &a.alpha {
         let u21 = fba.as_ref().map(|f| f.apply());
         let bar = crate::output::frame_bar(out.nt as u64, &alpha_name(al), v);
-        let written = match a.format {
-            Format::Uni => {
-                let dir = a.output.join(alpha_name(al)).join("data");
-                ensure_dir(&dir)?;
-                resolution::interpolate_frames(
-                    &mut ra,
-                    &mut rb,
-                    fab.apply(),
-                    u21,
-                    al,
-                    out,
-                    |t, f| {
-                        let p = dir.join(format!("phi_{:04}.uni", first as usize + t));
-                        bar.inc(1);
-                        uni::write(&p, [out.nx, out.ny, out.nz], &f)
-                    },
-                )?;
-                dir
-            }
-            Format::Obj | Format::Ply => {
-                let dir = a.output.join(alpha_name(al));
-                ensure_dir(&dir)?;
-                let ext = a.format.mesh_ext().unwrap();
-                resolution::interpolate_frames(
-                    &mut ra,
-                    &mut rb,
-                    fab.apply(),
-                    u21,
-                    al,
-                    out,
-                    |t, f| {
-                        bar.inc(1);
-                        write_mesh_frame(
-                            &dir,
-                            ext,
-                            first as usize + t,
-                            [out.nx, out.ny, out.nz],
-                            &f,
-                            None,
-                        )
-                        .map(|_| ())
-                    },
-                )?;
-                dir
-            }
-            Format::Npy => {
-                let mut field = Field4::zeros(out);
+        // Each frame goes out as soon as it is made; an .npy is assembled first.
+        let dir = match a.format {
+            Format::Uni => a.output.join(alpha_name(al)).join("data"),
+            _ => a.output.join(alpha_name(al)),
+        };
+        if a.format != Format::Npy {
+            ensure_dir(&dir)?;
+        }
+        let mut whole = (a.format == Format::Npy).then(|| Field4::zeros(out));
+        let dims3 = [out.nx, out.ny, out.nz];
+        resolution::interpolate_frames(&mut ra, &mut rb, fab.apply(), u21, al, out, |t, f| {
+            bar.inc(1);
+            let number = first as usize + t;
+            if let Some(field) = whole.as_mut() {
                 let n = out.frame_len();
-                resolution::interpolate_frames(
-                    &mut ra,
-                    &mut rb,
-                    fab.apply(),
-                    u21,
-                    al,
-                    out,
-                    |t, f| {
-                        bar.inc(1);
-                        field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
-                        Ok(())
-                    },
-                )?;
-                write_result(&a.output, a.format, al, &field, first)?
+                field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
+                return Ok(());
             }
+            match a.format.mesh_ext() {
+                Some(ext) => write_mesh_frame(&dir, ext, number, dims3, &f, None).map(|_| ()),
+                None => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
+            }
+        })?;
+        let written = match whole {
+            Some(field) => write_result(&a.output, a.format, al, &field, first)?,
+            None => dir,
         };
         bar.finish_and_clear();
         if v != Verbosity::Quiet {

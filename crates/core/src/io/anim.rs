@@ -487,8 +487,14 @@ pub(crate) fn check_finite(field: &mut Field4, path: &Path, sanitize: bool) -> R
             ),
         ));
     }
-    let (lo, hi) = field
-        .data()
+    Ok(replace_non_finite(field.data_mut()))
+}
+
+/// Replaces every NaN/±Inf by the largest (NaN, +Inf) or smallest (−Inf) finite value of
+/// `data` — NaN counts as air (outside), so it cannot create liquid out of nothing.
+/// Returns how many were replaced.
+pub(crate) fn replace_non_finite(data: &mut [f32]) -> usize {
+    let (lo, hi) = data
         .iter()
         .filter(|v| v.is_finite())
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
@@ -500,14 +506,11 @@ pub(crate) fn check_finite(field: &mut Field4, path: &Path, sanitize: bool) -> R
         (-1.0, 1.0)
     };
     let mut n = 0;
-    for v in field.data_mut() {
-        if !v.is_finite() {
-            // NaN counts as air (outside): it cannot create liquid out of nothing.
-            *v = if *v == f32::NEG_INFINITY { lo } else { hi };
-            n += 1;
-        }
+    for v in data.iter_mut().filter(|v| !v.is_finite()) {
+        *v = if *v == f32::NEG_INFINITY { lo } else { hi };
+        n += 1;
     }
-    Ok(n)
+    n
 }
 
 /// Writes an animation as `phi_####.uni` frames in `dir` (created), numbered from `first`.

@@ -37,38 +37,14 @@ impl FrameReader {
     pub fn open(path: &Path, opts: LoadOptions) -> Result<Self> {
         let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
         if !meta.is_dir() {
-            let a = anim::load(path, opts)?;
-            let d = a.field.dims();
-            let frames = (0..d.nt)
-                .map(|t| Arc::new(a.field.frame(t).to_vec()))
-                .collect();
-            return Ok(FrameReader {
-                dims: d,
-                frames: Frames::Memory(frames),
-                cache: BTreeMap::new(),
-                peak: 0,
-                sanitize: opts.sanitize,
-                source: a.source,
-            });
+            return Ok(Self::in_memory(anim::load(path, opts)?));
         }
         let (folder, frames) = anim::sequence_frames(path, opts.frames)?;
         let first = anim::read_frame(&frames[0].1)?;
         if first.sparse {
             // A sparse level set's box follows the liquid: the sequence's grid is the union
             // of every frame's box, known only once all are read.
-            let a = anim::load(path, opts)?;
-            let d = a.field.dims();
-            let frames = (0..d.nt)
-                .map(|t| Arc::new(a.field.frame(t).to_vec()))
-                .collect();
-            return Ok(FrameReader {
-                dims: d,
-                frames: Frames::Memory(frames),
-                cache: BTreeMap::new(),
-                peak: 0,
-                sanitize: opts.sanitize,
-                source: a.source,
-            });
+            return Ok(Self::in_memory(anim::load(path, opts)?));
         }
         let dims = Dims::new(first.dims[0], first.dims[1], first.dims[2], frames.len());
         let source = AnimSource {
@@ -88,6 +64,24 @@ impl FrameReader {
             sanitize: opts.sanitize,
             source,
         })
+    }
+
+    /// A reader over an animation already loaded whole.
+    fn in_memory(a: anim::Animation) -> Self {
+        let d = a.field.dims();
+        let data = a.field.into_vec();
+        let frames = data
+            .chunks_exact(d.frame_len().max(1))
+            .map(|f| Arc::new(f.to_vec()))
+            .collect();
+        FrameReader {
+            dims: d,
+            frames: Frames::Memory(frames),
+            cache: BTreeMap::new(),
+            peak: 0,
+            sanitize: false,
+            source: a.source,
+        }
     }
 
     /// A reader over an animation in memory (frames `(T, Z, Y, X)`).
@@ -178,19 +172,6 @@ fn sanitize_frame(data: &mut [f32], d: Dims, path: &Path, sanitize: bool) -> Res
             ),
         ));
     }
-    let (lo, hi) = data
-        .iter()
-        .filter(|v| v.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    let (lo, hi) = if lo.is_finite() {
-        (lo, hi)
-    } else {
-        (-1.0, 1.0)
-    };
-    for v in data.iter_mut().filter(|v| !v.is_finite()) {
-        *v = if *v == f32::NEG_INFINITY { lo } else { hi };
-    }
+    anim::replace_non_finite(data);
     Ok(())
 }
