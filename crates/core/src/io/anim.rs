@@ -112,6 +112,9 @@ fn list_frames_sep(dir: &Path, prefix: &str, sep: char, ext: &str) -> Result<Vec
     Ok(out)
 }
 
+/// Frame files of a sequence, `(frame number, path)`, sorted by number.
+type Frames = Vec<(u32, PathBuf)>;
+
 /// How the frame files of a sequence are named: `{prefix}{sep}####{ext}`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FramePattern {
@@ -172,7 +175,7 @@ fn vdb_pattern(dir: &Path) -> Result<Option<FramePattern>> {
 
 /// The frames of a folder: mantaflow `.uni` (`phi_####.uni`), or OpenVDB — `phi_####.vdb`,
 /// Blender's `fluid_data_####.vdb`, or any `name_####.vdb` / `name.####.vdb`.
-fn frames_in(dir: &Path) -> Result<Option<(FramePattern, Vec<(u32, PathBuf)>)>> {
+fn frames_in(dir: &Path) -> Result<Option<(FramePattern, Frames)>> {
     for pat in [
         FramePattern::new("phi", '_', ".uni"),
         FramePattern::new("phi", '_', ".vdb"),
@@ -191,7 +194,7 @@ fn frames_in(dir: &Path) -> Result<Option<(FramePattern, Vec<(u32, PathBuf)>)>> 
 }
 
 /// The folder holding the frames: `path` itself, or `path/data` for a Blender cache folder.
-fn frame_folder(path: &Path) -> Result<(PathBuf, FramePattern, Vec<(u32, PathBuf)>)> {
+fn frame_folder(path: &Path) -> Result<(PathBuf, FramePattern, Frames)> {
     if let Some((pat, f)) = frames_in(path)? {
         return Ok((path.to_path_buf(), pat, f));
     }

@@ -100,7 +100,7 @@ mod tests {
             .channel_data
             .list
             .iter()
-            .find(|c| c.name == Text::from("phi"))
+            .find(|c| c.name.eq("phi"))
             .unwrap();
         // Row 0 is the top (z = 4): the first sample is x = 0, z = 4, t = 2.
         assert_eq!(

@@ -128,7 +128,7 @@ fn decode<R: std::io::Read + std::io::Seek>(path: &Path, input: R) -> Result<Vdb
                 voxel[0], voxel[1], voxel[2]
             )));
         }
-        if !(voxel[0] > 0.0) {
+        if voxel[0].is_nan() || voxel[0] <= 0.0 {
             return Err(bad(format!("voxel size {} is not positive", voxel[0])));
         }
         (1.0 / voxel[0]) as f32
