@@ -46,7 +46,9 @@ fn cg_beta() {
     if (rr_new <= st[1].z) { st[1].x = 1.0; }
 }
 
-// x += α d  (a = d, b = x)
+// x += α d  (a = d, b = x). Two entry points rather than one with the sign in P: a batch
+// encodes both in one submission, and a kernel's uniform block holds one value per
+// submission.
 @compute @workgroup_size(256)
 fn cg_step_x(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);

@@ -30,45 +30,40 @@ pub struct ErrorArgs {
 
 /// The streaming path, for a flow solved on a coarser grid (`register --grid`): the errors
 /// at B's full resolution, frame by frame.
-fn run_streaming(a: &ErrorArgs) -> anyhow::Result<()> {
+fn run_streaming(a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<()> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
     let identity = VecField4::zeros(Dims::new(1, 1, 1, 1));
     let initial = resolution::error_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
-    let after = match &a.flow {
-        Some(p) => {
-            let f = super::interpolate::load_flow_for(p, ra.dims(), "A", a.refine)?;
+    let after = match (flow, &a.flow) {
+        (Some(f), Some(p)) => {
+            let f = super::interpolate::for_source(f, p, ra.dims(), "A", a.refine)?;
             let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
             Some(resolution::error_frames(&mut ra, &mut rb, f.apply())?)
         }
-        None => None,
+        _ => None,
     };
     print_errors(a, initial, after, rb.dims())
 }
 
 pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
-    let coarse_flow = match &a.flow {
-        Some(p) => {
-            let f = npy::read_flow_file(p)?;
-            f.full != f.u.dims()
-        }
-        None => false,
-    };
-    // A flow solved on a coarser grid is measured at full resolution, frame by frame, and
-    // so is a flow between takes of different sizes (`register --grid`); without a flow,
-    // A and B must match.
-    let sizes_differ = a.flow.is_some() && {
+    // The flow file is read once. A flow solved on a coarser grid is measured at full
+    // resolution, frame by frame, and so is a flow between takes of different sizes
+    // (`register --grid`); without a flow, A and B must match.
+    let flow = a.flow.as_deref().map(npy::read_flow_file).transpose()?;
+    let coarse_flow = flow.as_ref().is_some_and(|f| f.full != f.u.dims());
+    let sizes_differ = flow.is_some() && {
         let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
         ra.dims() != rb.dims()
     };
     if coarse_flow || sizes_differ {
-        return run_streaming(&a);
+        return run_streaming(&a, flow);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let initial = kernels::metric::error(&fa.field, &fb.field);
-    let warped = match &a.flow {
-        Some(p) => {
-            let u = npy::read_flow(p)?;
+    let warped = match (flow, &a.flow) {
+        (Some(f), Some(p)) => {
+            let u = f.u;
             if u.dims() != fa.field.dims() {
                 anyhow::bail!(
                     "{}: flow is {} but the animations are {}",
@@ -81,7 +76,7 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
             kernels::warp::warp(&fa.field, &u, 1.0, &mut w);
             Some(w)
         }
-        None => None,
+        _ => None,
     };
     let after = warped
         .as_ref()

@@ -122,7 +122,18 @@ pub fn load_flow_for(
     what: &str,
     refine: Option<usize>,
 ) -> anyhow::Result<npy::FlowFile> {
-    let mut f = npy::read_flow_file(path)?;
+    for_source(npy::read_flow_file(path)?, path, full, what, refine)
+}
+
+/// Checks a flow file read from `path` against the animation of `full` cells it is applied
+/// to, and sets `refine` when given.
+pub fn for_source(
+    mut f: npy::FlowFile,
+    path: &Path,
+    full: Dims,
+    what: &str,
+    refine: Option<usize>,
+) -> anyhow::Result<npy::FlowFile> {
     if let Some(passes) = refine {
         f.refine = Some(resolution::Refine {
             passes,
@@ -141,19 +152,23 @@ pub fn load_flow_for(
 }
 
 /// The streaming path: any resolutions of one domain, output on A's grid, frame by frame.
-fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
+fn run_streaming(
+    a: &InterpolateArgs,
+    v: Verbosity,
+    fab: npy::FlowFile,
+    fba: Option<npy::FlowFile>,
+) -> anyhow::Result<()> {
     if a.backend == BackendChoice::Gpu {
         eprintln!("l0flow: note: frame-by-frame interpolation runs on the CPU");
     }
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     let out = ra.dims();
     resolution::check_same_domain(out, &a.a, rb.dims(), &a.b)?;
-    let fab = load_flow_for(&a.flow_ab, out, "A", a.refine)?;
-    let fba = a
-        .flow_ba
-        .as_deref()
-        .map(|p| load_flow_for(p, rb.dims(), "B", a.refine))
-        .transpose()?;
+    let fab = for_source(fab, &a.flow_ab, out, "A", a.refine)?;
+    let fba = match (fba, a.flow_ba.as_deref()) {
+        (Some(f), Some(p)) => Some(for_source(f, p, rb.dims(), "B", a.refine)?),
+        _ => None,
+    };
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
@@ -212,7 +227,11 @@ fn run_streaming(a: &InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
 
 /// Loads a flow and checks it against the animations' size.
 pub fn load_flow(path: &Path, dims: l0flow_core::Dims) -> anyhow::Result<VecField4> {
-    let u = npy::read_flow(path)?;
+    same_size(path, npy::read_flow(path)?, dims)
+}
+
+/// `u` when it has the animations' size, else an error naming its file.
+fn same_size(path: &Path, u: VecField4, dims: Dims) -> anyhow::Result<VecField4> {
     if u.dims() != dims {
         anyhow::bail!(
             "{}: flow is {} but the animations are {} (was it made from other inputs?)",
@@ -305,16 +324,12 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
         anyhow::bail!("--alpha {bad} is outside [0, 1]");
     }
-    // Flows solved on a coarser grid (which may map takes of different sizes) take the
-    // streaming path; so does --stream.
-    let coarse = |p: &Path| -> anyhow::Result<bool> {
-        let f = npy::read_flow_file(p)?;
-        Ok(f.full != f.u.dims())
-    };
-    let mut stream = a.stream || coarse(&a.flow_ab)?;
-    if let Some(p) = &a.flow_ba {
-        stream |= coarse(p)?;
-    }
+    // Each flow file is read once. Flows solved on a coarser grid (which may map takes of
+    // different sizes) take the streaming path; so does --stream.
+    let fab = npy::read_flow_file(&a.flow_ab)?;
+    let fba = a.flow_ba.as_deref().map(npy::read_flow_file).transpose()?;
+    let coarse = |f: &npy::FlowFile| f.full != f.u.dims();
+    let mut stream = a.stream || coarse(&fab) || fba.as_ref().is_some_and(coarse);
     if !stream {
         // Takes of different sizes can only come from `register --grid`: the streaming
         // path checks the flows against them.
@@ -322,12 +337,15 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         stream = ra.dims() != rb.dims();
     }
     if stream {
-        return run_streaming(&a, v);
+        return run_streaming(&a, v, fab, fba);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let d = fa.field.dims();
-    let u12 = load_flow(&a.flow_ab, d)?;
-    let u21 = a.flow_ba.as_deref().map(|p| load_flow(p, d)).transpose()?;
+    let u12 = same_size(&a.flow_ab, fab.u, d)?;
+    let u21 = match (fba, a.flow_ba.as_deref()) {
+        (Some(f), Some(p)) => Some(same_size(p, f.u, d)?),
+        _ => None,
+    };
     ensure_dir(&a.output)?;
     let fields = with_backend(
         a.backend,
