@@ -339,7 +339,7 @@ fn ctrl_c_stops_cleanly_and_leaves_no_output() {
         repo().join("data/droplets/A"),
         repo().join("data/droplets/B"),
     );
-    let mut child = bin()
+    let child = bin()
         .args(["-q", "register"])
         .arg(&a)
         .arg(&b)

@@ -51,6 +51,11 @@ pub trait Backend {
     /// A cleared mask.
     fn mask(&self, dims: Dims) -> Result<Self::Mask>;
 
+    /// The grid of a scalar field.
+    fn scalar_dims(&self, s: &Self::Scalar) -> Dims;
+    /// The grid of a vector field.
+    fn vector_dims(&self, v: &Self::Vector) -> Dims;
+
     /// Copies a host field to the backend.
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar>;
     /// Copies a host vector field to the backend.
@@ -151,7 +156,7 @@ pub trait Backend {
         target: f64,
         n: usize,
         x: &mut Self::Vector,
-        w: &mut LinearWork<Self>,
+        w: &mut LinearWork<Self::Vector>,
     ) -> CgBatch
     where
         Self: Sized,
@@ -224,6 +229,11 @@ pub trait Backend {
     fn mask_bytes(&self) -> u64 {
         1
     }
+
+    /// Waits until every operation submitted so far has finished (a device backend queues
+    /// kernels without waiting for them). Only timing needs it: reductions and downloads
+    /// wait for the work they depend on anyway. The default returns at once.
+    fn finish(&self) {}
 
     /// Fails with the first asynchronous backend error (GPU validation, lost device).
     fn check(&self) -> Result<()> {

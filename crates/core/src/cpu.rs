@@ -28,6 +28,12 @@ impl Backend for CpuBackend {
     fn mask(&self, dims: Dims) -> Result<Vec<u8>> {
         Ok(vec![0; dims.len()])
     }
+    fn scalar_dims(&self, s: &Field4) -> Dims {
+        s.dims()
+    }
+    fn vector_dims(&self, v: &VecField4) -> Dims {
+        v.dims()
+    }
     fn upload_scalar(&self, f: &Field4) -> Result<Field4> {
         Ok(f.clone())
     }

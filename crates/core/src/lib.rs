@@ -25,6 +25,7 @@ pub mod io;
 pub mod kernels;
 pub mod params;
 pub mod pipeline;
+pub mod profile;
 pub mod report;
 pub mod resolution;
 pub mod solve;

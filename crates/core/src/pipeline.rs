@@ -111,7 +111,7 @@ struct LevelWork<B: Backend> {
     u_new: B::Vector,
     u_try: B::Vector,
     mask: B::Mask,
-    lin: LinearWork<B>,
+    lin: LinearWork<B::Vector>,
 }
 
 impl<B: Backend> LevelWork<B> {

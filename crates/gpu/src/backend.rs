@@ -532,6 +532,13 @@ impl Backend for GpuBackend {
         })
     }
 
+    fn scalar_dims(&self, s: &GpuScalar) -> Dims {
+        s.dims
+    }
+    fn vector_dims(&self, v: &GpuVector) -> Dims {
+        v.dims
+    }
+
     fn upload_scalar(&self, f: &Field4) -> Result<GpuScalar> {
         Self::check_cells(f.dims())?;
         let bytes: &[u8] = bytemuck::cast_slice(f.data());
@@ -732,7 +739,7 @@ impl Backend for GpuBackend {
         target: f64,
         n: usize,
         x: &mut GpuVector,
-        w: &mut LinearWork<Self>,
+        w: &mut LinearWork<Self::Vector>,
     ) -> CgBatch {
         // The largest f32 not above the target: the device's r·r is an f32, so it meets
         // this exactly when the host's test `r·r ≤ target` holds, and both stop together.
@@ -871,6 +878,10 @@ impl Backend for GpuBackend {
 
     fn end_level(&self) {
         self.bind_groups.borrow_mut().clear();
+    }
+
+    fn finish(&self) {
+        let _ = self.ctx.device.poll(wgpu::PollType::wait_indefinitely());
     }
 
     fn check(&self) -> Result<()> {

@@ -8,9 +8,11 @@ use std::time::Instant;
 
 use clap::Args;
 use glam::Vec4;
+use l0flow_core::backend::CgState;
 use l0flow_core::kernels::ustep::OpParams;
+use l0flow_core::profile::{copy_bandwidth, traffic};
+use l0flow_core::solve::LinearWork;
 use l0flow_core::{Backend, Dims, Field4, VecField4};
-use rayon::prelude::*;
 
 use crate::backend::{with_backend, BackendChoice, Job};
 
@@ -22,26 +24,33 @@ pub struct BenchArgs {
     /// Compute backend.
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
-    /// Repetitions per kernel.
+    /// Run the CPU and the GPU backend and print the ratio per kernel (overrides --backend).
+    #[arg(long)]
+    pub compare: bool,
+    /// Repetitions per kernel (the best is reported).
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
+    /// Also write the table as JSON to this file.
+    #[arg(long)]
+    pub json: Option<std::path::PathBuf>,
 }
 
-/// Host copy bandwidth (read + write bytes per second) over a 256 MiB buffer, all threads.
-pub fn copy_bandwidth() -> f64 {
-    let n = 64 << 20; // f32s: 256 MiB each way
-    let src = vec![1.0f32; n];
-    let mut dst = vec![0.0f32; n];
-    let mut best = f64::INFINITY;
-    for _ in 0..5 {
-        let t = Instant::now();
-        dst.par_chunks_mut(1 << 16)
-            .zip(src.par_chunks(1 << 16))
-            .for_each(|(d, s)| d.copy_from_slice(s));
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    std::hint::black_box(&dst);
-    (2 * 4 * n) as f64 / best
+/// One measured kernel.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelRow {
+    pub kernel: String,
+    pub bytes_per_cell: f64,
+    pub seconds: f64,
+    pub bytes_per_second: f64,
+    pub fraction_of_copy: f64,
+}
+
+/// One backend's table.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BackendTable {
+    pub backend: String,
+    pub cells: usize,
+    pub rows: Vec<KernelRow>,
 }
 
 struct BenchJob {
@@ -51,8 +60,8 @@ struct BenchJob {
 }
 
 impl Job for BenchJob {
-    type Output = ();
-    fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+    type Output = BackendTable;
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<BackendTable> {
         let d = Dims::cube(self.size);
         let cells = d.len() as f64;
         let a = Field4::from_fn(d, |[x, y, z, _]| {
@@ -74,78 +83,211 @@ impl Job for BenchJob {
             be.upload_scalar(&b)?,
             be.upload_vector(&u)?,
         );
-        let (mut s, mut v, mut v2, mut v3) =
+        let (mut s, mut v, mut v2, mut g) =
             (be.scalar(d)?, be.vector(d)?, be.vector(d)?, be.vector(d)?);
         let mut mask = be.mask(d)?;
-        be.gradient(&gb, &mut v3);
+        be.gradient(&gb, &mut g);
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.5,
         };
-        println!("backend {}  grid {}  ({} cells)", be.describe(), d, d.len());
-        println!(
-            "host copy bandwidth: {:.1} GB/s (read + write, all threads)",
-            self.copy_bw / 1e9
-        );
-        println!(
-            "{:<22} {:>10} {:>10} {:>9} {:>8}",
-            "kernel", "ms", "bytes/cell", "GB/s", "% copy"
-        );
-        let row = |name: &str, bytes: f64, f: &mut dyn FnMut()| {
-            f();
-            let mut best = f64::INFINITY;
-            for _ in 0..self.reps {
-                let t = Instant::now();
-                f();
-                best = best.min(t.elapsed().as_secs_f64());
-            }
-            let bw = bytes * cells / best;
-            println!(
-                "{:<22} {:>10.2} {:>10} {:>9.2} {:>7.0}%",
-                name,
-                1e3 * best,
-                bytes,
-                bw / 1e9,
-                100.0 * bw / self.copy_bw
-            );
+        let (reps, copy_bw) = (self.reps, self.copy_bw);
+        let mut rows: Vec<KernelRow> = Vec::new();
+        let push = |rows: &mut Vec<KernelRow>, name: &str, bytes: f64, seconds: f64| {
+            let bw = bytes * cells / seconds;
+            rows.push(KernelRow {
+                kernel: name.to_string(),
+                bytes_per_cell: bytes,
+                seconds,
+                bytes_per_second: bw,
+                fraction_of_copy: bw / copy_bw,
+            });
         };
-        row("apply + dot", 48.0, &mut || {
-            be.apply(&v3, p, &gu, &mut v);
+        let row = |rows: &mut Vec<KernelRow>, name: &str, bytes: f64, f: &mut dyn FnMut()| {
+            let t = best_of(be, reps, f);
+            push(rows, name, bytes, t)
+        };
+        let m = be.mask_bytes() as f64 - 1.0;
+        row(
+            &mut rows,
+            "apply + x·Ax",
+            traffic::APPLY as f64,
+            &mut || {
+                be.apply(&g, p, &gu, &mut v);
+            },
+        );
+        row(
+            &mut rows,
+            "residual + r·r",
+            traffic::RESIDUAL as f64,
+            &mut || {
+                be.residual(&g, p, &gu, &gu, &mut v);
+            },
+        );
+        row(
+            &mut rows,
+            "precondition + dots",
+            traffic::PRECONDITION as f64,
+            &mut || {
+                be.precondition(&g, p, &gu, &mut v);
+            },
+        );
+        {
+            // One PCG iteration as the solver runs it (a batch of 8, per iteration).
+            let mut x = be.vector(d)?;
+            let mut w = LinearWork::new(be, d)?;
+            let mut cg = || {
+                be.copy_vector(&gu, &mut w.r);
+                let [rz, rr] = be.precondition(&g, p, &w.r, &mut w.z);
+                be.copy_vector(&w.z, &mut w.d);
+                be.cg_iterations(&g, p, CgState { rz, rr }, 0.0, 8, &mut x, &mut w);
+            };
+            let best = best_of(be, reps, &mut cg);
+            // Less the set-up (two copies and a preconditioner pass), measured above.
+            let setup = rows[2].seconds + 2.0 * 32.0 * cells / copy_bw;
+            let per = ((best - setup) / 8.0).max(1e-9);
+            push(
+                &mut rows,
+                "PCG iteration",
+                traffic::CG_ITERATION as f64,
+                per,
+            );
+        }
+        row(&mut rows, "xpay", traffic::XPAY as f64, &mut || {
+            be.xpay(&gu, 0.5, &mut v2)
         });
-        row("precondition + dots", 48.0, &mut || {
-            be.precondition(&v3, p, &gu, &mut v);
-        });
-        row("xpay", 48.0, &mut || be.xpay(&gu, 0.5, &mut v2));
-        row("dot", 32.0, &mut || {
+        row(&mut rows, "dot", traffic::DOT as f64, &mut || {
             be.dot(&gu, &v2);
         });
-        row("warp", 24.0, &mut || be.warp(&ga, &gu, 1.0, &mut s));
-        row("compose", 48.0, &mut || be.compose(&gu, &v3, &mut v));
-        row("gradient", 20.0, &mut || be.gradient(&ga, &mut v));
-        row("error (metric)", 8.0, &mut || {
-            be.error(&ga, &gb);
+        row(
+            &mut rows,
+            "jacobi sweep",
+            traffic::JACOBI_SWEEP as f64,
+            &mut || be.jacobi_sweep(&g, p, 0.8, &gu, &v2, &mut v),
+        );
+        row(
+            &mut rows,
+            "vstep mask",
+            traffic::VSTEP_MASK as f64 + m,
+            &mut || {
+                be.vstep_mask(&gu, 0.1, &mut mask);
+            },
+        );
+        row(
+            &mut rows,
+            "add Dᵀv",
+            traffic::ADD_DTV as f64 + m,
+            &mut || be.add_dtv(&gu, &mask, 0.5, &mut v2),
+        );
+        row(&mut rows, "data rhs", traffic::DATA_RHS as f64, &mut || {
+            be.data_rhs(&g, &ga, &gb, &mut v2)
         });
-        row("vstep mask", 16.0 + be.mask_bytes() as f64, &mut || {
-            be.vstep_mask(&gu, 0.1, &mut mask);
+        row(&mut rows, "warp", traffic::WARP as f64, &mut || {
+            be.warp(&ga, &gu, 1.0, &mut s)
         });
-        row("add Dᵀv", 48.0 + be.mask_bytes() as f64, &mut || {
-            be.add_dtv(&gu, &mask, 0.5, &mut v2)
+        row(&mut rows, "compose", traffic::COMPOSE as f64, &mut || {
+            be.compose(&gu, &g, &mut v)
         });
+        row(&mut rows, "gradient", traffic::GRADIENT as f64, &mut || {
+            be.gradient(&ga, &mut v)
+        });
+        row(
+            &mut rows,
+            "error (metric)",
+            traffic::ERROR as f64,
+            &mut || {
+                be.error(&ga, &gb);
+            },
+        );
         let mut coarse = be.scalar(d.halved())?;
-        row("restrict", 4.25, &mut || be.restrict(&ga, 0.5, &mut coarse));
+        row(&mut rows, "restrict", traffic::RESTRICT, &mut || {
+            be.restrict(&ga, 0.5, &mut coarse)
+        });
+        let coarse_v = be.vector(d.halved())?;
+        row(&mut rows, "prolong", traffic::PROLONG as f64, &mut || {
+            be.prolong(&coarse_v, &mut v)
+        });
         be.check()?;
-        Ok(())
+        Ok(BackendTable {
+            backend: be.describe(),
+            cells: d.len(),
+            rows,
+        })
+    }
+}
+
+/// The best of `reps` timed runs of `f`, each waited for, after one untimed run.
+fn best_of<B: Backend>(be: &B, reps: usize, f: &mut dyn FnMut()) -> f64 {
+    f();
+    be.finish();
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        f();
+        be.finish();
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best
+}
+
+fn print_table(t: &BackendTable, copy_bw: f64) {
+    println!("backend {}  ({} cells)", t.backend, t.cells);
+    println!(
+        "{:<22} {:>10} {:>10} {:>9} {:>8}",
+        "kernel", "ms", "bytes/cell", "GB/s", "% copy"
+    );
+    for r in &t.rows {
+        println!(
+            "{:<22} {:>10.3} {:>10} {:>9.2} {:>7.0}%",
+            r.kernel,
+            1e3 * r.seconds,
+            r.bytes_per_cell,
+            r.bytes_per_second / 1e9,
+            100.0 * r.bytes_per_second / copy_bw
+        );
     }
 }
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
-    let copy_bw = copy_bandwidth();
-    with_backend(
-        a.backend,
-        BenchJob {
-            size: a.size,
-            reps: a.reps.max(1),
-            copy_bw,
-        },
-    )
+    if a.size == 0 {
+        anyhow::bail!("--size must be at least 1");
+    }
+    let copy_bw = copy_bandwidth(5);
+    println!(
+        "host copy bandwidth: {:.1} GB/s (read + write, {} threads, 256 MiB buffers)",
+        copy_bw / 1e9,
+        rayon::current_num_threads()
+    );
+    let job = |size| BenchJob {
+        size,
+        reps: a.reps.max(1),
+        copy_bw,
+    };
+    let tables = if a.compare {
+        let cpu = with_backend(BackendChoice::Cpu, job(a.size))?;
+        let gpu = with_backend(BackendChoice::Gpu, job(a.size))?;
+        vec![cpu, gpu]
+    } else {
+        vec![with_backend(a.backend, job(a.size))?]
+    };
+    for t in &tables {
+        print_table(t, copy_bw);
+    }
+    if let [cpu, gpu] = &tables[..] {
+        println!("{:<22} {:>12}", "kernel", "gpu / cpu time");
+        for (c, g) in cpu.rows.iter().zip(&gpu.rows) {
+            println!("{:<22} {:>12.2}", c.kernel, g.seconds / c.seconds);
+        }
+    }
+    if let Some(path) = &a.json {
+        let doc = serde_json::json!({
+            "size": a.size,
+            "copy_bandwidth": copy_bw,
+            "threads": rayon::current_num_threads(),
+            "tables": tables,
+        });
+        l0flow_core::io::atomic::write_bytes(path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
 }

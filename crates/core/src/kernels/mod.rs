@@ -14,6 +14,7 @@ pub mod grad;
 pub mod metric;
 pub mod project;
 pub mod resample;
+mod rows;
 pub mod ustep;
 pub mod vstep;
 pub mod warp;
@@ -70,7 +71,9 @@ pub(crate) fn taps(pos: f32, n: usize) -> (usize, usize, f32) {
         return (0, 0, 0.0);
     }
     let p = pos.clamp(0.0, (n - 1) as f32);
-    let i0 = (p.floor() as usize).min(n - 2);
+    // p ≥ 0 here (NaN casts to 0 either way), so truncation is floor, without the libm
+    // call `floor` is on x86-64 targets lacking SSE4.1.
+    let i0 = (p as usize).min(n - 2);
     (i0, i0 + 1, p - i0 as f32)
 }
 

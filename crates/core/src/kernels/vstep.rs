@@ -6,8 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::diff::jacobian;
-use super::par_planes4;
+use super::rows::par_rows;
 use crate::field::VecField4;
 
 /// `mask_p = 1` when `Σ_{a,c} (D_a u_c)_p² > threshold` (v_p = J_p), else 0 (v_p = 0);
@@ -15,20 +14,48 @@ use crate::field::VecField4;
 pub fn vstep_mask(u: &VecField4, threshold: f32, mask: &mut [u8]) -> usize {
     let d = u.dims();
     assert_eq!(mask.len(), d.len());
-    let n = d.nx * d.ny;
+    let (nx, n) = (d.nx, d.nx * d.ny);
+    if n == 0 {
+        return 0;
+    }
+    let s = d.strides();
     mask.par_chunks_mut(n)
         .enumerate()
-        .map(|(tz, m)| {
-            let (t, z) = (tz / d.nz, tz % d.nz);
-            let mut kept = 0;
-            for (j, mj) in m.iter_mut().enumerate() {
-                let jac = jacobian(u, d, tz * n + j, [j % d.nx, j / d.nx, z, t]);
-                let e: f32 = jac.iter().map(|v| v.dot(*v)).sum();
-                *mj = (e > threshold) as u8;
-                kept += *mj as usize;
-            }
-            kept
-        })
+        .map_init(
+            || vec![0.0f32; nx],
+            |e, (tz, m)| {
+                let (t, z) = (tz / d.nz, tz % d.nz);
+                let mut kept = 0;
+                for (y, mrow) in m.chunks_exact_mut(nx).enumerate() {
+                    let i0 = tz * n + y * nx;
+                    let upper = [y + 1 < d.ny, z + 1 < d.nz, t + 1 < d.nt];
+                    e.fill(0.0);
+                    for c in 0..4 {
+                        let uc = u.comp(c);
+                        let row = &uc[i0..i0 + nx];
+                        // D_x: 0 in the last cell of the row.
+                        for j in 0..nx.saturating_sub(1) {
+                            let v = row[j + 1] - row[j];
+                            e[j] += v * v;
+                        }
+                        for a in 0..3 {
+                            if upper[a] {
+                                let up = &uc[i0 + s[a + 1]..i0 + s[a + 1] + nx];
+                                for j in 0..nx {
+                                    let v = up[j] - row[j];
+                                    e[j] += v * v;
+                                }
+                            }
+                        }
+                    }
+                    for (mj, ej) in mrow.iter_mut().zip(e.iter()) {
+                        *mj = (*ej > threshold) as u8;
+                        kept += *mj as usize;
+                    }
+                }
+                kept
+            },
+        )
         .sum()
 }
 
@@ -36,29 +63,56 @@ pub fn vstep_mask(u: &VecField4, threshold: f32, mask: &mut [u8]) -> usize {
 /// `(Dᵀv)_p = Σ_a [p_a > 0]·v_a(p − e_a) − v_a(p)`.
 pub fn add_dtv(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
     let d = u.dims();
-    let n = d.nx * d.ny;
-    let dims = d.as_array();
+    let nx = d.nx;
     let s = d.strides();
-    par_planes4(d, b, |t, z, base, o| {
-        for j in 0..n {
-            let i = base + j;
-            let c = [j % d.nx, j / d.nx, z, t];
-            let here = u.at(i);
-            let mut acc = glam::Vec4::ZERO;
-            for a in 0..4 {
-                if c[a] > 0 && mask[i - s[a]] != 0 {
-                    acc += here - u.at(i - s[a]);
+    par_rows(
+        d,
+        [b],
+        || vec![0.0f32; nx],
+        |r, [o], acc| {
+            let i0 = r.i0;
+            let (c3, n3) = ([r.y, r.z, r.t], [d.ny, d.nz, d.nt]);
+            let m = &mask[i0..i0 + nx];
+            for c in 0..4 {
+                let uc = u.comp(c);
+                let row = &uc[i0..i0 + nx];
+                acc.fill(0.0);
+                for j in 1..nx {
+                    if m[j - 1] != 0 {
+                        acc[j] += row[j] - row[j - 1];
+                    }
                 }
-                if c[a] + 1 < dims[a] && mask[i] != 0 {
-                    acc -= u.at(i + s[a]) - here;
+                for j in 0..nx.saturating_sub(1) {
+                    if m[j] != 0 {
+                        acc[j] -= row[j + 1] - row[j];
+                    }
+                }
+                for a in 0..3 {
+                    let st = s[a + 1];
+                    if c3[a] > 0 {
+                        let (lo, ml) = (&uc[i0 - st..i0 - st + nx], &mask[i0 - st..i0 - st + nx]);
+                        for j in 0..nx {
+                            if ml[j] != 0 {
+                                acc[j] += row[j] - lo[j];
+                            }
+                        }
+                    }
+                    if c3[a] + 1 < n3[a] {
+                        let up = &uc[i0 + st..i0 + st + nx];
+                        for j in 0..nx {
+                            if m[j] != 0 {
+                                acc[j] -= up[j] - row[j];
+                            }
+                        }
+                    }
+                }
+                for (oj, aj) in o[c].iter_mut().zip(acc.iter()) {
+                    *oj += beta_a * aj;
                 }
             }
-            let v = (beta_a * acc).to_array();
-            for k in 0..4 {
-                o[k][j] += v[k];
-            }
-        }
-    });
+            []
+        },
+    );
 }
 
 #[cfg(test)]
@@ -87,6 +141,37 @@ mod tests {
         laplacian(&u, &mut lu);
         for i in 0..d.len() {
             assert!((b.at(i) - 2.0 * lu.at(i)).abs().max_element() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn mask_matches_the_per_cell_jacobian() {
+        use crate::kernels::diff::jacobian;
+        for d in [
+            Dims::new(5, 4, 3, 2),
+            Dims::new(1, 3, 2, 4),
+            Dims::new(6, 1, 1, 2),
+        ] {
+            let u = VecField4::from_fn(d, |[x, y, z, t]| {
+                Vec4::new(
+                    ((x * 7 + y * 3) % 5) as f32 * 0.3,
+                    (z + t) as f32 * 0.2,
+                    (x ^ t) as f32 * 0.1,
+                    (y * y) as f32 * 0.05,
+                )
+            });
+            let mut mask = vec![0u8; d.len()];
+            let kept = vstep_mask(&u, 0.3, &mut mask);
+            let mut want_kept = 0;
+            for (i, m) in mask.iter().enumerate() {
+                let e: f32 = jacobian(&u, d, i, d.coords(i))
+                    .iter()
+                    .map(|v| v.dot(*v))
+                    .sum();
+                assert_eq!(*m, (e > 0.3) as u8, "cell {i} (e = {e})");
+                want_kept += (e > 0.3) as usize;
+            }
+            assert_eq!(kept, want_kept);
         }
     }
 

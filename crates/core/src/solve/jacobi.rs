@@ -19,7 +19,7 @@ pub fn jacobi<B: Backend>(
     omega: f32,
     b: &B::Vector,
     x: &mut B::Vector,
-    w: &mut LinearWork<B>,
+    w: &mut LinearWork<B::Vector>,
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {

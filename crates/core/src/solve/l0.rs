@@ -37,7 +37,7 @@ pub fn step<B: Backend>(
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
-    work: &mut LinearWork<B>,
+    work: &mut LinearWork<B::Vector>,
 ) -> Result<(usize, usize)> {
     let kept = be.vstep_mask(du, params.beta_s() / beta_a, mask);
     be.copy_vector(data_b, b);
@@ -62,7 +62,7 @@ pub fn solve<B: Backend>(
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
-    work: &mut LinearWork<B>,
+    work: &mut LinearWork<B::Vector>,
 ) -> Result<L0Stats> {
     be.zero_vector(du);
     let mut stats = L0Stats::default();

@@ -13,7 +13,7 @@ pub fn solve<B: Backend>(
     g: &B::Vector,
     b: &B::Vector,
     du: &mut B::Vector,
-    work: &mut LinearWork<B>,
+    work: &mut LinearWork<B::Vector>,
 ) -> Result<SolveStats> {
     be.zero_vector(du);
     let p = OpParams {

@@ -12,21 +12,22 @@ use crate::field::Dims;
 use crate::kernels::ustep::OpParams;
 use crate::params::{LinearSolver, Params};
 
-/// Scratch vectors of a linear solve, allocated once per level.
-pub struct LinearWork<B: Backend> {
+/// Scratch vectors of a linear solve, allocated once per level. `V` is a backend's vector
+/// type ([`Backend::Vector`]).
+pub struct LinearWork<V> {
     /// The residual `b − A x`.
-    pub r: B::Vector,
+    pub r: V,
     /// The preconditioned residual `M⁻¹ r` (PCG), or the next iterate (Jacobi).
-    pub z: B::Vector,
+    pub z: V,
     /// The search direction (PCG).
-    pub d: B::Vector,
+    pub d: V,
     /// `A d` (PCG).
-    pub q: B::Vector,
+    pub q: V,
 }
 
-impl<B: Backend> LinearWork<B> {
+impl<V> LinearWork<V> {
     /// Allocates the scratch for a grid.
-    pub fn new(be: &B, dims: Dims) -> Result<Self> {
+    pub fn new<B: Backend<Vector = V>>(be: &B, dims: Dims) -> Result<Self> {
         Ok(LinearWork {
             r: be.vector(dims)?,
             z: be.vector(dims)?,
@@ -55,7 +56,7 @@ pub fn linear_solve<B: Backend>(
     p: OpParams,
     b: &B::Vector,
     x: &mut B::Vector,
-    work: &mut LinearWork<B>,
+    work: &mut LinearWork<B::Vector>,
 ) -> Result<SolveStats> {
     let stats = match params.solver {
         LinearSolver::Pcg => pcg::pcg(

@@ -37,7 +37,7 @@ pub fn pcg<B: Backend>(
     p: OpParams,
     b: &B::Vector,
     x: &mut B::Vector,
-    w: &mut LinearWork<B>,
+    w: &mut LinearWork<B::Vector>,
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {

@@ -1,0 +1,408 @@
+//! Per-kernel time and memory traffic of a real run: [`Profiled`] wraps any [`Backend`],
+//! forwards every operation to it, waits for each one to finish
+//! ([`Backend::finish`]), and adds up calls, seconds and bytes per kernel.
+//!
+//! Bytes are each kernel's minimum traffic per cell ([`traffic`]): every input read once,
+//! every output written once, neighbours and gathers assumed to hit the cache. Achieved
+//! bytes per second against the machine's copy bandwidth says how close a kernel is to
+//! the memory bound these kernels live under.
+//!
+//! Waiting after every kernel serialises a device backend's queue, so a profiled GPU run
+//! is slower than a plain one; the per-kernel split is what it is for.
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use crate::backend::{Backend, CgBatch, CgState};
+use crate::error::Result;
+use crate::field::{Dims, Field4, VecField4};
+use crate::kernels::ustep::OpParams;
+use crate::solve::LinearWork;
+
+/// Minimum bytes moved per cell by each kernel, f32 data, with a 1-byte mask (the CPU's;
+/// the GPU's mask is 4 bytes, see [`Backend::mask_bytes`]). A scalar field is 4 bytes a
+/// cell, a vector field 16.
+pub mod traffic {
+    /// `dst = src` (vector): read 16, write 16.
+    pub const COPY_VECTOR: u64 = 32;
+    /// `dst = 0` (vector): write 16.
+    pub const ZERO_VECTOR: u64 = 16;
+    /// Band clamp: read 4, write 4.
+    pub const CLAMP_BAND: u64 = 8;
+    /// Gradient: read ψ 4 (neighbours cached), write 16.
+    pub const GRADIENT: u64 = 20;
+    /// Mean of two vectors: read 32, write 16.
+    pub const MEAN_VECTOR: u64 = 48;
+    /// Warp: read u 16 and ψ 4 (the 16 taps cached), write 4.
+    pub const WARP: u64 = 24;
+    /// Restriction, per fine cell: read 4, write 4/16.
+    pub const RESTRICT: f64 = 4.25;
+    /// Prolongation, per fine cell: read 16/16 of the coarse vector, write 16.
+    pub const PROLONG: u64 = 17;
+    /// Composition: read du 16 and u1 16 (taps cached), write 16.
+    pub const COMPOSE: u64 = 48;
+    /// SPEC §6 error: read two scalars.
+    pub const ERROR: u64 = 8;
+    /// Blend: read two scalars, write one.
+    pub const BLEND: u64 = 12;
+    /// Projection step: read two scalars, write a vector.
+    pub const PROJECT_STEP: u64 = 24;
+    /// Data right-hand side: read g 16, ψs 4, ψt 4, write 16.
+    pub const DATA_RHS: u64 = 40;
+    /// Operator apply (+ `x·Ax`): read g 16, x 16 (neighbours cached), write 16.
+    pub const APPLY: u64 = 48;
+    /// Residual: read g, b, x (48), write r 16.
+    pub const RESIDUAL: u64 = 64;
+    /// Preconditioner: read g, r (32), write z 16.
+    pub const PRECONDITION: u64 = 48;
+    /// Fused CG update: read g, d, q, x, r (80), write x, r, z (48).
+    pub const CG_UPDATE: u64 = 128;
+    /// `d = z + βd`: read 32, write 16.
+    pub const XPAY: u64 = 48;
+    /// One whole PCG iteration: apply + update + direction.
+    pub const CG_ITERATION: u64 = APPLY + CG_UPDATE + XPAY;
+    /// Dot product: read two vectors.
+    pub const DOT: u64 = 32;
+    /// Jacobi sweep: read g, b, x (48), write 16.
+    pub const JACOBI_SWEEP: u64 = 64;
+    /// v-step mask: read u 16, write the mask 1.
+    pub const VSTEP_MASK: u64 = 17;
+    /// `b += β Dᵀv`: read u 16, mask 1, b 16, write b 16.
+    pub const ADD_DTV: u64 = 49;
+    /// Finiteness test: read 16.
+    pub const ALL_FINITE: u64 = 16;
+}
+
+/// What one kernel did over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct KernelTotals {
+    /// Calls (for `cg iteration`: iterations).
+    pub calls: u64,
+    /// Wall seconds, each call waited for.
+    pub seconds: f64,
+    /// Minimum bytes moved ([`traffic`]).
+    pub bytes: f64,
+}
+
+impl KernelTotals {
+    /// Achieved bytes per second.
+    pub fn bytes_per_second(&self) -> f64 {
+        if self.seconds > 0.0 {
+            self.bytes / self.seconds
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A [`Backend`] that times every operation of the backend it wraps.
+pub struct Profiled<'a, B> {
+    inner: &'a B,
+    totals: RefCell<BTreeMap<&'static str, KernelTotals>>,
+}
+
+impl<'a, B: Backend> Profiled<'a, B> {
+    /// Wraps `inner`.
+    pub fn new(inner: &'a B) -> Self {
+        Profiled {
+            inner,
+            totals: RefCell::new(BTreeMap::new()),
+        }
+    }
+
+    /// The totals so far, by kernel name.
+    pub fn totals(&self) -> BTreeMap<&'static str, KernelTotals> {
+        self.totals.borrow().clone()
+    }
+
+    fn time<T>(&self, name: &'static str, calls: u64, bytes: f64, f: impl FnOnce() -> T) -> T {
+        let t0 = Instant::now();
+        let out = f();
+        self.inner.finish();
+        let dt = t0.elapsed().as_secs_f64();
+        let mut map = self.totals.borrow_mut();
+        let e = map.entry(name).or_default();
+        e.calls += calls;
+        e.seconds += dt;
+        e.bytes += bytes;
+        out
+    }
+
+    fn cells_v(&self, v: &B::Vector) -> f64 {
+        self.inner.vector_dims(v).len() as f64
+    }
+
+    fn cells_s(&self, s: &B::Scalar) -> f64 {
+        self.inner.scalar_dims(s).len() as f64
+    }
+}
+
+impl<B: Backend> Backend for Profiled<'_, B> {
+    type Scalar = B::Scalar;
+    type Vector = B::Vector;
+    type Mask = B::Mask;
+
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+    fn scalar(&self, dims: Dims) -> Result<Self::Scalar> {
+        self.inner.scalar(dims)
+    }
+    fn vector(&self, dims: Dims) -> Result<Self::Vector> {
+        self.inner.vector(dims)
+    }
+    fn mask(&self, dims: Dims) -> Result<Self::Mask> {
+        self.inner.mask(dims)
+    }
+    fn scalar_dims(&self, s: &Self::Scalar) -> Dims {
+        self.inner.scalar_dims(s)
+    }
+    fn vector_dims(&self, v: &Self::Vector) -> Dims {
+        self.inner.vector_dims(v)
+    }
+    fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> {
+        self.inner.upload_scalar(f)
+    }
+    fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> {
+        self.inner.upload_vector(f)
+    }
+    fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> {
+        self.inner.download_scalar(s)
+    }
+    fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> {
+        self.inner.download_vector(v)
+    }
+    fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector) {
+        let b = self.cells_v(src) * traffic::COPY_VECTOR as f64;
+        self.time("copy_vector", 1, b, || self.inner.copy_vector(src, dst))
+    }
+    fn zero_vector(&self, dst: &mut Self::Vector) {
+        let b = self.cells_v(dst) * traffic::ZERO_VECTOR as f64;
+        self.time("zero_vector", 1, b, || self.inner.zero_vector(dst))
+    }
+    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar) {
+        let b = self.cells_s(psi) * traffic::CLAMP_BAND as f64;
+        self.time("clamp_band", 1, b, || self.inner.clamp_band(psi, band, out))
+    }
+    fn gradient(&self, psi: &Self::Scalar, out: &mut Self::Vector) {
+        let b = self.cells_s(psi) * traffic::GRADIENT as f64;
+        self.time("gradient", 1, b, || self.inner.gradient(psi, out))
+    }
+    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector) {
+        let n = self.cells_v(a) * traffic::MEAN_VECTOR as f64;
+        self.time("mean_vector", 1, n, || self.inner.mean_vector(a, b, out))
+    }
+    fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar) {
+        let b = self.cells_s(psi) * traffic::WARP as f64;
+        self.time("warp", 1, b, || self.inner.warp(psi, u, alpha, out))
+    }
+    fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar) {
+        let b = self.cells_s(fine) * traffic::RESTRICT;
+        self.time("restrict", 1, b, || {
+            self.inner.restrict(fine, scale, coarse)
+        })
+    }
+    fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector) {
+        let b = self.cells_v(fine) * traffic::PROLONG as f64;
+        self.time("prolong", 1, b, || self.inner.prolong(coarse, fine))
+    }
+    fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector) {
+        let b = self.cells_v(u1) * traffic::COMPOSE as f64;
+        self.time("compose", 1, b, || self.inner.compose(u1, du, out))
+    }
+    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64 {
+        let n = self.cells_s(a) * traffic::ERROR as f64;
+        self.time("error", 1, n, || self.inner.error(a, b))
+    }
+    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar) {
+        let n = self.cells_s(a) * traffic::BLEND as f64;
+        self.time("blend", 1, n, || self.inner.blend(a, b, alpha, out))
+    }
+    fn project_step(
+        &self,
+        warped: &Self::Scalar,
+        target: &Self::Scalar,
+        band: f32,
+        max_step: f32,
+        out: &mut Self::Vector,
+    ) {
+        let b = self.cells_s(warped) * traffic::PROJECT_STEP as f64;
+        self.time("project_step", 1, b, || {
+            self.inner.project_step(warped, target, band, max_step, out)
+        })
+    }
+    fn data_rhs(
+        &self,
+        g: &Self::Vector,
+        psi_s: &Self::Scalar,
+        psi_t: &Self::Scalar,
+        b: &mut Self::Vector,
+    ) {
+        let n = self.cells_v(g) * traffic::DATA_RHS as f64;
+        self.time("data_rhs", 1, n, || self.inner.data_rhs(g, psi_s, psi_t, b))
+    }
+    fn apply(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        x: &Self::Vector,
+        out: &mut Self::Vector,
+    ) -> f64 {
+        let b = self.cells_v(g) * traffic::APPLY as f64;
+        self.time("apply", 1, b, || self.inner.apply(g, p, x, out))
+    }
+    fn residual(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        r: &mut Self::Vector,
+    ) -> f64 {
+        let n = self.cells_v(g) * traffic::RESIDUAL as f64;
+        self.time("residual", 1, n, || self.inner.residual(g, p, b, x, r))
+    }
+    fn precondition(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        r: &Self::Vector,
+        z: &mut Self::Vector,
+    ) -> [f64; 2] {
+        let b = self.cells_v(g) * traffic::PRECONDITION as f64;
+        self.time("precondition", 1, b, || self.inner.precondition(g, p, r, z))
+    }
+    fn cg_update(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        alpha: f32,
+        d: &Self::Vector,
+        q: &Self::Vector,
+        x: &mut Self::Vector,
+        r: &mut Self::Vector,
+        z: &mut Self::Vector,
+    ) -> [f64; 2] {
+        let b = self.cells_v(g) * traffic::CG_UPDATE as f64;
+        self.time("cg_update", 1, b, || {
+            self.inner.cg_update(g, p, alpha, d, q, x, r, z)
+        })
+    }
+    /// Forwarded whole, so a device backend keeps its batched path; timed as
+    /// `cg iteration`, one call per iteration.
+    fn cg_iterations(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        s: CgState,
+        target: f64,
+        n: usize,
+        x: &mut Self::Vector,
+        w: &mut LinearWork<Self::Vector>,
+    ) -> CgBatch {
+        let cells = self.cells_v(g);
+        let t0 = Instant::now();
+        let out = self.inner.cg_iterations(g, p, s, target, n, x, w);
+        self.inner.finish();
+        let dt = t0.elapsed().as_secs_f64();
+        let mut map = self.totals.borrow_mut();
+        let e = map.entry("cg iteration").or_default();
+        e.calls += out.iterations as u64;
+        e.seconds += dt;
+        e.bytes += out.iterations as f64 * cells * traffic::CG_ITERATION as f64;
+        out
+    }
+    fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector) {
+        let b = self.cells_v(z) * traffic::XPAY as f64;
+        self.time("xpay", 1, b, || self.inner.xpay(z, beta, d))
+    }
+    fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64 {
+        let n = self.cells_v(a) * traffic::DOT as f64;
+        self.time("dot", 1, n, || self.inner.dot(a, b))
+    }
+    fn jacobi_sweep(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        omega: f32,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        out: &mut Self::Vector,
+    ) {
+        let n = self.cells_v(g) * traffic::JACOBI_SWEEP as f64;
+        self.time("jacobi_sweep", 1, n, || {
+            self.inner.jacobi_sweep(g, p, omega, b, x, out)
+        })
+    }
+    fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize {
+        let b = self.cells_v(u) * traffic::VSTEP_MASK as f64;
+        self.time("vstep_mask", 1, b, || {
+            self.inner.vstep_mask(u, threshold, mask)
+        })
+    }
+    fn add_dtv(&self, u: &Self::Vector, mask: &Self::Mask, beta_a: f32, b: &mut Self::Vector) {
+        let n = self.cells_v(u) * traffic::ADD_DTV as f64;
+        self.time("add_dtv", 1, n, || self.inner.add_dtv(u, mask, beta_a, b))
+    }
+    fn all_finite(&self, v: &Self::Vector) -> bool {
+        let b = self.cells_v(v) * traffic::ALL_FINITE as f64;
+        self.time("all_finite", 1, b, || self.inner.all_finite(v))
+    }
+    fn end_level(&self) {
+        self.inner.end_level()
+    }
+    fn check_memory(&self, bytes: u64) -> Result<()> {
+        self.inner.check_memory(bytes)
+    }
+    fn mask_bytes(&self) -> u64 {
+        self.inner.mask_bytes()
+    }
+    fn finish(&self) {
+        self.inner.finish()
+    }
+    fn check(&self) -> Result<()> {
+        self.inner.check()
+    }
+}
+
+/// The machine's memory bandwidth as this process sees it: the best of `repeats` parallel
+/// copies (rayon, all threads) of a 256 MiB buffer, in bytes per second counted as bytes
+/// read plus bytes written. The buffer is far larger than any cache, so this is DRAM.
+pub fn copy_bandwidth(repeats: usize) -> f64 {
+    use rayon::prelude::*;
+    let n = 64 << 20; // f32s
+    let src = vec![1.0f32; n];
+    let mut dst = vec![0.0f32; n];
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) + 1 {
+        let t0 = Instant::now();
+        dst.par_chunks_mut(1 << 16)
+            .zip(src.par_chunks(1 << 16))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&dst);
+    2.0 * 4.0 * n as f64 / best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::CpuBackend;
+
+    #[test]
+    fn profiled_forwards_results_and_counts_bytes() {
+        let d = Dims::new(6, 5, 4, 3);
+        let be = CpuBackend;
+        let prof = Profiled::new(&be);
+        let a = Field4::from_fn(d, |[x, y, z, t]| (x + 2 * y) as f32 - (z * t) as f32);
+        let b = Field4::from_fn(d, |[x, _, _, _]| x as f32 - 2.0);
+        assert_eq!(prof.error(&a, &b), be.error(&a, &b));
+        assert_eq!(prof.error(&a, &b), be.error(&a, &b));
+        let t = prof.totals();
+        assert_eq!(t["error"].calls, 2);
+        assert_eq!(t["error"].bytes, 2.0 * 8.0 * d.len() as f64);
+        assert!(t.get("warp").is_none());
+    }
+}
