@@ -64,38 +64,66 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
     // bytes per cell: apply reads g (16) + x (16), writes Ax (16)
     grp.throughput(Throughput::Bytes(48 * cells));
     grp.bench_function(BenchmarkId::new("apply+dot", name), |bch| {
-        bch.iter(|| be.apply(&gg, p, &gu, &mut v))
+        bch.iter(|| {
+            let out = be.apply(&gg, p, &gu, &mut v);
+            be.finish();
+            out
+        })
     });
     // warp: reads u (16) + psi (4, cached neighbours), writes 4
     grp.throughput(Throughput::Bytes(24 * cells));
     grp.bench_function(BenchmarkId::new("warp", name), |bch| {
-        bch.iter(|| be.warp(&ga, &gu, 1.0, &mut s))
+        bch.iter(|| {
+            let out = be.warp(&ga, &gu, 1.0, &mut s);
+            be.finish();
+            out
+        })
     });
     // metric: reads two scalars
     grp.throughput(Throughput::Bytes(8 * cells));
     grp.bench_function(BenchmarkId::new("error", name), |bch| {
-        bch.iter(|| be.error(&ga, &gb))
+        bch.iter(|| {
+            let out = be.error(&ga, &gb);
+            be.finish();
+            out
+        })
     });
     // v-step mask: reads u (16), writes the mask (1 CPU / 4 GPU)
     grp.throughput(Throughput::Bytes(17 * cells));
     grp.bench_function(BenchmarkId::new("vstep_mask", name), |bch| {
-        bch.iter(|| be.vstep_mask(&gu, 0.1, &mut mask))
+        bch.iter(|| {
+            let out = be.vstep_mask(&gu, 0.1, &mut mask);
+            be.finish();
+            out
+        })
     });
     // Dᵀv: reads u (16) + mask (1) + b (16), writes b (16)
     grp.throughput(Throughput::Bytes(49 * cells));
     grp.bench_function(BenchmarkId::new("add_dtv", name), |bch| {
-        bch.iter(|| be.add_dtv(&gu, &mask, 0.5, &mut v2))
+        bch.iter(|| {
+            let out = be.add_dtv(&gu, &mask, 0.5, &mut v2);
+            be.finish();
+            out
+        })
     });
     // compose: reads du (16) + u1 (16), writes 16
     grp.throughput(Throughput::Bytes(48 * cells));
     grp.bench_function(BenchmarkId::new("compose", name), |bch| {
-        bch.iter(|| be.compose(&gu, &gg, &mut v))
+        bch.iter(|| {
+            let out = be.compose(&gu, &gg, &mut v);
+            be.finish();
+            out
+        })
     });
     // restriction: reads the fine field (4 per fine cell), writes 1/16 of it
     let mut coarse = be.scalar(d.halved()).unwrap();
     grp.throughput(Throughput::Bytes(4 * cells + cells / 4));
     grp.bench_function(BenchmarkId::new("restrict", name), |bch| {
-        bch.iter(|| be.restrict(&ga, 0.5, &mut coarse))
+        bch.iter(|| {
+            let out = be.restrict(&ga, 0.5, &mut coarse);
+            be.finish();
+            out
+        })
     });
     grp.finish();
 }

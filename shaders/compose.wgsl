@@ -1,5 +1,6 @@
 // Composition of backward maps (SPEC §5): out(p) = du(p) + u1(p - du(p)).
-// CPU twin: kernels::compose::compose.
+// CPU twin: kernels::compose::compose. warp_composed samples psi through the composed map
+// without storing it: W(psi, compose(u1, du)); CPU twin kernels::compose::warp_composed.
 
 @group(0) @binding(1) var<storage, read> ax: array<f32>;
 @group(0) @binding(2) var<storage, read> ay: array<f32>;
@@ -14,10 +15,11 @@
 @group(0) @binding(11) var<storage, read_write> oz: array<f32>;
 @group(0) @binding(12) var<storage, read_write> ot: array<f32>;
 
-@compute @workgroup_size(256)
-fn compose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = cell_id(wid, nwg, lid);
-    if (i >= P.n) { return; }
+@group(0) @binding(13) var<storage, read> psi: array<f32>;
+@group(0) @binding(14) var<storage, read_write> wdst: array<f32>;
+
+// du(p) + u1(p - du(p)) at cell i.
+fn composed_at(i: u32) -> vec4<f32> {
     let v = vec4<f32>(dx[i], dy[i], dz[i], dt[i]);
     let s = stencil(vec4<f32>(coords(i)) - v, dims());
     var acc = vec4<f32>(0.0);
@@ -31,8 +33,28 @@ fn compose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
             w0 * az[r0] + s.fx * az[r1],
             w0 * at[r0] + s.fx * at[r1]);
     }
-    ox[i] = v.x + acc.x;
-    oy[i] = v.y + acc.y;
-    oz[i] = v.z + acc.z;
-    ot[i] = v.w + acc.w;
+    return v + acc;
+}
+
+@compute @workgroup_size(256)
+fn compose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let u = composed_at(i);
+    ox[i] = u.x;
+    oy[i] = u.y;
+    oz[i] = u.z;
+    ot[i] = u.w;
+}
+
+@compute @workgroup_size(256)
+fn warp_composed(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let s = stencil(vec4<f32>(coords(i)) - composed_at(i), dims());
+    var acc = 0.0;
+    for (var k = 0u; k < 8u; k++) {
+        acc += s.w[k] * ((1.0 - s.fx) * psi[s.row[k] + s.x0] + s.fx * psi[s.row[k] + s.x1]);
+    }
+    wdst[i] = acc;
 }

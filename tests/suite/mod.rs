@@ -82,7 +82,9 @@ pub fn translation<B: Backend>(be: &B, method: Method, shift: [f32; 4]) {
     );
 }
 
-fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector) {
+/// A small problem with a non-trivial solution: (grid, g, rhs = g (ψs − ψt), ψs, ψt).
+#[allow(clippy::type_complexity)]
+fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector, B::Scalar, B::Scalar) {
     let d = Dims::new(12, 10, 8, 6);
     let a = ball4(d, [5.0, 5.0, 4.0, 3.0], 3.5)
         .view()
@@ -97,12 +99,12 @@ fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector) {
     be.gradient(&gb, &mut g);
     let mut rhs = be.vector(d).unwrap();
     be.data_rhs(&g, &ga, &gb, &mut rhs);
-    (d, g, rhs)
+    (d, g, rhs, ga, gb)
 }
 
 /// L2 is the L0 u-step with v ≡ 0 and β_A = β_S.
 pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
-    let (d, g, rhs) = smooth_problem(be);
+    let (d, g, rhs, ga, gb) = smooth_problem(be);
     let p = Params {
         tol: 1e-6,
         max_linear_iters: 500,
@@ -123,7 +125,12 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
         be.mask(d).unwrap(),
         be.vector(d).unwrap(),
     );
-    let s = solve::l0::solve(be, &p0, &g, &rhs, &mut b, &mut mask, &mut du_l0, &mut w).unwrap();
+    let data = solve::l0::DataTerm {
+        g: &g,
+        source: &ga,
+        target: &gb,
+    };
+    let s = solve::l0::solve(be, &p0, &data, &mut b, &mut mask, &mut du_l0, &mut w).unwrap();
     assert_eq!(s.kept, 0);
     let (x, y) = (
         be.download_vector(&du_l2).unwrap(),
@@ -138,7 +145,7 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
 
 /// PCG reaches its tolerance, and Jacobi converges to the same solution.
 pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
-    let (d, g, rhs) = smooth_problem(be);
+    let (d, g, rhs, _, _) = smooth_problem(be);
     let op = OpParams {
         beta_t: 0.05,
         beta: 0.3,
@@ -181,7 +188,7 @@ pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
 /// The half-quadratic surrogate `E(u, v) = Σ (r − g·u)² + β_T|u|² + β_S #{v ≠ 0}
 /// + β_A |Du − v|²` does not increase over v/u steps at fixed β_A.
 pub fn l0_energy_decreases<B: Backend>(be: &B) {
-    let (d, g, rhs) = smooth_problem(be);
+    let (d, g, rhs, _, _) = smooth_problem(be);
     let beta_a = 0.4f32;
     let params = Params {
         tol: 1e-7,

@@ -58,6 +58,11 @@ pub trait Backend {
 
     /// Copies a host field to the backend.
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar>;
+    /// Moves a host field to the backend. The default copies it and drops the host copy;
+    /// the CPU backend keeps it as it is (no copy: at 64⁴ that is 67 MB per input).
+    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> {
+        self.upload_scalar(&f)
+    }
     /// Copies a host vector field to the backend.
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector>;
     /// Copies a scalar field back to the host.
@@ -84,6 +89,15 @@ pub trait Backend {
     fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector);
     /// `out(p) = du(p) + u1(p − du(p))` ([`crate::kernels::compose`]).
     fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector);
+    /// `out = W(ψ, compose(u1, du))` without storing the composed map
+    /// ([`crate::kernels::compose::warp_composed`]).
+    fn warp_composed(
+        &self,
+        psi: &Self::Scalar,
+        u1: &Self::Vector,
+        du: &Self::Vector,
+        out: &mut Self::Scalar,
+    );
     /// SPEC §6 error in percent ([`crate::kernels::metric`]).
     fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
     /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).

@@ -37,6 +37,9 @@ impl Backend for CpuBackend {
     fn upload_scalar(&self, f: &Field4) -> Result<Field4> {
         Ok(f.clone())
     }
+    fn upload_scalar_owned(&self, f: Field4) -> Result<Field4> {
+        Ok(f)
+    }
     fn upload_vector(&self, f: &VecField4) -> Result<VecField4> {
         Ok(f.clone())
     }
@@ -86,6 +89,9 @@ impl Backend for CpuBackend {
     }
     fn compose(&self, u1: &VecField4, du: &VecField4, out: &mut VecField4) {
         kernels::compose::compose(u1, du, out)
+    }
+    fn warp_composed(&self, psi: &Field4, u1: &VecField4, du: &VecField4, out: &mut Field4) {
+        kernels::compose::warp_composed(psi, u1, du, out)
     }
     fn error(&self, a: &Field4, b: &Field4) -> f64 {
         kernels::metric::error(a, b)

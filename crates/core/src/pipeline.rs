@@ -83,9 +83,10 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
     }
 }
 
-/// Scalar and vector fields [`LevelWork`] allocates (keep in step with it).
-const LEVEL_SCALARS: u64 = 3;
-const LEVEL_VECTORS: u64 = 12;
+/// Scalar and vector fields [`LevelWork`] allocates, with the mean gradient's extra vector
+/// (keep in step with it).
+const LEVEL_SCALARS: u64 = 4;
+const LEVEL_VECTORS: u64 = 10;
 
 /// Peak backend memory of a registration of `dims`: the raw pyramids of both inputs
 /// (≤ 16/15 of the finest grid each) plus the finest level's work buffers.
@@ -101,15 +102,17 @@ struct LevelWork<B: Backend> {
     /// Band-clamped source and target at this level.
     src: B::Scalar,
     tgt: B::Scalar,
+    /// W(src, u) at the start of a residual iteration: the data term's source.
+    base: B::Scalar,
+    /// W(src, trial u): the error checks.
     warped: B::Scalar,
     g: B::Vector,
-    g_tmp: B::Vector,
-    data_b: B::Vector,
+    /// The target's gradient, for the mean gradient only (not allocated otherwise).
+    g_tmp: Option<B::Vector>,
     b: B::Vector,
     du: B::Vector,
     u: B::Vector,
     u_new: B::Vector,
-    u_try: B::Vector,
     mask: B::Mask,
     lin: LinearWork<B::Vector>,
 }
@@ -121,6 +124,7 @@ impl<B: Backend> LevelWork<B> {
         raw_src: &B::Scalar,
         raw_tgt: &B::Scalar,
         band: f32,
+        gradient: GradientChoice,
     ) -> Result<Self> {
         let mut src = be.scalar(dims)?;
         let mut tgt = be.scalar(dims)?;
@@ -130,15 +134,17 @@ impl<B: Backend> LevelWork<B> {
             dims,
             src,
             tgt,
+            base: be.scalar(dims)?,
             warped: be.scalar(dims)?,
             g: be.vector(dims)?,
-            g_tmp: be.vector(dims)?,
-            data_b: be.vector(dims)?,
+            g_tmp: match gradient {
+                GradientChoice::Mean => Some(be.vector(dims)?),
+                _ => None,
+            },
             b: be.vector(dims)?,
             du: be.vector(dims)?,
             u: be.vector(dims)?,
             u_new: be.vector(dims)?,
-            u_try: be.vector(dims)?,
             mask: be.mask(dims)?,
             lin: LinearWork::new(be, dims)?,
         })
@@ -172,14 +178,31 @@ pub fn register<B: Backend>(
     params: &Params,
     on_event: &mut dyn FnMut(Event<'_>),
 ) -> Result<Registration> {
+    if target.dims() != source.dims() {
+        return Err(mismatch(source.dims(), target.dims()));
+    }
+    register_owned(be, source.clone(), target.clone(), params, on_event)
+}
+
+fn mismatch(s: Dims, t: Dims) -> Error {
+    Error::invalid(format!(
+        "source is {s} but target is {t}: register animations of the same size"
+    ))
+}
+
+/// [`register`], taking the inputs by value so that a backend that works in host memory
+/// (the CPU's) keeps them instead of copying them: the caller's copies are the solve's.
+pub fn register_owned<B: Backend>(
+    be: &B,
+    source: Field4,
+    target: Field4,
+    params: &Params,
+    on_event: &mut dyn FnMut(Event<'_>),
+) -> Result<Registration> {
     params.validate()?;
     let dims = source.dims();
     if target.dims() != dims {
-        return Err(Error::invalid(format!(
-            "source is {} but target is {}: register animations of the same size",
-            dims,
-            target.dims()
-        )));
+        return Err(mismatch(dims, target.dims()));
     }
     if dims.is_empty() {
         return Err(Error::invalid("cannot register an empty grid"));
@@ -188,8 +211,8 @@ pub fn register<B: Backend>(
     let t0 = Instant::now();
     let grid = pyramid_dims(dims, params.levels);
     // Raw (unclamped) pyramids; each level is clamped to the band in its own cells.
-    let mut raw_src = vec![be.upload_scalar(source)?];
-    let mut raw_tgt = vec![be.upload_scalar(target)?];
+    let mut raw_src = vec![be.upload_scalar_owned(source)?];
+    let mut raw_tgt = vec![be.upload_scalar_owned(target)?];
     for l in 1..grid.len() {
         let (mut s, mut t) = (be.scalar(grid[l])?, be.scalar(grid[l])?);
         be.restrict(&raw_src[l - 1], 0.5, &mut s);
@@ -204,7 +227,14 @@ pub fn register<B: Backend>(
     let nlev = grid.len();
     let mut finest: Option<LevelWork<B>> = None;
     for (k, l) in (0..nlev).rev().enumerate() {
-        let mut w = LevelWork::new(be, grid[l], &raw_src[l], &raw_tgt[l], params.band)?;
+        let mut w = LevelWork::new(
+            be,
+            grid[l],
+            &raw_src[l],
+            &raw_tgt[l],
+            params.band,
+            params.gradient,
+        )?;
         match prev_u.take() {
             Some(coarse) => be.prolong(&coarse, &mut w.u),
             None => be.zero_vector(&mut w.u),
@@ -274,7 +304,13 @@ pub fn register<B: Backend>(
         None
     };
     let final_error = raw_error(&mut w);
-    let u = be.download_vector(&w.u)?;
+    // Free every device buffer but `u` before the host copy of it exists (at 64⁴ on the
+    // CPU backend that copy would otherwise come on top of the solve's peak).
+    let LevelWork { u: u_dev, .. } = w;
+    drop(raw_src);
+    drop(raw_tgt);
+    let u = be.download_vector(&u_dev)?;
+    drop(u_dev);
     be.check()?;
     if let Some((c, i)) = u.first_non_finite() {
         return Err(Error::Numerical(format!(
@@ -315,20 +351,20 @@ fn residual_iteration<B: Backend>(
         return Err(Error::Interrupted);
     }
     let t0 = Instant::now();
-    be.warp(&w.src, &w.u, 1.0, &mut w.warped);
-    match params.gradient {
-        GradientChoice::Target => be.gradient(&w.tgt, &mut w.g),
-        GradientChoice::Source => be.gradient(&w.warped, &mut w.g),
-        GradientChoice::Mean => {
-            be.gradient(&w.tgt, &mut w.g_tmp);
-            be.gradient(&w.warped, &mut w.b);
-            be.mean_vector(&w.g_tmp, &w.b, &mut w.g);
+    be.warp(&w.src, &w.u, 1.0, &mut w.base);
+    match (params.gradient, &mut w.g_tmp) {
+        (GradientChoice::Mean, Some(g_tmp)) => {
+            be.gradient(&w.tgt, g_tmp);
+            be.gradient(&w.base, &mut w.b);
+            be.mean_vector(g_tmp, &w.b, &mut w.g);
         }
+        (GradientChoice::Target, _) => be.gradient(&w.tgt, &mut w.g),
+        _ => be.gradient(&w.base, &mut w.g),
     }
-    be.data_rhs(&w.g, &w.warped, &w.tgt, &mut w.data_b);
     let (linear_iters, l0_steps, kept, new_err) = match params.method {
         Method::L2 => {
-            let s = solve::l2::solve(be, params, &w.g, &w.data_b, &mut w.du, &mut w.lin)?;
+            be.data_rhs(&w.g, &w.base, &w.tgt, &mut w.b);
+            let s = solve::l2::solve(be, params, &w.g, &w.b, &mut w.du, &mut w.lin)?;
             be.compose(&w.u, &w.du, &mut w.u_new);
             (s.iterations, 1, 0, w.error_of(be, true))
         }
@@ -366,12 +402,16 @@ fn l0_increment<B: Backend>(
     let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
     let mut best = f64::INFINITY;
     while steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
+        let data = solve::l0::DataTerm {
+            g: &w.g,
+            source: &w.base,
+            target: &w.tgt,
+        };
         let (kept, it) = solve::l0::step(
             be,
             params,
             beta_a,
-            &w.g,
-            &w.data_b,
+            &data,
             &mut w.b,
             &mut w.mask,
             &mut w.du,
@@ -384,13 +424,14 @@ fn l0_increment<B: Backend>(
                 "the L0 u-step produced non-finite values (β_A = {beta_a})"
             )));
         }
-        be.compose(&w.u, &w.du, &mut w.u_try);
-        be.warp(&w.src, &w.u_try, 1.0, &mut w.warped);
+        // Measure the step through the composition; compose for real only when it is the
+        // best so far (most steps are not kept, and this saves a vector field).
+        be.warp_composed(&w.src, &w.u, &w.du, &mut w.warped);
         let e = be.error(&w.warped, &w.tgt);
         if e < best {
             best = e;
             kept_best = kept;
-            std::mem::swap(&mut w.u_new, &mut w.u_try);
+            be.compose(&w.u, &w.du, &mut w.u_new);
         } else if best < current {
             // The error rose after an improving step: stop growing β_A.
             break;
@@ -469,8 +510,9 @@ mod tests {
 
     #[test]
     fn memory_estimate_of_64_cubed() {
-        // About 3.4 GiB at 64⁴ on the CPU (1-byte mask).
+        // About 2.9 GiB at 64⁴ on the CPU (1-byte mask); the measured peak RSS of a 64⁴
+        // `l0flow register` is 2.90 GiB (BENCHMARKS.md).
         let gib = memory_estimate(Dims::cube(64), 1) as f64 / (1u64 << 30) as f64;
-        assert!((3.0..4.0).contains(&gib), "{gib}");
+        assert!((2.7..3.0).contains(&gib), "{gib}");
     }
 }

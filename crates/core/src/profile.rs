@@ -42,6 +42,8 @@ pub mod traffic {
     pub const PROLONG: u64 = 17;
     /// Composition: read du 16 and u1 16 (taps cached), write 16.
     pub const COMPOSE: u64 = 48;
+    /// Warp through a composition: read du 16, u1 16 and ψ 4 (taps cached), write 4.
+    pub const WARP_COMPOSED: u64 = 40;
     /// SPEC §6 error: read two scalars.
     pub const ERROR: u64 = 8;
     /// Blend: read two scalars, write one.
@@ -164,6 +166,9 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> {
         self.inner.upload_scalar(f)
     }
+    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> {
+        self.inner.upload_scalar_owned(f)
+    }
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> {
         self.inner.upload_vector(f)
     }
@@ -210,6 +215,18 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector) {
         let b = self.cells_v(u1) * traffic::COMPOSE as f64;
         self.time("compose", 1, b, || self.inner.compose(u1, du, out))
+    }
+    fn warp_composed(
+        &self,
+        psi: &Self::Scalar,
+        u1: &Self::Vector,
+        du: &Self::Vector,
+        out: &mut Self::Scalar,
+    ) {
+        let b = self.cells_s(psi) * traffic::WARP_COMPOSED as f64;
+        self.time("warp_composed", 1, b, || {
+            self.inner.warp_composed(psi, u1, du, out)
+        })
     }
     fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64 {
         let n = self.cells_s(a) * traffic::ERROR as f64;

@@ -83,6 +83,11 @@ const KERNELS: &[(&str, &str, &[u32])] = &[
         "compose",
         &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
     ),
+    (
+        "compose.wgsl",
+        "warp_composed",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 13, 14],
+    ),
     ("metric.wgsl", "error_partials", &[1, 2, 3]),
     ("reduce.wgsl", "reduce", &[1, 2]),
     ("resample.wgsl", "restrict_level", &[1, 2]),
@@ -643,6 +648,13 @@ impl Backend for GpuBackend {
 
     fn compose(&self, u1: &GpuVector, du: &GpuVector, out: &mut GpuVector) {
         self.run("compose", Params::grid(u1.dims), &vec_bufs(&[u1, du, out]));
+    }
+
+    fn warp_composed(&self, psi: &GpuScalar, u1: &GpuVector, du: &GpuVector, out: &mut GpuScalar) {
+        let mut b = vec_bufs(&[u1, du]);
+        b.push(&psi.buf);
+        b.push(&out.buf);
+        self.run("warp_composed", Params::grid(psi.dims), &b);
     }
 
     fn error(&self, a: &GpuScalar, b: &GpuScalar) -> f64 {

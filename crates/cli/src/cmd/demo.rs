@@ -46,10 +46,11 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
         let reg = with_backend(
             a.backend,
             RegisterJob {
-                source: &s.field,
-                target: &t.field,
+                source: std::borrow::Cow::Borrowed(&s.field),
+                target: std::borrow::Cow::Borrowed(&t.field),
                 params: &params,
                 verbosity: v,
+                profile: false,
             },
         )?;
         let out = a.output.join(format!("{name}.npz"));

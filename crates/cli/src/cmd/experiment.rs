@@ -85,10 +85,11 @@ fn register(
     with_backend(
         backend,
         RegisterJob {
-            source: s,
-            target: t,
+            source: std::borrow::Cow::Borrowed(s),
+            target: std::borrow::Cow::Borrowed(t),
             params,
             verbosity: v,
+            profile: false,
         },
     )
 }

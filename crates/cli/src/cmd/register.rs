@@ -4,8 +4,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
+use std::borrow::Cow;
+
 use l0flow_core::io::{atomic, npy};
 use l0flow_core::pipeline::{self, Registration};
+use l0flow_core::profile::{KernelTotals, Profiled};
 use l0flow_core::{
     resolution, Backend, Dims, Field4, GradientChoice, LinearSolver, Method, Params,
 };
@@ -130,6 +133,10 @@ pub struct RegisterArgs {
     /// Print the JSON report on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Time every kernel (each one waited for) and print calls, seconds and achieved
+    /// bandwidth per kernel against the machine's copy bandwidth, on stderr.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 fn parse_grid(s: &str) -> Result<Dims, String> {
@@ -173,12 +180,15 @@ fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4
     Ok((s?, t?, full))
 }
 
-/// A registration as a backend-generic job.
+/// A registration as a backend-generic job. Owned inputs are handed to the backend as
+/// they are (no copy on the CPU backend); borrowed ones are copied.
 pub struct RegisterJob<'a> {
-    pub source: &'a Field4,
-    pub target: &'a Field4,
+    pub source: Cow<'a, Field4>,
+    pub target: Cow<'a, Field4>,
     pub params: &'a Params,
     pub verbosity: Verbosity,
+    /// Time every kernel ([`l0flow_core::profile::Profiled`]) and print the totals.
+    pub profile: bool,
 }
 
 impl Job for RegisterJob<'_> {
@@ -192,13 +202,49 @@ impl Job for RegisterJob<'_> {
             );
         }
         let mut on_event = progress(self.verbosity);
-        Ok(pipeline::register(
-            be,
-            self.source,
-            self.target,
-            self.params,
-            &mut on_event,
-        )?)
+        let (source, target) = (self.source.into_owned(), self.target.into_owned());
+        if !self.profile {
+            return Ok(pipeline::register_owned(
+                be,
+                source,
+                target,
+                self.params,
+                &mut on_event,
+            )?);
+        }
+        let prof = Profiled::new(be);
+        let r = pipeline::register_owned(&prof, source, target, self.params, &mut on_event)?;
+        print_profile(&prof.totals(), r.report.seconds);
+        Ok(r)
+    }
+}
+
+/// The per-kernel table of `--profile`, slowest first, on stderr.
+fn print_profile(totals: &std::collections::BTreeMap<&'static str, KernelTotals>, wall: f64) {
+    let copy = l0flow_core::profile::copy_bandwidth(3);
+    let mut rows: Vec<_> = totals.iter().collect();
+    rows.sort_by(|a, b| b.1.seconds.total_cmp(&a.1.seconds));
+    let sum: f64 = rows.iter().map(|r| r.1.seconds).sum();
+    eprintln!(
+        "kernel profile ({:.2} s in kernels of {:.2} s; copy bandwidth {:.1} GB/s)",
+        sum,
+        wall,
+        copy / 1e9
+    );
+    eprintln!(
+        "{:<14} {:>8} {:>9} {:>6} {:>8} {:>7}",
+        "kernel", "calls", "seconds", "share", "GB/s", "% copy"
+    );
+    for (name, t) in rows {
+        eprintln!(
+            "{:<14} {:>8} {:>9.3} {:>5.1}% {:>8.2} {:>6.0}%",
+            name,
+            t.calls,
+            t.seconds,
+            100.0 * t.seconds / wall.max(1e-12),
+            t.bytes_per_second() / 1e9,
+            100.0 * t.bytes_per_second() / copy
+        );
     }
 }
 
@@ -258,22 +304,31 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
     }
     check_output_file(&a.output)?;
     let (src, tgt, full) = load_inputs(&a, v)?;
+    let solve_dims = src.dims();
+    // The inputs go to the solve; only a preview needs them afterwards (and then pays
+    // for a copy).
+    let (keep, source, target) = if a.preview.is_some() {
+        (Some((src.clone(), tgt.clone())), src, tgt)
+    } else {
+        (None, src, tgt)
+    };
     let mut reg = with_backend(
         a.backend,
         RegisterJob {
-            source: &src,
-            target: &tgt,
+            source: Cow::Owned(source),
+            target: Cow::Owned(target),
             params: &params,
             verbosity: v,
+            profile: a.profile,
         },
     )?;
     reg.report.source = Some(a.src.display().to_string());
     reg.report.target = Some(a.tgt.display().to_string());
-    if full != src.dims() {
+    if full != solve_dims {
         reg.report.full_dims = Some(full);
     }
     let rp = write_registration(&a.output, &reg, full)?;
-    if let Some(sheet) = &a.preview {
+    if let (Some(sheet), Some((src, tgt))) = (&a.preview, &keep) {
         let mut warped = Field4::zeros(src.dims());
         l0flow_core::kernels::warp::warp(&src, &reg.u, 1.0, &mut warped);
         l0flow_core::io::preview::contact_sheet(

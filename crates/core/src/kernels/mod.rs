@@ -72,8 +72,10 @@ pub(crate) fn taps(pos: f32, n: usize) -> (usize, usize, f32) {
     }
     let p = pos.clamp(0.0, (n - 1) as f32);
     // p ≥ 0 here (NaN casts to 0 either way), so truncation is floor, without the libm
-    // call `floor` is on x86-64 targets lacking SSE4.1.
-    let i0 = (p as usize).min(n - 2);
+    // call `floor` is on x86-64 targets lacking SSE4.1; through i32 because x86-64 has a
+    // single instruction for f32 → i32 but none for f32 → u64. Axes are far shorter
+    // than 2³¹ cells (a grid is capped well below that), so the i32 cannot overflow.
+    let i0 = (p as i32 as usize).min(n - 2);
     (i0, i0 + 1, p - i0 as f32)
 }
 
@@ -96,7 +98,7 @@ pub struct Stencil {
 
 impl Stencil {
     /// The stencil at `pos = (x, y, z, t)` on `dims`, coordinates clamped to the grid.
-    #[inline]
+    #[inline(always)]
     pub fn new(dims: Dims, pos: [f32; 4]) -> Self {
         let (x0, x1, fx) = taps(pos[0], dims.nx);
         let (y0, y1, fy) = taps(pos[1], dims.ny);
@@ -118,13 +120,32 @@ impl Stencil {
         Stencil { row, w, x0, x1, fx }
     }
 
-    /// The interpolated value of one plane set.
+    /// The interpolated value of one plane set of the stencil's grid.
+    ///
+    /// # Panics
+    /// When `data` is shorter than the grid the stencil was made for.
     #[inline(always)]
     pub fn apply(&self, data: &[f32]) -> f32 {
+        // One check of the largest index covers all 16 loads (the fields are public, so
+        // the largest is computed, not assumed to be row[7] + x1).
+        let top_row = self.row.iter().copied().max().unwrap_or(0);
+        let last = top_row.checked_add(self.x0.max(self.x1));
+        assert!(
+            last.is_some_and(|l| l < data.len()),
+            "stencil outside the field"
+        );
         let mut acc = 0.0f32;
         for k in 0..8 {
             let r = self.row[k];
-            acc += self.w[k] * ((1.0 - self.fx) * data[r + self.x0] + self.fx * data[r + self.x1]);
+            // SAFETY: r ≤ top_row and x0, x1 ≤ max(x0, x1), so r + x0 and r + x1 are at
+            // most `last` (no overflow: `last` did not), which is < data.len() (asserted).
+            let (a, b) = unsafe {
+                (
+                    *data.get_unchecked(r + self.x0),
+                    *data.get_unchecked(r + self.x1),
+                )
+            };
+            acc += self.w[k] * ((1.0 - self.fx) * a + self.fx * b);
         }
         acc
     }
@@ -132,14 +153,14 @@ impl Stencil {
 
 /// Quadrilinear (16-tap) sample of a scalar plane set at `pos = (x, y, z, t)`, coordinates
 /// clamped to the grid: the `W` of SPEC §2.
-#[inline]
+#[inline(always)]
 pub fn sample(data: &[f32], dims: Dims, pos: [f32; 4]) -> f32 {
     Stencil::new(dims, pos).apply(data)
 }
 
 /// Quadrilinear sample of all four components of a vector field at `pos`, with one
 /// stencil for all four.
-#[inline]
+#[inline(always)]
 pub fn sample_vec(u: &VecField4, pos: [f32; 4]) -> glam::Vec4 {
     let st = Stencil::new(u.dims(), pos);
     let c = u.comps();

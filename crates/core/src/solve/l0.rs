@@ -25,6 +25,19 @@ pub struct L0Stats {
     pub kept: usize,
 }
 
+/// The data term of a linearised problem: `g` and the residual `ψs − ψt`, whose normal
+/// equation gives the right-hand side `g (ψs − ψt)`. Kept as two scalar fields rather than
+/// that vector: 8 bytes a cell instead of 16, which is what keeps a 64⁴ CPU run under
+/// 3 GiB; the right-hand side is rebuilt by one cheap pass per half-quadratic step.
+pub struct DataTerm<'a, B: Backend> {
+    /// The linearisation's gradient.
+    pub g: &'a B::Vector,
+    /// `ψs`, the (warped) source.
+    pub source: &'a B::Scalar,
+    /// `ψt`, the target.
+    pub target: &'a B::Scalar,
+}
+
 /// One half-quadratic step at weight `beta_a`: the v-step on the current `du`, then the
 /// u-step warm-started from it. Returns (kept cells, linear iterations).
 #[allow(clippy::too_many_arguments)]
@@ -32,33 +45,30 @@ pub fn step<B: Backend>(
     be: &B,
     params: &Params,
     beta_a: f32,
-    g: &B::Vector,
-    data_b: &B::Vector,
+    data: &DataTerm<'_, B>,
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<(usize, usize)> {
     let kept = be.vstep_mask(du, params.beta_s() / beta_a, mask);
-    be.copy_vector(data_b, b);
+    be.data_rhs(data.g, data.source, data.target, b);
     be.add_dtv(du, mask, beta_a, b);
     let p = OpParams {
         beta_t: params.beta_t,
         beta: beta_a,
     };
-    let s = linear_solve(be, params, g, p, b, du, work)?;
+    let s = linear_solve(be, params, data.g, p, b, du, work)?;
     Ok((kept, s.iterations))
 }
 
-/// Solves for `du` given `g` and the data right-hand side `data_b = g r`, running the
-/// whole β_A schedule. `b` and `mask` are scratch. (The pipeline runs the same steps
-/// with an error check after each one; see `pipeline`.)
-#[allow(clippy::too_many_arguments)]
+/// Solves for `du` given the data term, running the whole β_A schedule. `b` and `mask`
+/// are scratch. (The pipeline runs the same steps with an error check after each one;
+/// see `pipeline`.)
 pub fn solve<B: Backend>(
     be: &B,
     params: &Params,
-    g: &B::Vector,
-    data_b: &B::Vector,
+    data: &DataTerm<'_, B>,
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
@@ -68,7 +78,7 @@ pub fn solve<B: Backend>(
     let mut stats = L0Stats::default();
     let mut beta_a = params.beta_a0;
     while stats.steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
-        let (kept, iters) = step(be, params, beta_a, g, data_b, b, mask, du, work)?;
+        let (kept, iters) = step(be, params, beta_a, data, b, mask, du, work)?;
         stats.kept = kept;
         stats.linear_iters += iters;
         stats.steps += 1;
