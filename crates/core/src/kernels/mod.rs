@@ -82,18 +82,23 @@ pub(crate) fn taps(pos: f32, n: usize) -> (usize, usize, f32) {
 /// A quadrilinear sample position as 8 rows of two x-taps, in summation order t, then z,
 /// then y: `value = Σ_k w[k]·((1 − fx)·f[row[k] + x0] + fx·f[row[k] + x1])`. The twin of
 /// `stencil()` in `shaders/common.wgsl`.
+///
+/// Invariant (why the fields are private): every tap index is below `len`, the cell
+/// count of the grid it was made for, so one length check covers all 16 loads.
 #[derive(Clone, Copy, Debug)]
 pub struct Stencil {
     /// Linear index of x = 0 in each of the 8 (t, z, y) tap rows.
-    pub row: [usize; 8],
+    row: [usize; 8],
     /// Weight of each row: the product of its t, z and y weights.
-    pub w: [f32; 8],
+    w: [f32; 8],
     /// The lower x tap.
-    pub x0: usize,
+    x0: usize,
     /// The upper x tap.
-    pub x1: usize,
+    x1: usize,
     /// Weight of `x1` (`x0` gets `1 − fx`).
-    pub fx: f32,
+    fx: f32,
+    /// Cells of the grid: every `row[k] + x0/x1` is below it.
+    len: usize,
 }
 
 impl Stencil {
@@ -117,28 +122,61 @@ impl Stencil {
                 }
             }
         }
-        Stencil { row, w, x0, x1, fx }
+        Stencil {
+            row,
+            w,
+            x0,
+            x1,
+            fx,
+            len: dims.len(),
+        }
     }
 
-    /// The interpolated value of one plane set of the stencil's grid.
+    /// The interpolated value of one field on the stencil's grid.
     ///
     /// # Panics
-    /// When `data` is shorter than the grid the stencil was made for.
+    /// When `data` holds fewer cells than that grid.
     #[inline(always)]
     pub fn apply(&self, data: &[f32]) -> f32 {
-        // One check of the largest index covers all 16 loads (the fields are public, so
-        // the largest is computed, not assumed to be row[7] + x1).
-        let top_row = self.row.iter().copied().max().unwrap_or(0);
-        let last = top_row.checked_add(self.x0.max(self.x1));
         assert!(
-            last.is_some_and(|l| l < data.len()),
-            "stencil outside the field"
+            data.len() >= self.len,
+            "stencil: field smaller than its grid"
         );
+        // SAFETY: data.len() ≥ self.len, and every tap is below self.len (taps() keeps
+        // each axis index in [0, n − 1], so row[k] + x ≤ (nt−1)s3 + (nz−1)s2 + (ny−1)s1
+        // + nx − 1 = len − 1); fields are private, so only `new` makes stencils.
+        unsafe { self.apply_unchecked(data) }
+    }
+
+    /// [`apply`](Self::apply) on the four components of a vector field.
+    #[inline(always)]
+    pub fn apply4(&self, c: [&[f32]; 4]) -> [f32; 4] {
+        assert!(
+            c.iter().all(|d| d.len() >= self.len),
+            "stencil: field smaller than its grid"
+        );
+        let mut acc = [0.0f32; 4];
+        for k in 0..8 {
+            let (i0, i1) = (self.row[k] + self.x0, self.row[k] + self.x1);
+            for (a, d) in acc.iter_mut().zip(&c) {
+                // SAFETY: i0, i1 < self.len ≤ d.len() (the type's invariant, as in
+                // `apply`, and the assertion above).
+                let (v0, v1) = unsafe { (*d.get_unchecked(i0), *d.get_unchecked(i1)) };
+                *a += self.w[k] * ((1.0 - self.fx) * v0 + self.fx * v1);
+            }
+        }
+        acc
+    }
+
+    /// # Safety
+    /// `data.len()` must be at least `self.len`.
+    #[inline(always)]
+    unsafe fn apply_unchecked(&self, data: &[f32]) -> f32 {
         let mut acc = 0.0f32;
         for k in 0..8 {
             let r = self.row[k];
-            // SAFETY: r ≤ top_row and x0, x1 ≤ max(x0, x1), so r + x0 and r + x1 are at
-            // most `last` (no overflow: `last` did not), which is < data.len() (asserted).
+            // SAFETY: r + x0, r + x1 < self.len ≤ data.len() (the type's invariant and
+            // the caller's promise).
             let (a, b) = unsafe {
                 (
                     *data.get_unchecked(r + self.x0),
@@ -164,10 +202,5 @@ pub fn sample(data: &[f32], dims: Dims, pos: [f32; 4]) -> f32 {
 pub fn sample_vec(u: &VecField4, pos: [f32; 4]) -> glam::Vec4 {
     let st = Stencil::new(u.dims(), pos);
     let c = u.comps();
-    glam::Vec4::new(
-        st.apply(&c[0]),
-        st.apply(&c[1]),
-        st.apply(&c[2]),
-        st.apply(&c[3]),
-    )
+    glam::Vec4::from_array(st.apply4([&c[0], &c[1], &c[2], &c[3]]))
 }

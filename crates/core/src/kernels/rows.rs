@@ -104,6 +104,27 @@ pub(crate) fn neighbour_sum_row(u: &[f32], nx: usize, r: Row, nb: &RowNeighbours
     }
 }
 
+/// `Σ v` in f64, in a fixed order (four interleaved partial sums, then pairwise).
+///
+/// The kernels write each cell's contribution to a row of scratch and sum it here,
+/// instead of accumulating inside their main loop: a floating-point reduction in a loop
+/// keeps the compiler from vectorising the whole loop (it may not reorder the sum).
+#[inline]
+pub(crate) fn sum_f64(v: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let chunks = v.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for k in 0..4 {
+            acc[k] += c[k] as f64;
+        }
+    }
+    for (k, x) in rest.iter().enumerate() {
+        acc[k] += *x as f64;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
 /// The four components of `v` on the cells `range`.
 #[inline(always)]
 pub(crate) fn rows4(v: &VecField4, range: std::ops::Range<usize>) -> [&[f32]; 4] {

@@ -8,7 +8,7 @@
 use glam::Vec4;
 
 use super::par_plane_sum;
-use super::rows::{neighbour_sum_row, par_rows, rows4, x_degrees, Row, RowNeighbours};
+use super::rows::{neighbour_sum_row, par_rows, rows4, sum_f64, x_degrees, Row, RowNeighbours};
 use crate::field::{Field4, VecField4};
 
 /// The scalars of one linear system.
@@ -39,36 +39,48 @@ fn block_inverse_at(g: [f32; 4], a: f32, y: [f32; 4]) -> ([f32; 4], f32, f32) {
     (z, yz, yy)
 }
 
-/// Scratch of the operator kernels: the neighbour sums of the four components of a row.
-fn sums_scratch(nx: usize) -> impl Fn() -> Vec<f32> + Sync + Send {
-    move || vec![0.0; 4 * nx]
+/// Scratch of the operator kernels: the neighbour sums of the four components of a row,
+/// and one row of per-cell values to reduce.
+fn op_scratch(nx: usize) -> impl Fn() -> Vec<f32> + Sync + Send {
+    move || vec![0.0; 5 * nx]
 }
 
-/// The neighbour sums of the four components of `x` on row `r`, into `sums` (4 rows).
+/// Splits op scratch into the four neighbour-sum rows and the reduction row.
 #[inline(always)]
-fn row_sums(x: &VecField4, nx: usize, r: Row, nb: &RowNeighbours, sums: &mut [f32]) {
-    for (c, s) in sums.chunks_exact_mut(nx).enumerate() {
+fn split_scratch(s: &mut [f32], nx: usize) -> ([&mut [f32]; 4], &mut [f32]) {
+    let (sums, tmp) = s.split_at_mut(4 * nx);
+    let mut it = sums.chunks_exact_mut(nx);
+    let sums = std::array::from_fn(|_| it.next().expect("4 rows"));
+    (sums, &mut tmp[..nx])
+}
+
+/// The neighbour sums of the four components of `x` on row `r`.
+#[inline(always)]
+fn row_sums(x: &VecField4, nx: usize, r: Row, nb: &RowNeighbours, sums: &mut [&mut [f32]; 4]) {
+    for (c, s) in sums.iter_mut().enumerate() {
         neighbour_sum_row(x.comp(c), nx, r, nb, s);
     }
 }
 
-/// `(A x)` on the cells of row `r`, component by component, into `out`:
-/// `g (g·x) + β_T x + β (deg x − Σ_n x_n)`. `sums` holds the row's neighbour sums.
+/// `[v[c][..n]]`: the rows re-sliced to a length the compiler can see, so that the loops
+/// over them carry no bounds checks and vectorise.
 #[inline(always)]
-fn op_row(
-    g: [&[f32]; 4],
+fn cut<'a>(v: [&'a [f32]; 4], n: usize) -> [&'a [f32]; 4] {
+    v.map(|r| &r[..n])
+}
+
+/// `(A x)_j = g (g·x) + β_T x + β (deg x − Σ_n x_n)` at cell j of a row.
+#[inline(always)]
+fn op_cell(
+    g: &[&[f32]; 4],
     p: OpParams,
-    x: [&[f32]; 4],
-    deg: impl Fn(usize) -> f32,
-    sums: &[f32],
+    x: &[&[f32]; 4],
+    deg: f32,
+    s: &[&[f32]; 4],
     j: usize,
 ) -> [f32; 4] {
-    let nx = g[0].len();
     let gx = g[0][j] * x[0][j] + g[1][j] * x[1][j] + g[2][j] * x[2][j] + g[3][j] * x[3][j];
-    let dg = deg(j);
-    std::array::from_fn(|c| {
-        g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (dg * x[c][j] - sums[c * nx + j])
-    })
+    std::array::from_fn(|c| g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]))
 }
 
 /// `out = A x`; returns `x·out` (the fused dot product CG needs).
@@ -76,22 +88,27 @@ pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> 
     let d = x.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(d, [out], sums_scratch(nx), |r, [o], sums| {
+    par_rows(d, [out], op_scratch(nx), |r, [o], scratch| {
         let nb = RowNeighbours::new(d, r);
-        row_sums(x, nx, r, &nb, sums);
-        let (gr, xr) = (rows4(g, r.range(nx)), rows4(x, r.range(nx)));
-        let base = nb.count as f32;
-        let mut acc = 0.0f64;
+        let (mut sums, tmp) = split_scratch(scratch, nx);
+        row_sums(x, nx, r, &nb, &mut sums);
+        let s = cut(sums.each_ref().map(|v| &**v), nx);
+        let (gr, xr) = (
+            cut(rows4(g, r.range(nx)), nx),
+            cut(rows4(x, r.range(nx)), nx),
+        );
+        let [o0, o1, o2, o3] = o;
+        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
+        let (dx, base) = (&dx[..nx], nb.count as f32);
         for j in 0..nx {
-            let v = op_row(gr, p, xr, |j| base + dx[j], sums, j);
-            let mut xa = 0.0f32;
-            for c in 0..4 {
-                o[c][j] = v[c];
-                xa += xr[c][j] * v[c];
-            }
-            acc += xa as f64;
+            let v = op_cell(&gr, p, &xr, base + dx[j], &s, j);
+            o0[j] = v[0];
+            o1[j] = v[1];
+            o2[j] = v[2];
+            o3[j] = v[3];
+            tmp[j] = xr[0][j] * v[0] + xr[1][j] * v[1] + xr[2][j] * v[2] + xr[3][j] * v[3];
         }
-        [acc]
+        [sum_f64(tmp)]
     })[0]
 }
 
@@ -123,27 +140,59 @@ pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4
     par_rows(
         d,
         [z],
-        || (),
-        |row, [o], _| {
+        move || vec![0.0f32; 2 * nx],
+        |row, [o], tmp| {
             let nb = RowNeighbours::new(d, row);
-            let (gr, rr) = (rows4(g, row.range(nx)), rows4(r, row.range(nx)));
-            let mut acc = [0.0f64; 2];
-            for j in 0..nx {
-                let a = p.beta_t + p.beta * (nb.count as f32 + dx[j]);
-                let (zi, rz, r2) = block_inverse_at(
-                    std::array::from_fn(|c| gr[c][j]),
-                    a,
-                    std::array::from_fn(|c| rr[c][j]),
-                );
-                for c in 0..4 {
-                    o[c][j] = zi[c];
-                }
-                acc[0] += rz as f64;
-                acc[1] += r2 as f64;
-            }
-            acc
+            let (gr, rr) = (
+                cut(rows4(g, row.range(nx)), nx),
+                cut(rows4(r, row.range(nx)), nx),
+            );
+            let [o0, o1, o2, o3] = o;
+            let o = [&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]];
+            let (t_rz, t_rr) = tmp.split_at_mut(nx);
+            precondition_row(
+                &gr,
+                p,
+                nb.count as f32,
+                &dx[..nx],
+                &rr,
+                o,
+                &mut t_rz[..nx],
+                &mut t_rr[..nx],
+            );
+            [sum_f64(t_rz), sum_f64(t_rr)]
         },
     )
+}
+
+/// `z = M⁻¹ r` on one row, with each cell's `r·z` and `r·r` in `t_rz`, `t_rr`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn precondition_row(
+    g: &[&[f32]; 4],
+    p: OpParams,
+    base: f32,
+    dx: &[f32],
+    r: &[&[f32]; 4],
+    z: [&mut [f32]; 4],
+    t_rz: &mut [f32],
+    t_rr: &mut [f32],
+) {
+    let [z0, z1, z2, z3] = z;
+    for j in 0..dx.len() {
+        let a = p.beta_t + p.beta * (base + dx[j]);
+        let (zi, rz, r2) = block_inverse_at(
+            [g[0][j], g[1][j], g[2][j], g[3][j]],
+            a,
+            [r[0][j], r[1][j], r[2][j], r[3][j]],
+        );
+        z0[j] = zi[0];
+        z1[j] = zi[1];
+        z2[j] = zi[2];
+        z3[j] = zi[3];
+        t_rz[j] = rz;
+        t_rr[j] = r2;
+    }
 }
 
 /// One fused CG step after `q = A p`: `x += α p`, `r −= α q`, `z = M⁻¹ r`;
@@ -165,35 +214,37 @@ pub fn cg_update(
     par_rows(
         d,
         [x, r, z],
-        || (),
-        |row, [xo, ro, zo], _| {
+        move || vec![0.0f32; 2 * nx],
+        |row, [xo, ro, zo], tmp| {
             let nb = RowNeighbours::new(d, row);
             let (gr, dr, qr) = (
-                rows4(g, row.range(nx)),
-                rows4(dir, row.range(nx)),
-                rows4(q, row.range(nx)),
+                cut(rows4(g, row.range(nx)), nx),
+                cut(rows4(dir, row.range(nx)), nx),
+                cut(rows4(q, row.range(nx)), nx),
             );
             for c in 0..4 {
+                let (xc, rc, dc, qc) = (&mut xo[c][..nx], &mut ro[c][..nx], dr[c], qr[c]);
                 for j in 0..nx {
-                    xo[c][j] += alpha * dr[c][j];
-                    ro[c][j] -= alpha * qr[c][j];
+                    xc[j] += alpha * dc[j];
+                    rc[j] -= alpha * qc[j];
                 }
             }
-            let mut acc = [0.0f64; 2];
-            for j in 0..nx {
-                let a = p.beta_t + p.beta * (nb.count as f32 + dx[j]);
-                let (zi, rz, r2) = block_inverse_at(
-                    std::array::from_fn(|c| gr[c][j]),
-                    a,
-                    std::array::from_fn(|c| ro[c][j]),
-                );
-                for c in 0..4 {
-                    zo[c][j] = zi[c];
-                }
-                acc[0] += rz as f64;
-                acc[1] += r2 as f64;
-            }
-            acc
+            let [r0, r1, r2, r3] = ro;
+            let rr = [&r0[..nx], &r1[..nx], &r2[..nx], &r3[..nx]];
+            let [z0, z1, z2, z3] = zo;
+            let zz = [&mut z0[..nx], &mut z1[..nx], &mut z2[..nx], &mut z3[..nx]];
+            let (t_rz, t_rr) = tmp.split_at_mut(nx);
+            precondition_row(
+                &gr,
+                p,
+                nb.count as f32,
+                &dx[..nx],
+                &rr,
+                zz,
+                &mut t_rz[..nx],
+                &mut t_rr[..nx],
+            );
+            [sum_f64(t_rz), sum_f64(t_rr)]
         },
     )
 }
@@ -220,27 +271,34 @@ pub fn residual(
     let d = x.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(d, [r], sums_scratch(nx), |row, [o], sums| {
+    par_rows(d, [r], op_scratch(nx), |row, [o], scratch| {
         let nb = RowNeighbours::new(d, row);
-        row_sums(x, nx, row, &nb, sums);
+        let (mut sums, tmp) = split_scratch(scratch, nx);
+        row_sums(x, nx, row, &nb, &mut sums);
+        let s = cut(sums.each_ref().map(|v| &**v), nx);
         let (gr, xr, br) = (
-            rows4(g, row.range(nx)),
-            rows4(x, row.range(nx)),
-            rows4(b, row.range(nx)),
+            cut(rows4(g, row.range(nx)), nx),
+            cut(rows4(x, row.range(nx)), nx),
+            cut(rows4(b, row.range(nx)), nx),
         );
-        let base = nb.count as f32;
-        let mut acc = 0.0f64;
+        let [o0, o1, o2, o3] = o;
+        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
+        let (dx, base) = (&dx[..nx], nb.count as f32);
         for j in 0..nx {
-            let v = op_row(gr, p, xr, |j| base + dx[j], sums, j);
-            let mut rr = 0.0f32;
-            for c in 0..4 {
-                let rc = br[c][j] - v[c];
-                o[c][j] = rc;
-                rr += rc * rc;
-            }
-            acc += rr as f64;
+            let v = op_cell(&gr, p, &xr, base + dx[j], &s, j);
+            let rc = [
+                br[0][j] - v[0],
+                br[1][j] - v[1],
+                br[2][j] - v[2],
+                br[3][j] - v[3],
+            ];
+            o0[j] = rc[0];
+            o1[j] = rc[1];
+            o2[j] = rc[2];
+            o3[j] = rc[3];
+            tmp[j] = rc[0] * rc[0] + rc[1] * rc[1] + rc[2] * rc[2] + rc[3] * rc[3];
         }
-        [acc]
+        [sum_f64(tmp)]
     })[0]
 }
 
@@ -256,24 +314,30 @@ pub fn jacobi_sweep(
     let d = x.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(d, [out], sums_scratch(nx), |row, [o], sums| {
+    par_rows(d, [out], op_scratch(nx), |row, [o], scratch| {
         let nb = RowNeighbours::new(d, row);
-        row_sums(x, nx, row, &nb, sums);
+        let (mut sums, _) = split_scratch(scratch, nx);
+        row_sums(x, nx, row, &nb, &mut sums);
+        let s = cut(sums.each_ref().map(|v| &**v), nx);
         let (gr, xr, br) = (
-            rows4(g, row.range(nx)),
-            rows4(x, row.range(nx)),
-            rows4(b, row.range(nx)),
+            cut(rows4(g, row.range(nx)), nx),
+            cut(rows4(x, row.range(nx)), nx),
+            cut(rows4(b, row.range(nx)), nx),
         );
+        let [o0, o1, o2, o3] = o;
+        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
+        let (dx, base) = (&dx[..nx], nb.count as f32);
         for j in 0..nx {
-            let a = p.beta_t + p.beta * (nb.count as f32 + dx[j]);
+            let a = p.beta_t + p.beta * (base + dx[j]);
             let (xn, _, _) = block_inverse_at(
-                std::array::from_fn(|c| gr[c][j]),
+                [gr[0][j], gr[1][j], gr[2][j], gr[3][j]],
                 a,
-                std::array::from_fn(|c| br[c][j] + p.beta * sums[c * nx + j]),
+                std::array::from_fn(|c| br[c][j] + p.beta * s[c][j]),
             );
-            for c in 0..4 {
-                o[c][j] = (1.0 - omega) * xr[c][j] + omega * xn[c];
-            }
+            o0[j] = (1.0 - omega) * xr[0][j] + omega * xn[0];
+            o1[j] = (1.0 - omega) * xr[1][j] + omega * xn[1];
+            o2[j] = (1.0 - omega) * xr[2][j] + omega * xn[2];
+            o3[j] = (1.0 - omega) * xr[3][j] + omega * xn[3];
         }
         []
     });
