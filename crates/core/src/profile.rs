@@ -403,6 +403,28 @@ pub fn copy_bandwidth(repeats: usize) -> f64 {
     2.0 * 4.0 * n as f64 / best
 }
 
+/// The in-place update bandwidth: the best of `repeats` parallel `a += s·b` over two
+/// 256 MiB buffers, counted as 2 reads + 1 write per element. Higher than
+/// [`copy_bandwidth`] on machines whose stores to lines not yet in cache cost an extra
+/// read (a copy's destination is such a line; an in-place update's is not), and the
+/// bound for kernels that write what they read (`xpay`, the CG update).
+pub fn update_bandwidth(repeats: usize) -> f64 {
+    use rayon::prelude::*;
+    let n = 64 << 20;
+    let b = vec![1.0f32; n];
+    let mut a = vec![0.0f32; n];
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) + 1 {
+        let t0 = Instant::now();
+        a.par_chunks_mut(1 << 16)
+            .zip(b.par_chunks(1 << 16))
+            .for_each(|(a, b)| a.iter_mut().zip(b).for_each(|(a, b)| *a += 0.5 * b));
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&a);
+    3.0 * 4.0 * n as f64 / best
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

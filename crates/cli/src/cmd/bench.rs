@@ -10,7 +10,7 @@ use clap::Args;
 use glam::Vec4;
 use l0flow_core::backend::CgState;
 use l0flow_core::kernels::ustep::OpParams;
-use l0flow_core::profile::{copy_bandwidth, traffic};
+use l0flow_core::profile::{copy_bandwidth, traffic, update_bandwidth};
 use l0flow_core::solve::LinearWork;
 use l0flow_core::{Backend, Dims, Field4, VecField4};
 
@@ -253,10 +253,13 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         anyhow::bail!("--size must be at least 1");
     }
     let copy_bw = copy_bandwidth(5);
+    let update_bw = update_bandwidth(5);
     println!(
-        "host copy bandwidth: {:.1} GB/s (read + write, {} threads, 256 MiB buffers)",
+        "host copy bandwidth: {:.1} GB/s (read + write, {} threads, 256 MiB buffers); \
+         in-place update a += s·b: {:.1} GB/s",
         copy_bw / 1e9,
-        rayon::current_num_threads()
+        rayon::current_num_threads(),
+        update_bw / 1e9
     );
     let job = |size| BenchJob {
         size,
@@ -283,6 +286,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         let doc = serde_json::json!({
             "size": a.size,
             "copy_bandwidth": copy_bw,
+            "update_bandwidth": update_bw,
             "threads": rayon::current_num_threads(),
             "tables": tables,
         });
