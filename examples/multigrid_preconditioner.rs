@@ -216,10 +216,15 @@ fn main() {
         "{:<28} {:>6} {:>6} {:>9} {:>10}",
         "preconditioner", "tol", "iters", "seconds", "rel. res."
     );
+    // Every buffer is touched once before anything is timed (first-touch page faults
+    // of 268 MB vectors would otherwise land in the first rows).
+    let be = CpuBackend;
+    let mut w = LinearWork::new(&be, d).unwrap();
+    let mut x = VecField4::zeros(d);
+    pcg(&be, &g, p, &rhs, &mut x, &mut w, 0.5, 5).unwrap();
+    mg_pcg(&mut levels, &rhs, 0.5, 1, 2);
     for tol in [1e-2, 1e-3, 1e-4] {
-        let be = CpuBackend;
-        let mut w = LinearWork::new(&be, d).unwrap();
-        let mut x = VecField4::zeros(d);
+        x.fill_zero();
         let t0 = Instant::now();
         let s = pcg(&be, &g, p, &rhs, &mut x, &mut w, tol, 5000).unwrap();
         let secs = t0.elapsed().as_secs_f64();
