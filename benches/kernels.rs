@@ -4,6 +4,9 @@
 //! `cargo bench --bench kernels` (set `L0FLOW_BENCH_SIZE=64` for 64⁴; default 32⁴).
 //! Without a GPU adapter only the CPU rows run.
 
+// Every timed closure returns the kernel's result (unit for most), after waiting for it.
+#![allow(clippy::let_unit_value)]
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::Vec4;
 use l0flow::core::kernels::ustep::OpParams;

@@ -185,6 +185,56 @@ pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
     }
 }
 
+/// Multigrid-preconditioned CG solves the same system as block-Jacobi PCG, to its
+/// tolerance, in fewer iterations (16⁴: one coarse grid of 8⁴ below).
+pub fn multigrid_agrees_with_pcg<B: Backend>(be: &B) {
+    let d = Dims::cube(16);
+    let a = ball4(d, [7.0, 7.5, 8.0, 7.5], 5.0)
+        .view()
+        .mapv(|v| v.clamp(-5.0, 5.0));
+    let b = ball4(d, [8.5, 7.0, 8.0, 8.0], 5.0)
+        .view()
+        .mapv(|v| v.clamp(-5.0, 5.0));
+    let (a, b) = (Field4::from_owned_array(a), Field4::from_owned_array(b));
+    let (ga, gb) = (be.upload_scalar(&a).unwrap(), be.upload_scalar(&b).unwrap());
+    let mut g = be.vector(d).unwrap();
+    be.gradient(&ga, &mut g);
+    let mut rhs = be.vector(d).unwrap();
+    be.data_rhs(&g, &ga, &gb, &mut rhs);
+    let op = OpParams {
+        beta_t: 0.01,
+        beta: 0.5,
+    };
+    assert_eq!(solve::mg::coarse_dims(d), vec![Dims::cube(8)]);
+    let mut w = LinearWork::new(be, d).unwrap();
+    let solve_with = |solver, w: &mut LinearWork<B::Vector>| {
+        let p = Params {
+            solver,
+            tol: 1e-6,
+            max_linear_iters: 2000,
+            ..Params::default()
+        };
+        let mut x = be.vector(d).unwrap();
+        let s = solve::linear_solve(be, &p, &g, op, &rhs, &mut x, w).unwrap();
+        assert!(s.converged && s.rel_residual <= 1e-6, "{solver:?}: {s:?}");
+        (s.iterations, be.download_vector(&x).unwrap())
+    };
+    let (k_cg, x_cg) = solve_with(LinearSolver::Pcg, &mut w);
+    let (k_mg, x_mg) = solve_with(LinearSolver::Multigrid, &mut w);
+    assert!(w.mg.as_ref().is_some_and(|h| h.depth() == 1));
+    assert!(
+        2 * k_mg < k_cg,
+        "multigrid {k_mg} iterations, block-Jacobi {k_cg}"
+    );
+    let scale = x_cg.max_abs().iter().fold(0.0f32, |m, v| m.max(*v));
+    assert!(scale > 0.05, "the test problem has a non-trivial solution");
+    for c in 0..4 {
+        for (p, q) in x_cg.comp(c).iter().zip(x_mg.comp(c)) {
+            assert!((p - q).abs() < 1e-3 * scale, "PCG {p} vs multigrid {q}");
+        }
+    }
+}
+
 /// The half-quadratic surrogate `E(u, v) = Σ (r − g·u)² + β_T|u|² + β_S #{v ≠ 0}
 /// + β_A |Du − v|²` does not increase over v/u steps at fixed β_A.
 pub fn l0_energy_decreases<B: Backend>(be: &B) {
@@ -503,6 +553,9 @@ macro_rules! backend_suite {
             ));
             t!(l2_is_l0_with_v_zero, |be| suite::l2_is_l0_with_v_zero(be));
             t!(pcg_and_jacobi_agree, |be| suite::pcg_and_jacobi_agree(be));
+            t!(multigrid_agrees_with_pcg, |be| {
+                suite::multigrid_agrees_with_pcg(be)
+            });
             t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
             t!(composition_law, |be| suite::composition_law(be));
             t!(real_pair_droplets, |be| suite::real_pair(

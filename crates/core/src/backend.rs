@@ -85,6 +85,9 @@ pub trait Backend {
     fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar);
     /// `coarse = scale · mean of children` ([`crate::kernels::resample::restrict`]).
     fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar);
+    /// `coarse = scale · mean of children`, per component
+    /// ([`crate::kernels::resample::restrict_vector`]).
+    fn restrict_vector(&self, fine: &Self::Vector, scale: f32, coarse: &mut Self::Vector);
     /// `fine = 2 · quadrilinear(coarse)` ([`crate::kernels::resample::prolong`]).
     fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector);
     /// `out(p) = du(p) + u1(p − du(p))` ([`crate::kernels::compose`]).

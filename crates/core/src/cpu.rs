@@ -84,6 +84,9 @@ impl Backend for CpuBackend {
     fn restrict(&self, fine: &Field4, scale: f32, coarse: &mut Field4) {
         kernels::resample::restrict(fine, scale, coarse)
     }
+    fn restrict_vector(&self, fine: &VecField4, scale: f32, coarse: &mut VecField4) {
+        kernels::resample::restrict_vector(fine, scale, coarse)
+    }
     fn prolong(&self, coarse: &VecField4, fine: &mut VecField4) {
         kernels::resample::prolong(coarse, fine)
     }

@@ -39,6 +39,10 @@ pub enum LinearSolver {
     Pcg,
     /// Damped block-Jacobi sweeps.
     Jacobi,
+    /// Flexible conjugate gradients preconditioned by a geometric multigrid V-cycle
+    /// ([`crate::solve::mg`]).
+    #[serde(rename = "mg")]
+    Multigrid,
 }
 
 macro_rules! enum_from_str {
@@ -56,7 +60,7 @@ macro_rules! enum_from_str {
 }
 enum_from_str!(Method, "l0" => Method::L0, "l2" => Method::L2);
 enum_from_str!(GradientChoice, "target" => GradientChoice::Target, "source" => GradientChoice::Source, "mean" => GradientChoice::Mean);
-enum_from_str!(LinearSolver, "pcg" => LinearSolver::Pcg, "jacobi" => LinearSolver::Jacobi);
+enum_from_str!(LinearSolver, "pcg" => LinearSolver::Pcg, "jacobi" => LinearSolver::Jacobi, "mg" => LinearSolver::Multigrid);
 
 /// Everything that shapes a registration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +96,9 @@ pub struct Params {
     pub max_linear_iters: usize,
     /// Damping ω of Jacobi sweeps.
     pub jacobi_omega: f32,
+    /// Smoothing sweeps before and after each coarse correction of the multigrid
+    /// V-cycle (`solver = "mg"`).
+    pub mg_sweeps: usize,
     /// Cap on residual iterations per level.
     pub max_residual_iters: usize,
     /// Stop a level when error_new / error_old exceeds this (coarsest level).
@@ -125,6 +132,7 @@ impl Default for Params {
             tol: 1e-2,
             max_linear_iters: 200,
             jacobi_omega: 0.8,
+            mg_sweeps: 2,
             max_residual_iters: 8,
             stop_factor_coarsest: 0.70,
             stop_factor: 0.95,
@@ -203,7 +211,11 @@ impl Params {
         if self.levels == Some(0) {
             return Err(Error::invalid("parameter levels must be at least 1"));
         }
-        if self.max_linear_iters == 0 || self.max_residual_iters == 0 || self.l0_iters == 0 {
+        if self.max_linear_iters == 0
+            || self.max_residual_iters == 0
+            || self.l0_iters == 0
+            || self.mg_sweeps == 0
+        {
             return Err(Error::invalid("iteration caps must be at least 1"));
         }
         Ok(())

@@ -208,6 +208,12 @@ impl<B: Backend> Backend for Profiled<'_, B> {
             self.inner.restrict(fine, scale, coarse)
         })
     }
+    fn restrict_vector(&self, fine: &Self::Vector, scale: f32, coarse: &mut Self::Vector) {
+        let b = self.cells_v(fine) * 4.0 * traffic::RESTRICT;
+        self.time("restrict_vector", 1, b, || {
+            self.inner.restrict_vector(fine, scale, coarse)
+        })
+    }
     fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector) {
         let b = self.cells_v(fine) * traffic::PROLONG as f64;
         self.time("prolong", 1, b, || self.inner.prolong(coarse, fine))
@@ -442,6 +448,6 @@ mod tests {
         let t = prof.totals();
         assert_eq!(t["error"].calls, 2);
         assert_eq!(t["error"].bytes, 2.0 * 8.0 * d.len() as f64);
-        assert!(t.get("warp").is_none());
+        assert!(!t.contains_key("warp"));
     }
 }

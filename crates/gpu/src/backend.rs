@@ -425,7 +425,7 @@ impl GpuBackend {
 
     fn alloc(&self, label: &str, bytes: u64, contents: Option<&[u8]>) -> Result<wgpu::Buffer> {
         let lim = &self.ctx.limits;
-        if bytes > lim.max_storage_buffer_binding_size as u64 || bytes > lim.max_buffer_size {
+        if bytes > lim.max_storage_buffer_binding_size || bytes > lim.max_buffer_size {
             return Err(Error::Backend(format!(
                 "{label} needs a {} MiB buffer but the GPU adapter {} binds at most {} MiB: use a coarser grid, or --backend cpu",
                 bytes >> 20,
@@ -638,6 +638,17 @@ impl Backend for GpuBackend {
             .second(fine.dims)
             .with(scale, 0.0, 0.0);
         self.run("restrict_level", p, &[&fine.buf, &coarse.buf]);
+    }
+
+    fn restrict_vector(&self, fine: &GpuVector, scale: f32, coarse: &mut GpuVector) {
+        assert_eq!(fine.dims.halved(), coarse.dims, "restrict_vector: dims");
+        let p = Params::grid(coarse.dims)
+            .second(fine.dims)
+            .with(scale, 0.0, 0.0);
+        // The scalar restriction once per component buffer (restrict_level).
+        for c in 0..4 {
+            self.run("restrict_level", p, &[&fine.comps[c], &coarse.comps[c]]);
+        }
     }
 
     fn prolong(&self, coarse: &GpuVector, fine: &mut GpuVector) {

@@ -189,6 +189,15 @@ fn interpolating_kernels() {
         let cd = d.halved();
         let uc = rand_vector(cd, 9, 1.5);
         let guc = g.upload_vector(&uc).unwrap();
+        let (mut cr, mut gr) = (VecField4::zeros(cd), g.vector(cd).unwrap());
+        c.restrict_vector(&u, 0.5, &mut cr);
+        g.restrict_vector(&gu, 0.5, &mut gr);
+        close_v(
+            "restrict_vector",
+            &cr,
+            &g.download_vector(&gr).unwrap(),
+            STENCIL,
+        );
         c.prolong(&uc, &mut cv);
         g.prolong(&guc, &mut gv);
         close_v("prolong", &cv, &g.download_vector(&gv).unwrap(), STENCIL);

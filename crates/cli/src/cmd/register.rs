@@ -47,7 +47,8 @@ pub struct ParamArgs {
     /// Growth factor κ of β_A (L0).
     #[arg(long)]
     pub kappa: Option<f32>,
-    /// Linear solver: pcg or jacobi.
+    /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
+    /// CG) or jacobi.
     #[arg(long)]
     pub solver: Option<LinearSolver>,
     /// Residual iterations per level, at most.
@@ -330,14 +331,10 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
     let rp = write_registration(&a.output, &reg, full)?;
     if let (Some(sheet), Some((src, tgt))) = (&a.preview, &keep) {
         let mut warped = Field4::zeros(src.dims());
-        l0flow_core::kernels::warp::warp(&src, &reg.u, 1.0, &mut warped);
+        l0flow_core::kernels::warp::warp(src, &reg.u, 1.0, &mut warped);
         l0flow_core::io::preview::contact_sheet(
             sheet,
-            &[
-                ("source", &src),
-                ("warped source", &warped),
-                ("target", &tgt),
-            ],
+            &[("source", src), ("warped source", &warped), ("target", tgt)],
             &Default::default(),
         )?;
         if v != Verbosity::Quiet {

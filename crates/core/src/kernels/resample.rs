@@ -5,7 +5,7 @@
 //! cell (odd sizes round up: the last coarse cell then has one child). An axis of one
 //! cell stays one cell. Cell centres map as `x_coarse = (x_fine + 0.5) / 2 − 0.5`.
 
-use super::{par_planes, par_planes4, sample, sample_vec};
+use super::{par_planes, par_planes4, sample, taps, Stencil};
 use crate::field::{Dims, Field4, VecField4};
 
 /// True when `coarse` is the pyramid level below `fine` (every axis halved, rounded up).
@@ -17,8 +17,24 @@ pub fn is_halving(fine: Dims, coarse: Dims) -> bool {
 /// `scale = 0.5` (the coarse cells are twice as large).
 pub fn restrict(fine: &Field4, scale: f32, coarse: &mut Field4) {
     let (fd, cd) = (fine.dims(), coarse.dims());
+    restrict_slice(fine.data(), fd, scale, coarse.data_mut(), cd);
+}
+
+/// [`restrict`] of each component of a vector field (the multigrid transfer of a
+/// residual; `scale = 1` averages).
+pub fn restrict_vector(fine: &VecField4, scale: f32, coarse: &mut VecField4) {
+    let (fd, cd) = (fine.dims(), coarse.dims());
+    for c in 0..4 {
+        restrict_slice(fine.comp(c), fd, scale, coarse.comp_mut(c), cd);
+    }
+}
+
+fn restrict_slice(src: &[f32], fd: Dims, scale: f32, dst: &mut [f32], cd: Dims) {
     assert!(is_halving(fd, cd), "restrict: {cd} is not {fd} halved");
-    let src = fine.data();
+    assert!(
+        src.len() == fd.len() && dst.len() == cd.len(),
+        "restrict: field sizes"
+    );
     let kids = |c: usize, n: usize| {
         if n > 1 {
             (2 * c, (2 * c + 1).min(n - 1))
@@ -26,7 +42,7 @@ pub fn restrict(fine: &Field4, scale: f32, coarse: &mut Field4) {
             (0, 0)
         }
     };
-    par_planes(cd, coarse.data_mut(), |t, z, plane| {
+    par_planes(cd, dst, |t, z, plane| {
         let (t0, t1) = kids(t, fd.nt);
         let (z0, z1) = kids(z, fd.nz);
         for y in 0..cd.ny {
@@ -64,13 +80,24 @@ pub fn prolong(coarse: &VecField4, fine: &mut VecField4) {
         }
     };
     let gain = fd.as_array().map(|n| if n > 1 { 2.0f32 } else { 1.0 });
+    // The same samples as `sample_vec` at each fine cell, with the (t, z, y) part of the
+    // stencil made once per fine row and the x taps once per call: the stencil of a cell
+    // was most of the cost (300 ms at 64⁴; this kernel runs in every multigrid cycle).
+    let tx: Vec<(usize, usize, f32)> = (0..fd.nx).map(|x| taps(map(x, fd.nx), cd.nx)).collect();
+    let cc = coarse.comps();
     par_planes4(fd, fine, |t, z, _base, mut outs| {
         for y in 0..fd.ny {
-            for x in 0..fd.nx {
-                let pos = [map(x, fd.nx), map(y, fd.ny), map(z, fd.nz), map(t, fd.nt)];
-                let v = sample_vec(coarse, pos).to_array();
+            let st = Stencil::new(cd, [0.0, map(y, fd.ny), map(z, fd.nz), map(t, fd.nt)]);
+            for (x, &(x0, x1, fx)) in tx.iter().enumerate() {
+                let mut acc = [0.0f32; 4];
+                for k in 0..8 {
+                    let (i0, i1) = (st.row[k] + x0, st.row[k] + x1);
+                    for (a, d) in acc.iter_mut().zip(cc) {
+                        *a += st.w[k] * ((1.0 - fx) * d[i0] + fx * d[i1]);
+                    }
+                }
                 for (c, o) in outs.iter_mut().enumerate() {
-                    o[y * fd.nx + x] = gain[c] * v[c];
+                    o[y * fd.nx + x] = gain[c] * acc[c];
                 }
             }
         }

@@ -65,7 +65,7 @@ fn row_sums(x: &VecField4, nx: usize, r: Row, nb: &RowNeighbours, sums: &mut [&m
 /// `[v[c][..n]]`: the rows re-sliced to a length the compiler can see, so that the loops
 /// over them carry no bounds checks and vectorise.
 #[inline(always)]
-fn cut<'a>(v: [&'a [f32]; 4], n: usize) -> [&'a [f32]; 4] {
+fn cut(v: [&[f32]; 4], n: usize) -> [&[f32]; 4] {
     v.map(|r| &r[..n])
 }
 

@@ -69,11 +69,11 @@ pub fn add_dtv(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
         d,
         [b],
         || vec![0.0f32; nx],
-        |r, [o], acc| {
+        |r, [mut o], acc| {
             let i0 = r.i0;
             let (c3, n3) = ([r.y, r.z, r.t], [d.ny, d.nz, d.nt]);
             let m = &mask[i0..i0 + nx];
-            for c in 0..4 {
+            for (c, oc) in o.iter_mut().enumerate() {
                 let uc = u.comp(c);
                 let row = &uc[i0..i0 + nx];
                 acc.fill(0.0);
@@ -106,7 +106,7 @@ pub fn add_dtv(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
                         }
                     }
                 }
-                for (oj, aj) in o[c].iter_mut().zip(acc.iter()) {
+                for (oj, aj) in oc.iter_mut().zip(acc.iter()) {
                     *oj += beta_a * aj;
                 }
             }

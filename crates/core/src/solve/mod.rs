@@ -4,6 +4,7 @@
 pub mod jacobi;
 pub mod l0;
 pub mod l2;
+pub mod mg;
 pub mod pcg;
 
 use crate::backend::Backend;
@@ -23,6 +24,10 @@ pub struct LinearWork<V> {
     pub d: V,
     /// `A d` (PCG).
     pub q: V,
+    /// The multigrid hierarchy below this grid, made on the first multigrid solve.
+    pub mg: Option<mg::Hierarchy<V>>,
+    /// This grid.
+    pub dims: Dims,
 }
 
 impl<V> LinearWork<V> {
@@ -33,6 +38,8 @@ impl<V> LinearWork<V> {
             z: be.vector(dims)?,
             d: be.vector(dims)?,
             q: be.vector(dims)?,
+            mg: None,
+            dims,
         })
     }
 }
@@ -69,6 +76,27 @@ pub fn linear_solve<B: Backend>(
             params.tol as f64,
             params.max_linear_iters,
         )?,
+        LinearSolver::Multigrid => {
+            if work.mg.is_none() {
+                work.mg = Some(mg::Hierarchy::new(be, work.dims)?);
+            }
+            // Take the hierarchy out for the solve (it and the vectors are disjoint).
+            let mut h = work.mg.take().expect("made above");
+            let s = mg::mg_pcg(
+                be,
+                g,
+                p,
+                b,
+                x,
+                work,
+                &mut h,
+                params.mg_sweeps,
+                params.tol as f64,
+                params.max_linear_iters,
+            );
+            work.mg = Some(h);
+            s?
+        }
         LinearSolver::Jacobi => jacobi::jacobi(
             be,
             g,

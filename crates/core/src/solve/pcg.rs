@@ -31,6 +31,7 @@ fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
 }
 
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations, starting from `x`.
+#[allow(clippy::too_many_arguments)]
 pub fn pcg<B: Backend>(
     be: &B,
     g: &B::Vector,
