@@ -23,15 +23,10 @@ pub fn jacobi<B: Backend>(
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {
-    let bb = be.dot(b, b);
-    if bb == 0.0 {
-        be.zero_vector(x);
-        return Ok(SolveStats {
-            iterations: 0,
-            rel_residual: 0.0,
-            converged: true,
-        });
-    }
+    let bb = match super::rhs_norm2(be, b, x)? {
+        Some(bb) => bb,
+        None => return Ok(SolveStats::solved()),
+    };
     let target = tol * tol * bb;
     let mut rr = be.residual(g, p, b, x, &mut w.r);
     let mut k = 0;

@@ -177,18 +177,10 @@ pub fn mg_pcg<B: Backend>(
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {
-    let bb = be.dot(b, b);
-    if bb == 0.0 {
-        be.zero_vector(x);
-        return Ok(SolveStats {
-            iterations: 0,
-            rel_residual: 0.0,
-            converged: true,
-        });
-    }
-    if !bb.is_finite() {
-        return Err(Error::Numerical("the right-hand side is not finite".into()));
-    }
+    let bb = match super::rhs_norm2(be, b, x)? {
+        Some(bb) => bb,
+        None => return Ok(SolveStats::solved()),
+    };
     // The coarse operators' gradients, averaged down from this solve's g.
     for k in 0..h.levels.len() {
         let (done, rest) = h.levels.split_at_mut(k);

@@ -55,6 +55,31 @@ pub struct SolveStats {
     pub converged: bool,
 }
 
+impl SolveStats {
+    /// A solve with nothing to do (`b = 0`, so `x = 0`).
+    pub fn solved() -> Self {
+        SolveStats {
+            iterations: 0,
+            rel_residual: 0.0,
+            converged: true,
+        }
+    }
+}
+
+/// `b·b` for a solve to start from; `None` when `b = 0` (then `x` is set to 0, the exact
+/// solution); an error when `b` is not finite.
+fn rhs_norm2<B: Backend>(be: &B, b: &B::Vector, x: &mut B::Vector) -> Result<Option<f64>> {
+    let bb = be.dot(b, b);
+    if bb == 0.0 {
+        be.zero_vector(x);
+        return Ok(None);
+    }
+    if !bb.is_finite() {
+        return Err(Error::Numerical("the right-hand side is not finite".into()));
+    }
+    Ok(Some(bb))
+}
+
 /// Solves `A(p) x = b` with the solver chosen in `params`, warm-started from `x`.
 pub fn linear_solve<B: Backend>(
     be: &B,

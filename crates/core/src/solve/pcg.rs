@@ -42,18 +42,10 @@ pub fn pcg<B: Backend>(
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {
-    let bb = be.dot(b, b);
-    if bb == 0.0 {
-        be.zero_vector(x);
-        return Ok(SolveStats {
-            iterations: 0,
-            rel_residual: 0.0,
-            converged: true,
-        });
-    }
-    if !bb.is_finite() {
-        return Err(Error::Numerical("the right-hand side is not finite".into()));
-    }
+    let bb = match super::rhs_norm2(be, b, x)? {
+        Some(bb) => bb,
+        None => return Ok(SolveStats::solved()),
+    };
     let mut rr = be.residual(g, p, b, x, &mut w.r);
     let [mut rz, _] = be.precondition(g, p, &w.r, &mut w.z);
     be.copy_vector(&w.z, &mut w.d);
