@@ -306,7 +306,12 @@ pub fn register_owned<B: Backend>(
     let final_error = raw_error(&mut w);
     // Free every device buffer but `u` before the host copy of it exists (at 64⁴ on the
     // CPU backend that copy would otherwise come on top of the solve's peak).
-    let LevelWork { u: u_dev, .. } = w;
+    // (A block, so the rest of `w` is dropped here; a `let LevelWork { u, .. } = w`
+    // would keep the other fields alive to the end of the function.)
+    let u_dev = {
+        let w = w;
+        w.u
+    };
     drop(raw_src);
     drop(raw_tgt);
     let u = be.download_vector(&u_dev)?;

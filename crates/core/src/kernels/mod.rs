@@ -97,7 +97,8 @@ pub struct Stencil {
     x1: usize,
     /// Weight of `x1` (`x0` gets `1 − fx`).
     fx: f32,
-    /// Cells of the grid: every `row[k] + x0/x1` is below it.
+    /// One more than the largest tap index (`usize::MAX` if that overflows): every
+    /// `row[k] + x0/x1` is below it.
     len: usize,
 }
 
@@ -122,13 +123,20 @@ impl Stencil {
                 }
             }
         }
+        // The bound is computed from the taps themselves (not from `dims.len()`, which is
+        // 0 for an empty grid and can wrap for absurd sizes), with checked arithmetic.
+        let top = row.iter().copied().max().unwrap_or(0);
+        let len = top
+            .checked_add(x0.max(x1))
+            .and_then(|m| m.checked_add(1))
+            .unwrap_or(usize::MAX);
         Stencil {
             row,
             w,
             x0,
             x1,
             fx,
-            len: dims.len(),
+            len,
         }
     }
 
@@ -142,9 +150,10 @@ impl Stencil {
             data.len() >= self.len,
             "stencil: field smaller than its grid"
         );
-        // SAFETY: data.len() ≥ self.len, and every tap is below self.len (taps() keeps
-        // each axis index in [0, n − 1], so row[k] + x ≤ (nt−1)s3 + (nz−1)s2 + (ny−1)s1
-        // + nx − 1 = len − 1); fields are private, so only `new` makes stencils.
+        // SAFETY: data.len() ≥ self.len, and every tap is below self.len: `new`, the only
+        // constructor (no struct literal outside it; child modules only read the
+        // fields), sets len to one more than max(row) + max(x0, x1), so
+        // row[k] + x0 and row[k] + x1 < len.
         unsafe { self.apply_unchecked(data) }
     }
 

@@ -22,30 +22,45 @@ pub fn vstep_mask(u: &VecField4, threshold: f32, mask: &mut [u8]) -> usize {
     mask.par_chunks_mut(n)
         .enumerate()
         .map_init(
-            || vec![0.0f32; nx],
+            || vec![0.0f32; 2 * nx],
             |e, (tz, m)| {
                 let (t, z) = (tz / d.nz, tz % d.nz);
                 let mut kept = 0;
                 for (y, mrow) in m.chunks_exact_mut(nx).enumerate() {
                     let i0 = tz * n + y * nx;
                     let upper = [y + 1 < d.ny, z + 1 < d.nz, t + 1 < d.nt];
+                    // Axis by axis, each axis's |D_a u|² summed over the components
+                    // first (the per-cell formula's order: a dot product per axis, then
+                    // the axes), so that cells at the threshold decide as it does.
+                    let (e, ax) = e.split_at_mut(nx);
                     e.fill(0.0);
-                    for c in 0..4 {
-                        let uc = u.comp(c);
-                        let row = &uc[i0..i0 + nx];
-                        // D_x: 0 in the last cell of the row.
+                    let comps = [u.comp(0), u.comp(1), u.comp(2), u.comp(3)];
+                    let rows = comps.map(|uc| &uc[i0..i0 + nx]);
+                    // D_x: 0 in the last cell of the row.
+                    ax.fill(0.0);
+                    for row in rows {
                         for j in 0..nx.saturating_sub(1) {
                             let v = row[j + 1] - row[j];
-                            e[j] += v * v;
+                            ax[j] += v * v;
                         }
-                        for a in 0..3 {
-                            if upper[a] {
-                                let up = &uc[i0 + s[a + 1]..i0 + s[a + 1] + nx];
-                                for j in 0..nx {
-                                    let v = up[j] - row[j];
-                                    e[j] += v * v;
-                                }
+                    }
+                    for (ej, aj) in e.iter_mut().zip(ax.iter()) {
+                        *ej += aj;
+                    }
+                    for a in 0..3 {
+                        if !upper[a] {
+                            continue;
+                        }
+                        ax.fill(0.0);
+                        for (uc, row) in comps.iter().zip(rows) {
+                            let up = &uc[i0 + s[a + 1]..i0 + s[a + 1] + nx];
+                            for j in 0..nx {
+                                let v = up[j] - row[j];
+                                ax[j] += v * v;
                             }
+                        }
+                        for (ej, aj) in e.iter_mut().zip(ax.iter()) {
+                            *ej += aj;
                         }
                     }
                     for (mj, ej) in mrow.iter_mut().zip(e.iter()) {
@@ -163,15 +178,27 @@ mod tests {
             let mut mask = vec![0u8; d.len()];
             let kept = vstep_mask(&u, 0.3, &mut mask);
             let mut want_kept = 0;
+            let mut at_threshold = 0;
             for (i, m) in mask.iter().enumerate() {
                 let e: f32 = jacobian(&u, d, i, d.coords(i))
                     .iter()
                     .map(|v| v.dot(*v))
                     .sum();
+                // A cell within rounding of the threshold may decide either way (the
+                // order of the 16 squares within an axis is the backend's).
+                if (e - 0.3).abs() <= 1e-5 {
+                    at_threshold += 1;
+                    want_kept += *m as usize;
+                    continue;
+                }
                 assert_eq!(*m, (e > 0.3) as u8, "cell {i} (e = {e})");
                 want_kept += (e > 0.3) as usize;
             }
             assert_eq!(kept, want_kept);
+            assert!(
+                at_threshold < d.len() / 4,
+                "the test data must decide most cells away from the threshold"
+            );
         }
     }
 

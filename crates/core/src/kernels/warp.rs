@@ -62,6 +62,19 @@ mod tests {
     }
 
     #[test]
+    #[should_panic(expected = "stencil")]
+    fn a_stencil_on_an_empty_grid_refuses_to_read() {
+        // Dims with an empty axis: every tap is index 0, which an empty field lacks.
+        crate::kernels::sample(&[], Dims::new(0, 1, 1, 1), [0.0; 4]);
+    }
+
+    #[test]
+    #[should_panic(expected = "stencil")]
+    fn a_stencil_refuses_a_field_smaller_than_its_grid() {
+        crate::kernels::sample(&[1.0; 7], Dims::new(2, 2, 2, 1), [0.6, 0.6, 0.6, 0.0]);
+    }
+
+    #[test]
     fn integer_shift_and_alpha_zero() {
         let d = Dims::new(6, 2, 2, 2);
         let f = Field4::from_fn(d, |[x, y, z, t]| (x * x + y + z + t) as f32);

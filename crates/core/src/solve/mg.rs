@@ -43,8 +43,14 @@ pub struct Hierarchy<V> {
     levels: Vec<CoarseLevel<V>>,
 }
 
-/// The grids of the hierarchy below `fine` (may be empty for small grids).
+/// The grids of the hierarchy below `fine` (may be empty for small grids). Empty, too,
+/// when an axis has one cell (a single frame): `prolong` doubles only the components of
+/// axes that halve, and the cycle's corrections rely on a uniform doubling — on such
+/// grids the preconditioner is the smoother alone.
 pub fn coarse_dims(fine: Dims) -> Vec<Dims> {
+    if fine.as_array().contains(&1) {
+        return Vec::new();
+    }
     let shortest = |d: Dims| {
         d.as_array()
             .into_iter()
@@ -236,4 +242,24 @@ pub fn mg_pcg<B: Backend>(
         rel_residual: (rr / bb).sqrt(),
         converged: rr <= target,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hierarchy_halves_to_about_8_and_not_through_single_cell_axes() {
+        assert_eq!(
+            coarse_dims(Dims::cube(64)),
+            vec![Dims::cube(32), Dims::cube(16), Dims::cube(8)]
+        );
+        assert_eq!(coarse_dims(Dims::cube(8)), vec![]);
+        assert_eq!(
+            coarse_dims(Dims::new(33, 40, 20, 17)),
+            vec![Dims::new(17, 20, 10, 9), Dims::new(9, 10, 5, 5)]
+        );
+        // A single frame: the smoother alone (see `coarse_dims`).
+        assert_eq!(coarse_dims(Dims::new(64, 64, 64, 1)), vec![]);
+    }
 }
