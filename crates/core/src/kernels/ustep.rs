@@ -83,8 +83,40 @@ fn op_cell(
     std::array::from_fn(|c| g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]))
 }
 
-/// `out = A x`; returns `x·out` (the fused dot product CG needs).
-pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
+/// What the operator kernels see of one row: the rows of `g`, `x` and of `x`'s neighbour
+/// sums, each cut to the row's length, and every cell's degree (`base + dx[j]`).
+struct OpRow<'a> {
+    g: [&'a [f32]; 4],
+    x: [&'a [f32]; 4],
+    s: [&'a [f32]; 4],
+    dx: &'a [f32],
+    base: f32,
+    range: std::ops::Range<usize>,
+}
+
+impl OpRow<'_> {
+    /// `(A x)` at cell `j` of the row.
+    #[inline(always)]
+    fn op(&self, p: OpParams, j: usize) -> [f32; 4] {
+        op_cell(&self.g, p, &self.x, self.base + self.dx[j], &self.s, j)
+    }
+
+    /// The diagonal weight `β_T + β·deg` at cell `j`.
+    #[inline(always)]
+    fn diag(&self, p: OpParams, j: usize) -> f32 {
+        p.beta_t + p.beta * (self.base + self.dx[j])
+    }
+}
+
+/// Runs `f(row, out, tmp)` on every row of the stencil kernels `apply`, `residual` and
+/// `jacobi_sweep` — the neighbour sums of `x` made, the rows cut to a visible length — and
+/// returns the sum of its results (each a row's f64 reduction of `tmp`, or 0).
+fn op_rows(
+    g: &VecField4,
+    x: &VecField4,
+    out: &mut VecField4,
+    f: impl Fn(&OpRow<'_>, [&mut [f32]; 4], &mut [f32]) -> f64 + Sync + Send,
+) -> f64 {
     let d = x.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
@@ -92,24 +124,34 @@ pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> 
         let nb = RowNeighbours::new(d, r);
         let (mut sums, tmp) = split_scratch(scratch, nx);
         row_sums(x, nx, r, &nb, &mut sums);
-        let s = cut(sums.each_ref().map(|v| &**v), nx);
-        let (gr, xr) = (
-            cut(rows4(g, r.range(nx)), nx),
-            cut(rows4(x, r.range(nx)), nx),
-        );
+        let row = OpRow {
+            g: cut(rows4(g, r.range(nx)), nx),
+            x: cut(rows4(x, r.range(nx)), nx),
+            s: cut(sums.each_ref().map(|v| &**v), nx),
+            dx: &dx[..nx],
+            base: nb.count as f32,
+            range: r.range(nx),
+        };
         let [o0, o1, o2, o3] = o;
-        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
-        let (dx, base) = (&dx[..nx], nb.count as f32);
-        for j in 0..nx {
-            let v = op_cell(&gr, p, &xr, base + dx[j], &s, j);
+        let o = [&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]];
+        [f(&row, o, &mut tmp[..nx])]
+    })[0]
+}
+
+/// `out = A x`; returns `x·out` (the fused dot product CG needs).
+pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
+    op_rows(g, x, out, |r, [o0, o1, o2, o3], tmp| {
+        let xr = &r.x;
+        for j in 0..r.dx.len() {
+            let v = r.op(p, j);
             o0[j] = v[0];
             o1[j] = v[1];
             o2[j] = v[2];
             o3[j] = v[3];
             tmp[j] = xr[0][j] * v[0] + xr[1][j] * v[1] + xr[2][j] * v[2] + xr[3][j] * v[3];
         }
-        [sum_f64(tmp)]
-    })[0]
+        sum_f64(tmp)
+    })
 }
 
 /// `Σ_p a_p·b_p` over all four components, in f64, plane order.
@@ -268,24 +310,11 @@ pub fn residual(
     x: &VecField4,
     r: &mut VecField4,
 ) -> f64 {
-    let d = x.dims();
-    let nx = d.nx;
-    let dx = x_degrees(nx);
-    par_rows(d, [r], op_scratch(nx), |row, [o], scratch| {
-        let nb = RowNeighbours::new(d, row);
-        let (mut sums, tmp) = split_scratch(scratch, nx);
-        row_sums(x, nx, row, &nb, &mut sums);
-        let s = cut(sums.each_ref().map(|v| &**v), nx);
-        let (gr, xr, br) = (
-            cut(rows4(g, row.range(nx)), nx),
-            cut(rows4(x, row.range(nx)), nx),
-            cut(rows4(b, row.range(nx)), nx),
-        );
-        let [o0, o1, o2, o3] = o;
-        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
-        let (dx, base) = (&dx[..nx], nb.count as f32);
-        for j in 0..nx {
-            let v = op_cell(&gr, p, &xr, base + dx[j], &s, j);
+    let nx = x.dims().nx;
+    op_rows(g, x, r, |row, [o0, o1, o2, o3], tmp| {
+        let br = cut(rows4(b, row.range.clone()), nx);
+        for j in 0..row.dx.len() {
+            let v = row.op(p, j);
             let rc = [
                 br[0][j] - v[0],
                 br[1][j] - v[1],
@@ -298,8 +327,8 @@ pub fn residual(
             o3[j] = rc[3];
             tmp[j] = rc[0] * rc[0] + rc[1] * rc[1] + rc[2] * rc[2] + rc[3] * rc[3];
         }
-        [sum_f64(tmp)]
-    })[0]
+        sum_f64(tmp)
+    })
 }
 
 /// One damped block-Jacobi sweep: `out = (1 − ω) x + ω M⁻¹ (b + β Σ_n x_n)`.
@@ -311,27 +340,14 @@ pub fn jacobi_sweep(
     x: &VecField4,
     out: &mut VecField4,
 ) {
-    let d = x.dims();
-    let nx = d.nx;
-    let dx = x_degrees(nx);
-    par_rows(d, [out], op_scratch(nx), |row, [o], scratch| {
-        let nb = RowNeighbours::new(d, row);
-        let (mut sums, _) = split_scratch(scratch, nx);
-        row_sums(x, nx, row, &nb, &mut sums);
-        let s = cut(sums.each_ref().map(|v| &**v), nx);
-        let (gr, xr, br) = (
-            cut(rows4(g, row.range(nx)), nx),
-            cut(rows4(x, row.range(nx)), nx),
-            cut(rows4(b, row.range(nx)), nx),
-        );
-        let [o0, o1, o2, o3] = o;
-        let (o0, o1, o2, o3) = (&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]);
-        let (dx, base) = (&dx[..nx], nb.count as f32);
-        for j in 0..nx {
-            let a = p.beta_t + p.beta * (base + dx[j]);
+    let nx = x.dims().nx;
+    op_rows(g, x, out, |row, [o0, o1, o2, o3], _| {
+        let (gr, xr, s) = (&row.g, &row.x, &row.s);
+        let br = cut(rows4(b, row.range.clone()), nx);
+        for j in 0..row.dx.len() {
             let (xn, _, _) = block_inverse_at(
                 [gr[0][j], gr[1][j], gr[2][j], gr[3][j]],
-                a,
+                row.diag(p, j),
                 std::array::from_fn(|c| br[c][j] + p.beta * s[c][j]),
             );
             o0[j] = (1.0 - omega) * xr[0][j] + omega * xn[0];
@@ -339,7 +355,7 @@ pub fn jacobi_sweep(
             o2[j] = (1.0 - omega) * xr[2][j] + omega * xn[2];
             o3[j] = (1.0 - omega) * xr[3][j] + omega * xn[3];
         }
-        []
+        0.0
     });
 }
 
