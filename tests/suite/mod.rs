@@ -436,15 +436,7 @@ pub fn load(p: &Path) -> Field4 {
     io::load(p, LoadOptions::default()).unwrap().field
 }
 
-/// Where the default L0 is at least as good as the default L2 on the bundled 32⁴ pairs
-/// (docs/tuning.md §7): droplets A→B (0.0152 % vs 0.0172 %) and the dam break (a tie:
-/// the error guard keeps the v = 0 step, the L2 increment). Not droplets B→A (0.0114 % vs
-/// 0.0093 %). Kept as a measured regression, not a wish.
-pub fn l0_beats_l2(pair: &str, dir: &str) -> bool {
-    !(pair == "droplets" && dir == "b2a")
-}
-
-/// End to end on a real pair in both directions: final < initial, L0 < L2, the flow
+/// End to end on a real pair in both directions: final < initial, L0 < L2 (at 32⁴), the flow
 /// file round-trips, and interpolation reproduces A at α = 0 and ≈ B at α = 1.
 pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
     let (a, b) = real_fields(pair, size);
@@ -489,8 +481,10 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
             e2 < 0.25 * i && e0 < 0.25 * i,
             "{pair} {name}: too little improvement"
         );
-        if size == 32 && l0_beats_l2(pair, name) {
-            assert!(e0 <= e2, "{pair} {name}: L0 {e0} is above L2 {e2}");
+        if size == 32 {
+            // Measured on the bundled 32⁴ pairs (docs/tuning.md §8): the default L0 ends
+            // below the default L2 in all four cases, by 5 % to 50 %.
+            assert!(e0 < e2, "{pair} {name}: L0 {e0} is not below L2 {e2}");
         }
         let f = tmp.join(format!("{name}.npz"));
         npy::write_flow(&f, &l0.u).unwrap();

@@ -82,12 +82,20 @@ pub struct Params {
     pub beta_t: f32,
     /// First half-quadratic weight `β_A0` (L0).
     pub beta_a0: f32,
-    /// Growth of `β_A` per half-quadratic iteration (L0).
+    /// Growth of `β_A` per half-quadratic step (L0). `κ > 1` is the paper's continuation
+    /// towards the L0 energy; `κ = 1` (the default) alternates v- and u-steps at the fixed
+    /// weight `β_A0`, which minimises the truncated quadratic `Σ min(β_A |J|², β_S)` — the
+    /// L0 count's robust relaxation (`docs/tuning.md` §8 has the measurements).
     pub kappa: f32,
     /// Largest `β_A` (L0): the half-quadratic loop stops past it.
     pub beta_max: f32,
-    /// Cap on half-quadratic iterations per solve (L0).
+    /// Cap on half-quadratic steps per increment (L0).
     pub l0_iters: usize,
+    /// How many of the finest pyramid levels run the L0 half-quadratic steps (L0). The
+    /// coarser levels take the first step only, with `v = 0`: the L2 increment at weight
+    /// `β_A0`, whose smoothness finds the large motion (`docs/tuning.md` §8). 1 = the finest
+    /// level only (the default); a number ≥ the level count = every level.
+    pub l0_levels: usize,
     /// Linear solver of the u-step.
     pub solver: LinearSolver,
     /// Relative residual tolerance of the linear solve.
@@ -107,6 +115,11 @@ pub struct Params {
     pub stop_factor: f32,
     /// Residual iterations the coarsest level always gets (unless one is rejected).
     pub min_iters_coarsest: usize,
+    /// A level ends after this many consecutive iterations above its stop factor. 1 is the
+    /// paper's rule (the first slow iteration ends the level); the default, 2, lets a level
+    /// go on through one slow iteration, after which the motion often unlocks again
+    /// (`docs/tuning.md` §8: 2–8× lower errors for both methods).
+    pub stop_patience: usize,
     /// Run the projection step after the last level (SPEC §5).
     pub project: bool,
     /// Projection passes (each accepted only if the error falls).
@@ -125,9 +138,10 @@ impl Default for Params {
             beta_s: None,
             beta_t: 0.01,
             beta_a0: 0.5,
-            kappa: 2.0,
+            kappa: 1.0,
             beta_max: 2.0,
             l0_iters: 6,
+            l0_levels: 1,
             solver: LinearSolver::Pcg,
             tol: 1e-2,
             max_linear_iters: 200,
@@ -137,6 +151,7 @@ impl Default for Params {
             stop_factor_coarsest: 0.70,
             stop_factor: 0.95,
             min_iters_coarsest: 3,
+            stop_patience: 2,
             project: true,
             project_iters: 3,
             project_max_step: 0.5,
@@ -147,7 +162,7 @@ impl Default for Params {
 /// Default `β_S` of L2 (smoothness weight), measured: `docs/tuning.md`.
 pub const DEFAULT_BETA_S_L2: f32 = 0.5;
 /// Default `β_S` of L0 (count weight), measured: `docs/tuning.md`.
-pub const DEFAULT_BETA_S_L0: f32 = 0.1;
+pub const DEFAULT_BETA_S_L0: f32 = 0.05;
 
 impl Params {
     /// `β_S` in effect: the explicit value, or the method's default.
@@ -199,10 +214,16 @@ impl Params {
         pos("beta_max", self.beta_max)?;
         pos("tol", self.tol)?;
         pos("project_max_step", self.project_max_step)?;
-        if !(self.kappa > 1.0 && self.kappa.is_finite()) {
+        if !(self.kappa >= 1.0 && self.kappa.is_finite()) {
             return Err(Error::invalid(format!(
-                "parameter kappa must be > 1, got {}",
+                "parameter kappa must be at least 1, got {}",
                 self.kappa
+            )));
+        }
+        if self.beta_max < self.beta_a0 {
+            return Err(Error::invalid(format!(
+                "parameter beta_max ({}) must be at least beta_a0 ({})",
+                self.beta_max, self.beta_a0
             )));
         }
         if !(self.jacobi_omega > 0.0 && self.jacobi_omega <= 1.0) {
@@ -214,6 +235,8 @@ impl Params {
         if self.max_linear_iters == 0
             || self.max_residual_iters == 0
             || self.l0_iters == 0
+            || self.l0_levels == 0
+            || self.stop_patience == 0
             || self.mg_sweeps == 0
         {
             return Err(Error::invalid("iteration caps must be at least 1"));
@@ -245,7 +268,19 @@ mod tests {
         assert_eq!(Params::from_toml(&text).unwrap(), Params::default());
         assert!(Params::from_toml("betas = 1").is_err());
         assert!(Params {
-            kappa: 1.0,
+            kappa: 0.9,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        assert!(Params {
+            beta_max: 0.1,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        assert!(Params {
+            l0_levels: 0,
             ..Default::default()
         }
         .validate()

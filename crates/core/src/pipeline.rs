@@ -254,9 +254,10 @@ pub fn register_owned<B: Backend>(
         } as f64;
         let mut iterations = Vec::new();
         let mut err = start_error;
+        let mut slow = 0;
         while iterations.len() < params.max_residual_iters && err > 0.0 {
             // A backend error (GPU) explains a numerical failure better than the NaN it left.
-            let it = residual_iteration(be, params, &mut w, err)
+            let it = residual_iteration(be, params, &mut w, err, l)
                 .map_err(|e| be.check().err().unwrap_or(e))?;
             let (accepted, factor) = (it.accepted, it.factor);
             if accepted {
@@ -269,7 +270,12 @@ pub fn register_owned<B: Backend>(
                 report: iterations.last().unwrap(),
             });
             let forced = coarsest && iterations.len() < params.min_iters_coarsest;
-            if !accepted || (factor > threshold && !forced) {
+            slow = if factor > threshold && !forced {
+                slow + 1
+            } else {
+                0
+            };
+            if !accepted || slow >= params.stop_patience {
                 break;
             }
         }
@@ -344,13 +350,14 @@ pub fn register_owned<B: Backend>(
     Ok(Registration { u, report })
 }
 
-/// One residual iteration: solve an increment between W(src, u) and the target,
-/// compose, measure, keep it only if the error fell.
+/// One residual iteration on pyramid level `level` (0 = finest): solve an increment
+/// between W(src, u) and the target, compose, measure, keep it only if the error fell.
 fn residual_iteration<B: Backend>(
     be: &B,
     params: &Params,
     w: &mut LevelWork<B>,
     err: f64,
+    level: usize,
 ) -> Result<IterationReport> {
     if crate::cancel::requested() {
         return Err(Error::Interrupted);
@@ -373,7 +380,15 @@ fn residual_iteration<B: Backend>(
             be.compose(&w.u, &w.du, &mut w.u_new);
             (s.iterations, 1, 0, w.error_of(be, true))
         }
-        Method::L0 => l0_increment(be, params, w, err)?,
+        Method::L0 => {
+            // Levels coarser than `l0_levels` take the first (v = 0) step only.
+            let steps = if level < params.l0_levels {
+                params.l0_iters
+            } else {
+                1
+            };
+            l0_increment(be, params, w, err, steps)?
+        }
     };
     let accepted = new_err < err;
     if accepted {
@@ -390,23 +405,25 @@ fn residual_iteration<B: Backend>(
     })
 }
 
-/// The L0 increment with the paper's error guard: half-quadratic steps with β_A growing by
-/// κ, each composed with `u` and measured; β_A keeps growing only while the error falls
-/// ("increase β_A … after each iteration when error was reduced"); while no step has
-/// improved on the `current` error yet, β_A keeps growing and the increment restarts from
-/// zero (a smoother, safer increment: a trust-region step).
+/// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
+/// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
+/// go on only while the error falls ("increase β_A … after each iteration when error was
+/// reduced"); while no step has improved on the `current` error yet, the increment
+/// restarts from zero (a fresh, stiffer or equal-weight solve rather than one anchored,
+/// v = D du, to the overshoot: a trust-region step).
 /// The best composed deformation is left in `u_new`. Returns (linear iterations, steps, kept cells, error).
 fn l0_increment<B: Backend>(
     be: &B,
     params: &Params,
     w: &mut LevelWork<B>,
     current: f64,
+    max_steps: usize,
 ) -> Result<(usize, usize, usize, f64)> {
     be.zero_vector(&mut w.du);
     let mut beta_a = params.beta_a0;
     let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
     let mut best = f64::INFINITY;
-    while steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
+    while steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
         let data = solve::l0::DataTerm {
             g: &w.g,
             source: &w.base,
@@ -442,6 +459,10 @@ fn l0_increment<B: Backend>(
             break;
         }
         if best >= current {
+            if params.kappa <= 1.0 {
+                // Held β_A: a restart from du = 0 would solve this same system again.
+                break;
+            }
             // Nothing improved yet: the increment overshot. Restart from du = 0 so that
             // the next, stiffer step is a fresh (more conservative) solve rather than
             // one anchored (v = D du) to the overshoot.

@@ -29,7 +29,7 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "XxYxZxT", value_parser = resolution::parse_grid)]
     pub grid: Option<Dims>,
     /// κ values of the convergence plot (Figure 3), on the first pair, A→B.
-    #[arg(long, value_delimiter = ',', default_value = "1.2,1.5,2")]
+    #[arg(long, value_delimiter = ',', default_value = "1,1.2,1.5,2")]
     pub kappas: Vec<f32>,
     /// Frame of the α sweep (0-based; default: the middle frame).
     #[arg(long)]

@@ -44,9 +44,16 @@ pub struct ParamArgs {
     /// Largest half-quadratic weight (L0).
     #[arg(long)]
     pub beta_max: Option<f32>,
-    /// Growth factor κ of β_A (L0).
+    /// Growth factor κ of β_A per half-quadratic step (L0); 1 holds β_A at β_A0.
     #[arg(long)]
     pub kappa: Option<f32>,
+    /// Half-quadratic steps per increment, at most (L0).
+    #[arg(long)]
+    pub l0_iters: Option<usize>,
+    /// How many of the finest pyramid levels run the L0 steps (L0; coarser levels take
+    /// the L2 increment at β_A0). 1 = the finest only; 99 = every level, as in the paper.
+    #[arg(long)]
+    pub l0_levels: Option<usize>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -83,6 +90,8 @@ impl ParamArgs {
             beta_a0,
             beta_max,
             kappa,
+            l0_iters,
+            l0_levels,
             solver,
             max_residual_iters
         );
