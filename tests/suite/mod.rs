@@ -483,7 +483,7 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
         );
         if size == 32 {
             // Measured on the bundled 32⁴ pairs (docs/tuning.md §8): the default L0 ends
-            // below the default L2 in all four cases, by 5 % to 50 %.
+            // below the default L2 in all four cases, by 15 % to 51 %.
             assert!(e0 < e2, "{pair} {name}: L0 {e0} is not below L2 {e2}");
         }
         let f = tmp.join(format!("{name}.npz"));
@@ -552,6 +552,7 @@ macro_rules! backend_suite {
             });
             t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
             t!(composition_law, |be| suite::composition_law(be));
+            t!(stop_rule, |be| suite::stop_rule(be, $size));
             t!(real_pair_droplets, |be| suite::real_pair(
                 be, "droplets", $size
             ));
@@ -560,6 +561,65 @@ macro_rules! backend_suite {
             ));
         }
     };
+}
+
+/// The stop rule, read back from the report: a level ends when an iteration is
+/// rejected, at the cap, or at its `stop_patience`-th consecutive slow iteration (the
+/// coarsest level's forced ones not counted) — and never earlier.
+pub fn stop_rule<B: Backend>(be: &B, size: usize) {
+    let (a, b) = real_fields("droplets", size);
+    let mut continued_after_slow = 0;
+    for method in [Method::L2, Method::L0] {
+        for patience in [1, 2] {
+            let p = Params {
+                method,
+                stop_patience: patience,
+                project: false,
+                ..Params::default()
+            };
+            let r = register(be, &a, &b, &p, &mut |_| {}).unwrap();
+            let n = r.report.levels.len();
+            for (k, level) in r.report.levels.iter().enumerate() {
+                let coarsest = k == 0;
+                let threshold = if coarsest {
+                    p.stop_factor_coarsest
+                } else {
+                    p.stop_factor
+                } as f64;
+                let its = &level.iterations;
+                let mut slow = 0;
+                for (i, it) in its.iter().enumerate() {
+                    let last = i + 1 == its.len();
+                    let forced = coarsest && i + 1 < p.min_iters_coarsest;
+                    slow = if it.factor > threshold && !forced {
+                        slow + 1
+                    } else {
+                        0
+                    };
+                    if slow > 0 && !last {
+                        continued_after_slow += 1;
+                    }
+                    let ends = !it.accepted
+                        || slow >= patience
+                        || i + 1 == p.max_residual_iters
+                        || it.error == 0.0;
+                    assert_eq!(
+                        ends,
+                        last,
+                        "{method:?}, patience {patience}, level {k}/{n}, iteration {}: \
+                         accepted {}, factor {:.3}, {slow} slow in a row",
+                        i + 1,
+                        it.accepted,
+                        it.factor
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        continued_after_slow > 0,
+        "no level went on after a slow iteration: the test says nothing about patience"
+    );
 }
 
 /// Two backends give the same registration: final error to 1e-3 relative, and the

@@ -87,9 +87,10 @@ pub struct Params {
     /// weight `β_A0`, which minimises the truncated quadratic `Σ min(β_A |J|², β_S)` — the
     /// L0 count's robust relaxation (`docs/tuning.md` §8 has the measurements).
     pub kappa: f32,
-    /// Largest `β_A` (L0): the half-quadratic loop stops past it.
+    /// Largest `β_A` (L0): the half-quadratic loop stops past it (no effect at κ = 1).
     pub beta_max: f32,
-    /// Cap on half-quadratic steps per increment (L0).
+    /// Cap on half-quadratic steps per increment (L0), on the `l0_levels` finest levels;
+    /// coarser levels take one.
     pub l0_iters: usize,
     /// How many of the finest pyramid levels run the L0 half-quadratic steps (L0). The
     /// coarser levels take the first step only, with `v = 0`: the L2 increment at weight
@@ -109,16 +110,19 @@ pub struct Params {
     pub mg_sweeps: usize,
     /// Cap on residual iterations per level.
     pub max_residual_iters: usize,
-    /// Stop a level when error_new / error_old exceeds this (coarsest level).
+    /// An iteration whose error_new / error_old exceeds this is slow (coarsest level);
+    /// `stop_patience` consecutive slow iterations end the level.
     pub stop_factor_coarsest: f32,
-    /// Stop a level when error_new / error_old exceeds this (other levels).
+    /// An iteration whose error_new / error_old exceeds this is slow (other levels).
     pub stop_factor: f32,
     /// Residual iterations the coarsest level always gets (unless one is rejected).
     pub min_iters_coarsest: usize,
-    /// A level ends after this many consecutive iterations above its stop factor. 1 is the
-    /// paper's rule (the first slow iteration ends the level); the default, 2, lets a level
-    /// go on through one slow iteration, after which the motion often unlocks again
-    /// (`docs/tuning.md` §8: 2–8× lower errors for both methods).
+    /// A level ends after this many consecutive slow iterations (above its stop factor;
+    /// the coarsest level's forced iterations do not count), and at once when an
+    /// iteration is rejected. 1 is the paper's rule (the first slow iteration ends the
+    /// level); the default, 2, lets a level go on through one slow iteration, after which
+    /// the motion often unlocks again (`docs/tuning.md` §8: errors up to 7.7× lower, never
+    /// higher, for both methods).
     pub stop_patience: usize,
     /// Run the projection step after the last level (SPEC §5).
     pub project: bool,
@@ -220,7 +224,7 @@ impl Params {
                 self.kappa
             )));
         }
-        if self.beta_max < self.beta_a0 {
+        if self.method == Method::L0 && self.beta_max < self.beta_a0 {
             return Err(Error::invalid(format!(
                 "parameter beta_max ({}) must be at least beta_a0 ({})",
                 self.beta_max, self.beta_a0

@@ -408,10 +408,10 @@ fn residual_iteration<B: Backend>(
 /// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
 /// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
 /// go on only while the error falls ("increase β_A … after each iteration when error was
-/// reduced"); while no step has improved on the `current` error yet, the increment
-/// restarts from zero (a fresh, stiffer or equal-weight solve rather than one anchored,
-/// v = D du, to the overshoot: a trust-region step).
-/// The best composed deformation is left in `u_new`. Returns (linear iterations, steps, kept cells, error).
+/// reduced"). While no step has improved on the `current` error yet, with κ > 1 the
+/// increment restarts from zero at the next, stiffer weight (a fresh solve rather than one
+/// anchored, v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
+/// The best composed deformation is left in `u_new` when it improves on `current`. Returns (linear iterations, steps, kept cells, error).
 fn l0_increment<B: Backend>(
     be: &B,
     params: &Params,
@@ -446,16 +446,17 @@ fn l0_increment<B: Backend>(
                 "the L0 u-step produced non-finite values (β_A = {beta_a})"
             )));
         }
-        // Measure the step through the composition; compose for real only when it is the
-        // best so far (most steps are not kept, and this saves a vector field).
+        // Measure the step through the composition, and keep a copy of the best increment
+        // in `u_new` (a copy is a tenth of a composition's cost; the best one is composed
+        // once, below).
         be.warp_composed(&w.src, &w.u, &w.du, &mut w.warped);
         let e = be.error(&w.warped, &w.tgt);
         if e < best {
             best = e;
             kept_best = kept;
-            be.compose(&w.u, &w.du, &mut w.u_new);
+            be.copy_vector(&w.du, &mut w.u_new);
         } else if best < current {
-            // The error rose after an improving step: stop growing β_A.
+            // The error rose after an improving step: no more steps.
             break;
         }
         if best >= current {
@@ -469,6 +470,12 @@ fn l0_increment<B: Backend>(
             be.zero_vector(&mut w.du);
         }
         beta_a *= params.kappa;
+    }
+    if best < current {
+        // `b` is free once the steps are done: it takes the best increment, and `u_new`
+        // the deformation composed with it.
+        std::mem::swap(&mut w.b, &mut w.u_new);
+        be.compose(&w.u, &w.b, &mut w.u_new);
     }
     Ok((iters, steps, kept_best, best))
 }

@@ -28,7 +28,9 @@ pub struct ExperimentArgs {
     /// Solve on this grid (XxYxZxT) instead of the data's: the inputs are resampled onto it.
     #[arg(long, value_name = "XxYxZxT", value_parser = resolution::parse_grid)]
     pub grid: Option<Dims>,
-    /// κ values of the convergence plot (Figure 3), on the first pair, A→B.
+    /// κ values of the convergence plot (Figure 3), on the first pair, A→B. (With the
+    /// default `l0_levels` = 1 κ acts on the finest level only; the paper's Figure 3
+    /// varied it on every level.)
     #[arg(long, value_delimiter = ',', default_value = "1,1.2,1.5,2")]
     pub kappas: Vec<f32>,
     /// Frame of the α sweep (0-based; default: the middle frame).

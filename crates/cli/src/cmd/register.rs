@@ -32,7 +32,8 @@ pub struct ParamArgs {
     /// Narrow band half-width in cells.
     #[arg(long)]
     pub band: Option<f32>,
-    /// Smoothness weight β_S.
+    /// β_S: the L2 smoothness weight (default 0.5), or the L0 count weight (default 0.05;
+    /// the v-step keeps a Jacobian when Σ J² > β_S/β_A).
     #[arg(long)]
     pub beta_s: Option<f32>,
     /// Tikhonov weight β_T.
@@ -54,6 +55,10 @@ pub struct ParamArgs {
     /// the L2 increment at β_A0). 1 = the finest only; 99 = every level, as in the paper.
     #[arg(long)]
     pub l0_levels: Option<usize>,
+    /// Consecutive slow residual iterations (error ratio above the level's stop factor)
+    /// that end a level; 1 = the paper's rule. Default 2.
+    #[arg(long)]
+    pub stop_patience: Option<usize>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -92,6 +97,7 @@ impl ParamArgs {
             kappa,
             l0_iters,
             l0_levels,
+            stop_patience,
             solver,
             max_residual_iters
         );

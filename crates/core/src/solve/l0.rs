@@ -5,7 +5,7 @@
 //! repeat:  v-step  v = D du where Σ (D du)² > β_S/β_A, else 0
 //!          u-step  (g gᵀ + β_T I + β_A L) du = g r + β_A Dᵀv   (warm start)
 //!          β_A ← κ β_A
-//! until β_A > β_max or l0_iters steps
+//! until β_A > β_max or l0_iters steps   (κ = 1: β_A held, l0_iters steps)
 //! ```
 
 use super::{linear_solve, LinearWork};
