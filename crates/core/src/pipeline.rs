@@ -423,6 +423,7 @@ fn l0_increment<B: Backend>(
     let mut beta_a = params.beta_a0;
     let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
     let mut best = f64::INFINITY;
+    let mut du_is_zero = true;
     while steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
         let data = solve::l0::DataTerm {
             g: &w.g,
@@ -437,8 +438,10 @@ fn l0_increment<B: Backend>(
             &mut w.b,
             &mut w.mask,
             &mut w.du,
+            du_is_zero,
             &mut w.lin,
         )?;
+        du_is_zero = false;
         iters += it;
         steps += 1;
         if !be.all_finite(&w.du) {
@@ -468,6 +471,7 @@ fn l0_increment<B: Backend>(
             // the next, stiffer step is a fresh (more conservative) solve rather than
             // one anchored (v = D du) to the overshoot.
             be.zero_vector(&mut w.du);
+            du_is_zero = true;
         }
         beta_a *= params.kappa;
     }

@@ -1,7 +1,10 @@
 //! Composition of backward maps (SPEC §5, the paper's alignVelocity). Twin of
 //! `shaders/compose.wgsl`.
 
-use super::{par_planes, par_planes4, sample, sample_vec};
+use multiversion::multiversion;
+
+use super::gather::{Gather, RowTaps};
+use super::{par_planes4_init, par_planes_init};
 use crate::field::{Field4, VecField4};
 
 /// `out(p) = du(p) + u1(p − du(p))`, so that `W(W(ψ, u1), du) = W(ψ, out)`.
@@ -9,24 +12,49 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
     let d = u1.dims();
     assert_eq!(du.dims(), d);
     assert_eq!(out.dims(), d);
-    par_planes4(d, out, |t, z, base, mut outs| {
-        for y in 0..d.ny {
-            for x in 0..d.nx {
-                let j = y * d.nx + x;
-                let v = du.at(base + j);
-                let pos = [
-                    x as f32 - v.x,
-                    y as f32 - v.y,
-                    z as f32 - v.z,
-                    t as f32 - v.w,
-                ];
-                let r = (v + sample_vec(u1, pos)).to_array();
-                for (c, o) in outs.iter_mut().enumerate() {
-                    o[j] = r[c];
-                }
+    let gather = Gather::new(d);
+    let c = u1.comps();
+    let u1c = [&c[0][..], &c[1][..], &c[2][..], &c[3][..]];
+    par_planes4_init(
+        d,
+        out,
+        || RowTaps::new(d.nx),
+        |t, z, base, mut outs, taps| {
+            for y in 0..d.ny {
+                let (j0, nx) = (y * d.nx, d.nx);
+                let v: [&[f32]; 4] =
+                    std::array::from_fn(|c| &du.comp(c)[base + j0..base + j0 + nx]);
+                let o = outs.each_mut().map(|o| &mut o[j0..j0 + nx]);
+                compose_row(&gather, [y, z, t], u1c, v, taps, o);
             }
+        },
+    );
+}
+
+/// One row of [`compose`] (multiversioned as `warp_row` is: the same bits on every CPU).
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn compose_row(
+    gather: &Gather,
+    row: [usize; 3],
+    u1: [&[f32]; 4],
+    du: [&[f32]; 4],
+    taps: &mut RowTaps,
+    mut out: [&mut [f32]; 4],
+) {
+    gather.taps(row, 1.0, du, taps);
+    gather.sample4(taps, u1, out.each_mut().map(|o| &mut **o));
+    for (o, v) in out.iter_mut().zip(du) {
+        for (o, v) in o.iter_mut().zip(v) {
+            *o += v;
         }
-    });
+    }
+}
+
+/// Scratch of [`warp_composed`]: the taps, and the four components of the composed
+/// displacement of a row.
+struct ComposedScratch {
+    taps: RowTaps,
+    w: [Vec<f32>; 4],
 }
 
 /// `out(p) = ψ(p − w(p))` with `w(p) = du(p) + u1(p − du(p))`: `W(ψ, compose(u1, du))`
@@ -39,18 +67,48 @@ pub fn warp_composed(psi: &Field4, u1: &VecField4, du: &VecField4, out: &mut Fie
     assert_eq!(psi.dims(), d);
     assert_eq!(out.dims(), d);
     let src = psi.data();
-    par_planes(d, out.data_mut(), |t, z, plane| {
-        let base = d.idx(0, 0, z, t);
-        for y in 0..d.ny {
-            for x in 0..d.nx {
-                let j = y * d.nx + x;
-                let v = du.at(base + j);
-                let c = [x as f32, y as f32, z as f32, t as f32];
-                let w = v + sample_vec(u1, [c[0] - v.x, c[1] - v.y, c[2] - v.z, c[3] - v.w]);
-                plane[j] = sample(src, d, [c[0] - w.x, c[1] - w.y, c[2] - w.z, c[3] - w.w]);
+    let gather = Gather::new(d);
+    let c = u1.comps();
+    let u1c = [&c[0][..], &c[1][..], &c[2][..], &c[3][..]];
+    par_planes_init(
+        d,
+        out.data_mut(),
+        || ComposedScratch {
+            taps: RowTaps::new(d.nx),
+            w: std::array::from_fn(|_| vec![0.0; d.nx]),
+        },
+        |t, z, plane, s| {
+            for y in 0..d.ny {
+                let (j0, nx) = (d.idx(0, y, z, t), d.nx);
+                let v: [&[f32]; 4] = std::array::from_fn(|c| &du.comp(c)[j0..j0 + nx]);
+                let out = &mut plane[y * nx..(y + 1) * nx];
+                warp_composed_row(&gather, [y, z, t], src, u1c, v, s, out);
             }
+        },
+    );
+}
+
+/// One row of [`warp_composed`] (multiversioned as `warp_row` is).
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn warp_composed_row(
+    gather: &Gather,
+    row: [usize; 3],
+    src: &[f32],
+    u1: [&[f32]; 4],
+    du: [&[f32]; 4],
+    s: &mut ComposedScratch,
+    out: &mut [f32],
+) {
+    let nx = out.len();
+    gather.taps(row, 1.0, du, &mut s.taps);
+    gather.sample4(&mut s.taps, u1, s.w.each_mut().map(|w| &mut w[..nx]));
+    for (w, v) in s.w.iter_mut().zip(du) {
+        for (w, v) in w[..nx].iter_mut().zip(v) {
+            *w += v; // = du + u1(p − du), bit for bit (IEEE addition commutes)
         }
-    });
+    }
+    gather.taps(row, 1.0, s.w.each_ref().map(|w| &w[..nx]), &mut s.taps);
+    gather.sample(&s.taps, src, out);
 }
 
 #[cfg(test)]
@@ -58,6 +116,46 @@ mod tests {
     use super::*;
     use crate::field::Dims;
     use glam::Vec4;
+
+    /// The row traversal gives, bit for bit, the per-cell formula `du + u1(p − du)` with
+    /// the one-cell stencil (positions past the border clamped).
+    #[test]
+    fn compose_is_the_per_cell_formula_bit_for_bit() {
+        let d = Dims::new(7, 5, 4, 3);
+        let u1 = VecField4::from_fn(d, |[x, y, z, t]| {
+            Vec4::new(
+                (y as f32 * 0.9).cos() * 1.7,
+                0.4 * x as f32 - 1.0,
+                (t as f32 * 0.5).sin(),
+                0.3 * z as f32 - 0.6,
+            )
+        });
+        let du = VecField4::from_fn(d, |[x, y, z, t]| {
+            Vec4::new(
+                3.0 * (t as f32 + y as f32).sin(),
+                -(x as f32 * 0.3).sin() * 4.0,
+                0.5 - z as f32,
+                0.1 * y as f32 - 0.9 * z as f32,
+            )
+        });
+        let mut got = VecField4::zeros(d);
+        compose(&u1, &du, &mut got);
+        for i in 0..d.len() {
+            let [x, y, z, t] = d.coords(i);
+            let v = du.at(i);
+            let pos = [
+                x as f32 - v.x,
+                y as f32 - v.y,
+                z as f32 - v.z,
+                t as f32 - v.w,
+            ];
+            let want = v + crate::kernels::sample_vec(&u1, pos);
+            let g = got.at(i);
+            for c in 0..4 {
+                assert_eq!(g[c].to_bits(), want[c].to_bits(), "cell {i} component {c}");
+            }
+        }
+    }
 
     #[test]
     fn warp_composed_is_compose_then_warp() {

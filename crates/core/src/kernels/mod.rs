@@ -10,6 +10,7 @@ pub mod band;
 pub mod blend;
 pub mod compose;
 pub mod diff;
+mod gather;
 pub mod grad;
 pub mod metric;
 pub mod project;
@@ -46,6 +47,40 @@ pub(crate) fn par_planes4(
         .zip(d.par_chunks_mut(n))
         .enumerate()
         .for_each(|(tz, (((a, b), c), d))| f(tz / dims.nz, tz % dims.nz, tz * n, [a, b, c, d]));
+}
+
+/// [`par_planes`] with scratch made by `init` once per rayon job (never per plane).
+pub(crate) fn par_planes_init<S>(
+    dims: Dims,
+    out: &mut [f32],
+    init: impl Fn() -> S + Sync + Send,
+    f: impl Fn(usize, usize, &mut [f32], &mut S) + Sync + Send,
+) {
+    let n = dims.nx * dims.ny;
+    out.par_chunks_mut(n)
+        .enumerate()
+        .for_each_init(init, |s, (tz, plane)| {
+            f(tz / dims.nz, tz % dims.nz, plane, s)
+        });
+}
+
+/// [`par_planes4`] with scratch made by `init` once per rayon job (never per plane).
+pub(crate) fn par_planes4_init<S>(
+    dims: Dims,
+    out: &mut VecField4,
+    init: impl Fn() -> S + Sync + Send,
+    f: impl Fn(usize, usize, usize, [&mut [f32]; 4], &mut S) + Sync + Send,
+) {
+    let n = dims.nx * dims.ny;
+    let [a, b, c, d] = out.comps_mut();
+    a.par_chunks_mut(n)
+        .zip(b.par_chunks_mut(n))
+        .zip(c.par_chunks_mut(n))
+        .zip(d.par_chunks_mut(n))
+        .enumerate()
+        .for_each_init(init, |s, (tz, (((a, b), c), d))| {
+            f(tz / dims.nz, tz % dims.nz, tz * n, [a, b, c, d], s)
+        });
 }
 
 /// Sums `f(plane index)` over all (t, z) planes in plane order (deterministic).

@@ -1,7 +1,10 @@
 //! Semi-Lagrangian warp `W(ψ, u, α)(p) = ψ(p − α·u(p))`, quadrilinear, coordinates
 //! clamped to the grid (SPEC §2). Twin of `shaders/warp.wgsl`.
 
-use super::{par_planes, sample};
+use multiversion::multiversion;
+
+use super::gather::{Gather, RowTaps};
+use super::par_planes_init;
 use crate::field::{Field4, VecField4};
 
 /// `out(p) = ψ(p − α·u(p))`.
@@ -10,22 +13,36 @@ pub fn warp(psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
     assert_eq!(u.dims(), d, "warp: u dims");
     assert_eq!(out.dims(), d, "warp: output dims");
     let src = psi.data();
-    par_planes(d, out.data_mut(), |t, z, plane| {
-        let base = d.idx(0, 0, z, t);
-        for y in 0..d.ny {
-            for x in 0..d.nx {
-                let i = base + y * d.nx + x;
-                let v = u.at(i);
-                let pos = [
-                    x as f32 - alpha * v.x,
-                    y as f32 - alpha * v.y,
-                    z as f32 - alpha * v.z,
-                    t as f32 - alpha * v.w,
-                ];
-                plane[y * d.nx + x] = sample(src, d, pos);
+    let gather = Gather::new(d);
+    par_planes_init(
+        d,
+        out.data_mut(),
+        || RowTaps::new(d.nx),
+        |t, z, plane, taps| {
+            for y in 0..d.ny {
+                let row = d.idx(0, y, z, t)..d.idx(0, y, z, t) + d.nx;
+                let disp = std::array::from_fn(|c| &u.comp(c)[row.clone()]);
+                let out = &mut plane[y * d.nx..(y + 1) * d.nx];
+                warp_row(&gather, [y, z, t], alpha, disp, taps, src, out);
             }
-        }
-    });
+        },
+    );
+}
+
+/// One row of [`warp`]. Compiled also for the wider vector units (multiversion picks one
+/// at run time); the operations are the same, so every version gives the same bits.
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn warp_row(
+    gather: &Gather,
+    row: [usize; 3],
+    alpha: f32,
+    disp: [&[f32]; 4],
+    taps: &mut RowTaps,
+    src: &[f32],
+    out: &mut [f32],
+) {
+    gather.taps(row, alpha, disp, taps);
+    gather.sample(taps, src, out);
 }
 
 #[cfg(test)]
@@ -57,6 +74,40 @@ mod tests {
                         assert!((o.get(x, y, z, t) - want).abs() < 1e-4);
                     }
                 }
+            }
+        }
+    }
+
+    /// The row traversal gives, bit for bit, the per-cell formula `ψ(p − α·u(p))` with the
+    /// one-cell stencil, also where the positions leave the grid (clamped) and on a grid
+    /// with a one-cell axis.
+    #[test]
+    fn warp_is_the_per_cell_sample_bit_for_bit() {
+        for d in [Dims::new(9, 4, 3, 5), Dims::new(6, 5, 1, 3)] {
+            let psi = Field4::from_fn(d, |[x, y, z, t]| {
+                (x as f32 * 0.9).sin() * 2.0 + (y * y) as f32 * 0.3 - z as f32 + 0.5 * t as f32
+            });
+            let u = VecField4::from_fn(d, |[x, y, z, t]| {
+                Vec4::new(
+                    (y as f32 * 1.3 + t as f32).sin() * 4.0,
+                    (x as f32 * 0.7).cos() * 2.5,
+                    0.6 * z as f32 - 0.4 * t as f32,
+                    (x as f32 + y as f32 * 0.5).sin() * 3.0,
+                )
+            });
+            let mut got = Field4::zeros(d);
+            warp(&psi, &u, 0.8, &mut got);
+            for i in 0..d.len() {
+                let [x, y, z, t] = d.coords(i);
+                let v = u.at(i);
+                let pos = [
+                    x as f32 - 0.8 * v.x,
+                    y as f32 - 0.8 * v.y,
+                    z as f32 - 0.8 * v.z,
+                    t as f32 - 0.8 * v.w,
+                ];
+                let want = crate::kernels::sample(psi.data(), d, pos);
+                assert_eq!(got.data()[i].to_bits(), want.to_bits(), "cell {i}");
             }
         }
     }

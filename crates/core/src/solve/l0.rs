@@ -40,6 +40,10 @@ pub struct DataTerm<'a, B: Backend> {
 
 /// One half-quadratic step at weight `beta_a`: the v-step on the current `du`, then the
 /// u-step warm-started from it. Returns (kept cells, linear iterations).
+///
+/// `du_is_zero` says the caller knows `du = 0` (the first step of an increment): then
+/// `v = 0` without a v-step pass. With no kept cell `Dᵀv = 0` is not added either. Both
+/// shortcuts leave every value as the full step would (`b + β_A·0 = b`).
 #[allow(clippy::too_many_arguments)]
 pub fn step<B: Backend>(
     be: &B,
@@ -49,11 +53,18 @@ pub fn step<B: Backend>(
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
+    du_is_zero: bool,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<(usize, usize)> {
-    let kept = be.vstep_mask(du, params.beta_s() / beta_a, mask);
+    let kept = if du_is_zero {
+        0
+    } else {
+        be.vstep_mask(du, params.beta_s() / beta_a, mask)
+    };
     be.data_rhs(data.g, data.source, data.target, b);
-    be.add_dtv(du, mask, beta_a, b);
+    if kept > 0 {
+        be.add_dtv(du, mask, beta_a, b);
+    }
     let p = OpParams {
         beta_t: params.beta_t,
         beta: beta_a,
@@ -78,7 +89,8 @@ pub fn solve<B: Backend>(
     let mut stats = L0Stats::default();
     let mut beta_a = params.beta_a0;
     while stats.steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
-        let (kept, iters) = step(be, params, beta_a, data, b, mask, du, work)?;
+        let first = stats.steps == 0;
+        let (kept, iters) = step(be, params, beta_a, data, b, mask, du, first, work)?;
         stats.kept = kept;
         stats.linear_iters += iters;
         stats.steps += 1;
