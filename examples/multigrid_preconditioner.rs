@@ -221,12 +221,12 @@ fn main() {
     let be = CpuBackend;
     let mut w = LinearWork::new(&be, d).unwrap();
     let mut x = VecField4::zeros(d);
-    pcg(&be, &g, p, &rhs, &mut x, &mut w, 0.5, 5).unwrap();
+    pcg(&be, &g, p, &rhs, &mut x, true, &mut w, 0.5, 5).unwrap();
     mg_pcg(&mut levels, &rhs, 0.5, 1, 2);
     for tol in [1e-2, 1e-3, 1e-4] {
         x.fill_zero();
         let t0 = Instant::now();
-        let s = pcg(&be, &g, p, &rhs, &mut x, &mut w, tol, 5000).unwrap();
+        let s = pcg(&be, &g, p, &rhs, &mut x, true, &mut w, tol, 5000).unwrap();
         let secs = t0.elapsed().as_secs_f64();
         println!(
             "{:<28} {:>6.0e} {:>6} {:>9.3} {:>10.2e}",

@@ -419,11 +419,11 @@ fn l0_increment<B: Backend>(
     current: f64,
     max_steps: usize,
 ) -> Result<(usize, usize, usize, f64)> {
-    be.zero_vector(&mut w.du);
     let mut beta_a = params.beta_a0;
     let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
     let mut best = f64::INFINITY;
-    let mut du_is_zero = true;
+    // The first step starts from du = 0 (and sets it), as does a restart.
+    let mut from_zero = true;
     while steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
         let data = solve::l0::DataTerm {
             g: &w.g,
@@ -438,10 +438,10 @@ fn l0_increment<B: Backend>(
             &mut w.b,
             &mut w.mask,
             &mut w.du,
-            du_is_zero,
+            from_zero,
             &mut w.lin,
         )?;
-        du_is_zero = false;
+        from_zero = false;
         iters += it;
         steps += 1;
         if !be.all_finite(&w.du) {
@@ -470,8 +470,7 @@ fn l0_increment<B: Backend>(
             // Nothing improved yet: the increment overshot. Restart from du = 0 so that
             // the next, stiffer step is a fresh (more conservative) solve rather than
             // one anchored (v = D du) to the overshoot.
-            be.zero_vector(&mut w.du);
-            du_is_zero = true;
+            from_zero = true;
         }
         beta_a *= params.kappa;
     }

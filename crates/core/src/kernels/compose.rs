@@ -117,19 +117,23 @@ mod tests {
     use crate::field::Dims;
     use glam::Vec4;
 
-    /// The row traversal gives, bit for bit, the per-cell formula `du + u1(p − du)` with
-    /// the one-cell stencil (positions past the border clamped).
-    #[test]
-    fn compose_is_the_per_cell_formula_bit_for_bit() {
-        let d = Dims::new(7, 5, 4, 3);
-        let u1 = VecField4::from_fn(d, |[x, y, z, t]| {
+    fn smooth_u1(d: Dims) -> VecField4 {
+        VecField4::from_fn(d, |[x, y, z, t]| {
             Vec4::new(
                 (y as f32 * 0.9).cos() * 1.7,
                 0.4 * x as f32 - 1.0,
                 (t as f32 * 0.5).sin(),
                 0.3 * z as f32 - 0.6,
             )
-        });
+        })
+    }
+
+    /// The row traversal gives, bit for bit, the per-cell formula `du + u1(p − du)` with
+    /// the one-cell stencil (positions past the border clamped).
+    #[test]
+    fn compose_is_the_per_cell_formula_bit_for_bit() {
+        let d = Dims::new(7, 5, 4, 3);
+        let u1 = smooth_u1(d);
         let du = VecField4::from_fn(d, |[x, y, z, t]| {
             Vec4::new(
                 3.0 * (t as f32 + y as f32).sin(),
@@ -163,14 +167,7 @@ mod tests {
         let psi = Field4::from_fn(d, |[x, y, z, t]| {
             (x as f32 * 0.7).sin() * 3.0 + y as f32 - 0.5 * z as f32 + 0.25 * t as f32
         });
-        let u1 = VecField4::from_fn(d, |[x, y, z, t]| {
-            Vec4::new(
-                (y as f32 * 0.9).cos() * 1.7,
-                0.4 * x as f32 - 1.0,
-                (t as f32 * 0.5).sin(),
-                0.3 * z as f32 - 0.6,
-            )
-        });
+        let u1 = smooth_u1(d);
         let du = VecField4::from_fn(d, |[x, y, z, t]| {
             Vec4::new(
                 0.2 * t as f32,

@@ -39,14 +39,12 @@ pub(crate) fn par_planes4(
     out: &mut VecField4,
     f: impl Fn(usize, usize, usize, [&mut [f32]; 4]) + Sync,
 ) {
-    let n = dims.nx * dims.ny;
-    let [a, b, c, d] = out.comps_mut();
-    a.par_chunks_mut(n)
-        .zip(b.par_chunks_mut(n))
-        .zip(c.par_chunks_mut(n))
-        .zip(d.par_chunks_mut(n))
-        .enumerate()
-        .for_each(|(tz, (((a, b), c), d))| f(tz / dims.nz, tz % dims.nz, tz * n, [a, b, c, d]));
+    par_planes4_init(
+        dims,
+        out,
+        || (),
+        |t, z, base, planes, _| f(t, z, base, planes),
+    );
 }
 
 /// [`par_planes`] with scratch made by `init` once per rayon job (never per plane).

@@ -8,7 +8,10 @@
 use glam::Vec4;
 
 use super::par_plane_sum;
-use super::rows::{neighbour_sum_row, par_rows, rows4, sum_f64, x_degrees, Row, RowNeighbours};
+use super::rows::{
+    add_row_sums, neighbour_sum_run, par_rows, par_runs, rows4, rows_per_run, run_degrees,
+    x_degrees, Run, RUN_CELLS,
+};
 use crate::field::{Field4, VecField4};
 
 /// The scalars of one linear system.
@@ -33,32 +36,36 @@ fn block_inverse_at(g: [f32; 4], a: f32, y: [f32; 4]) -> ([f32; 4], f32, f32) {
     let gy = g[0] * y[0] + g[1] * y[1] + g[2] * y[2] + g[3] * y[3];
     let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3];
     let s = gy / (a + gg);
-    let z = std::array::from_fn(|c| (y[c] - g[c] * s) / a);
+    let lane = |c: usize| (y[c] - g[c] * s) / a;
+    let z = [lane(0), lane(1), lane(2), lane(3)];
     let yz = y[0] * z[0] + y[1] * z[1] + y[2] * z[2] + y[3] * z[3];
     let yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3];
     (z, yz, yy)
 }
 
-/// Scratch of the operator kernels: the neighbour sums of the four components of a row,
-/// and one row of per-cell values to reduce.
-fn op_scratch(nx: usize) -> impl Fn() -> Vec<f32> + Sync + Send {
-    move || vec![0.0; 5 * nx]
+/// Scratch of the operator kernels: the neighbour sums of the four components of a run,
+/// one run of per-cell values to reduce, and the run's degrees.
+fn op_scratch() -> impl Fn() -> Vec<f32> + Sync + Send {
+    || vec![0.0; 6 * RUN_CELLS.max(1)]
 }
 
-/// Splits op scratch into the four neighbour-sum rows and the reduction row.
+/// Splits op scratch into the four neighbour-sum runs, the reduction run and the degrees,
+/// each `len` long.
 #[inline(always)]
-fn split_scratch(s: &mut [f32], nx: usize) -> ([&mut [f32]; 4], &mut [f32]) {
-    let (sums, tmp) = s.split_at_mut(4 * nx);
-    let mut it = sums.chunks_exact_mut(nx);
-    let sums = std::array::from_fn(|_| it.next().expect("4 rows"));
-    (sums, &mut tmp[..nx])
+#[allow(clippy::type_complexity)]
+fn split_scratch(s: &mut [f32], len: usize) -> ([&mut [f32]; 4], &mut [f32], &mut [f32]) {
+    let (sums, rest) = s.split_at_mut(4 * len);
+    let (tmp, rest) = rest.split_at_mut(len);
+    let mut it = sums.chunks_exact_mut(len);
+    let sums = std::array::from_fn(|_| it.next().expect("4 runs"));
+    (sums, tmp, &mut rest[..len])
 }
 
-/// The neighbour sums of the four components of `x` on row `r`.
+/// The neighbour sums of the four components of `x` on run `r`.
 #[inline(always)]
-fn row_sums(x: &VecField4, nx: usize, r: Row, nb: &RowNeighbours, sums: &mut [&mut [f32]; 4]) {
+fn run_sums(x: &VecField4, r: Run, sums: &mut [&mut [f32]; 4]) {
     for (c, s) in sums.iter_mut().enumerate() {
-        neighbour_sum_row(x.comp(c), nx, r, nb, s);
+        neighbour_sum_run(x.comp(c), x.dims(), r, s);
     }
 }
 
@@ -80,69 +87,88 @@ fn op_cell(
     j: usize,
 ) -> [f32; 4] {
     let gx = g[0][j] * x[0][j] + g[1][j] * x[1][j] + g[2][j] * x[2][j] + g[3][j] * x[3][j];
-    std::array::from_fn(|c| g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]))
+    // Four explicit lanes, not `array::from_fn`: that one was left out of line once the
+    // loops ran over runs, which made every cell a call.
+    let lane = |c: usize| g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]);
+    [lane(0), lane(1), lane(2), lane(3)]
 }
 
-/// What the operator kernels see of one row: the rows of `g`, `x` and of `x`'s neighbour
-/// sums, each cut to the row's length, and every cell's degree (`base + dx[j]`).
+/// What the operator kernels see of one run: the runs of `g`, `x` and of `x`'s neighbour
+/// sums, each cut to the run's length, and every cell's degree.
 struct OpRow<'a> {
     g: [&'a [f32]; 4],
     x: [&'a [f32]; 4],
     s: [&'a [f32]; 4],
-    dx: &'a [f32],
-    base: f32,
+    deg: &'a [f32],
     range: std::ops::Range<usize>,
 }
 
 impl OpRow<'_> {
-    /// `(A x)` at cell `j` of the row.
+    /// `(A x)` at cell `j` of the run.
     #[inline(always)]
     fn op(&self, p: OpParams, j: usize) -> [f32; 4] {
-        op_cell(&self.g, p, &self.x, self.base + self.dx[j], &self.s, j)
+        op_cell(&self.g, p, &self.x, self.deg[j], &self.s, j)
     }
 
     /// The diagonal weight `β_T + β·deg` at cell `j`.
     #[inline(always)]
     fn diag(&self, p: OpParams, j: usize) -> f32 {
-        p.beta_t + p.beta * (self.base + self.dx[j])
+        p.beta_t + p.beta * self.deg[j]
     }
 }
 
-/// Runs `f(row, out, tmp)` on every row of the stencil kernels `apply`, `residual` and
-/// `jacobi_sweep` — the neighbour sums of `x` made, the rows cut to a visible length — and
-/// returns the sum of its results (each a row's f64 reduction of `tmp`, or 0).
+/// Runs `f(run, out, tmp)` on every run of the stencil kernels `apply`, `residual` and
+/// `jacobi_sweep` — the neighbour sums of `x` made, the runs cut to a visible length —
+/// and, when `reduce`, returns the sum of the per-cell values `f` leaves in `tmp`, reduced
+/// row by row as the per-row kernels did.
 fn op_rows(
     g: &VecField4,
     x: &VecField4,
     out: &mut VecField4,
-    f: impl Fn(&OpRow<'_>, [&mut [f32]; 4], &mut [f32]) -> f64 + Sync + Send,
+    reduce: bool,
+    f: impl Fn(&OpRow<'_>, [&mut [f32]; 4], &mut [f32]) + Sync + Send,
 ) -> f64 {
     let d = x.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(d, [out], op_scratch(nx), |r, [o], scratch| {
-        let nb = RowNeighbours::new(d, r);
-        let (mut sums, tmp) = split_scratch(scratch, nx);
-        row_sums(x, nx, r, &nb, &mut sums);
-        let row = OpRow {
-            g: cut(rows4(g, r.range(nx)), nx),
-            x: cut(rows4(x, r.range(nx)), nx),
-            s: cut(sums.each_ref().map(|v| &**v), nx),
-            dx: &dx[..nx],
-            base: nb.count as f32,
-            range: r.range(nx),
-        };
-        let [o0, o1, o2, o3] = o;
-        let o = [&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]];
-        [f(&row, o, &mut tmp[..nx])]
-    })[0]
+    let rows = rows_per_run(d);
+    par_runs(
+        d,
+        rows,
+        [out],
+        op_scratch(),
+        |r, [o], scratch, acc: &mut [f64; 1]| {
+            let len = r.rows() * nx;
+            let (mut sums, tmp, deg) = split_scratch(scratch, len);
+            run_sums(x, r, &mut sums);
+            run_degrees(d, r, &dx, deg);
+            let row = OpRow {
+                g: cut(rows4(g, r.range(nx)), len),
+                x: cut(rows4(x, r.range(nx)), len),
+                s: cut(sums.each_ref().map(|v| &**v), len),
+                deg: &deg[..len],
+                range: r.range(nx),
+            };
+            let [o0, o1, o2, o3] = o;
+            let o = [
+                &mut o0[..len],
+                &mut o1[..len],
+                &mut o2[..len],
+                &mut o3[..len],
+            ];
+            f(&row, o, &mut tmp[..len]);
+            if reduce {
+                add_row_sums(tmp, nx, r.rows(), &mut acc[0]);
+            }
+        },
+    )[0]
 }
 
 /// `out = A x`; returns `x·out` (the fused dot product CG needs).
 pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
-    op_rows(g, x, out, |r, [o0, o1, o2, o3], tmp| {
+    op_rows(g, x, out, true, |r, [o0, o1, o2, o3], tmp| {
         let xr = &r.x;
-        for j in 0..r.dx.len() {
+        for j in 0..r.deg.len() {
             let v = r.op(p, j);
             o0[j] = v[0];
             o1[j] = v[1];
@@ -150,7 +176,6 @@ pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> 
             o3[j] = v[3];
             tmp[j] = xr[0][j] * v[0] + xr[1][j] * v[1] + xr[2][j] * v[2] + xr[3][j] * v[3];
         }
-        sum_f64(tmp)
     })
 }
 
@@ -174,55 +199,63 @@ pub fn dot(a: &VecField4, b: &VecField4) -> f64 {
     })[0]
 }
 
+/// Scratch of the preconditioner kernels: each cell's `r·z` and `r·r` on a run, and the
+/// run's degrees.
+fn precondition_scratch() -> impl Fn() -> Vec<f32> + Sync + Send {
+    || vec![0.0f32; 3 * RUN_CELLS.max(1)]
+}
+
 /// `z = M⁻¹ r` (block Jacobi); returns `[r·z, r·r]`.
 pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4) -> [f64; 2] {
     let d = r.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(
+    par_runs(
         d,
+        rows_per_run(d),
         [z],
-        move || vec![0.0f32; 2 * nx],
-        |row, [o], tmp| {
-            let nb = RowNeighbours::new(d, row);
+        precondition_scratch(),
+        |run, [o], tmp, acc| {
+            let len = run.rows() * nx;
             let (gr, rr) = (
-                cut(rows4(g, row.range(nx)), nx),
-                cut(rows4(r, row.range(nx)), nx),
+                cut(rows4(g, run.range(nx)), len),
+                cut(rows4(r, run.range(nx)), len),
             );
             let [o0, o1, o2, o3] = o;
-            let o = [&mut o0[..nx], &mut o1[..nx], &mut o2[..nx], &mut o3[..nx]];
-            let (t_rz, t_rr) = tmp.split_at_mut(nx);
-            precondition_row(
-                &gr,
-                p,
-                nb.count as f32,
-                &dx[..nx],
-                &rr,
-                o,
-                &mut t_rz[..nx],
-                &mut t_rr[..nx],
-            );
-            [sum_f64(t_rz), sum_f64(t_rr)]
+            let o = [
+                &mut o0[..len],
+                &mut o1[..len],
+                &mut o2[..len],
+                &mut o3[..len],
+            ];
+            precondition_run(d, run, &dx, &gr, p, &rr, o, tmp, acc);
         },
     )
 }
 
-/// `z = M⁻¹ r` on one row, with each cell's `r·z` and `r·r` in `t_rz`, `t_rr`.
+/// `z = M⁻¹ r` on one run, with `[r·z, r·r]` added to `acc` row by row; `tmp` is scratch
+/// of three runs.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn precondition_row(
+fn precondition_run(
+    d: crate::field::Dims,
+    run: Run,
+    dx: &[f32],
     g: &[&[f32]; 4],
     p: OpParams,
-    base: f32,
-    dx: &[f32],
     r: &[&[f32]; 4],
     z: [&mut [f32]; 4],
-    t_rz: &mut [f32],
-    t_rr: &mut [f32],
+    tmp: &mut [f32],
+    acc: &mut [f64; 2],
 ) {
+    let len = run.rows() * d.nx;
+    let (t_rz, rest) = tmp.split_at_mut(len);
+    let (t_rr, rest) = rest.split_at_mut(len);
+    let deg = &mut rest[..len];
+    run_degrees(d, run, dx, deg);
     let [z0, z1, z2, z3] = z;
-    for j in 0..dx.len() {
-        let a = p.beta_t + p.beta * (base + dx[j]);
+    for j in 0..len {
+        let a = p.beta_t + p.beta * deg[j];
         let (zi, rz, r2) = block_inverse_at(
             [g[0][j], g[1][j], g[2][j], g[3][j]],
             a,
@@ -235,6 +268,8 @@ fn precondition_row(
         t_rz[j] = rz;
         t_rr[j] = r2;
     }
+    add_row_sums(t_rz, d.nx, run.rows(), &mut acc[0]);
+    add_row_sums(t_rr, d.nx, run.rows(), &mut acc[1]);
 }
 
 /// One fused CG step after `q = A p`: `x += α p`, `r −= α q`, `z = M⁻¹ r`;
@@ -253,40 +288,35 @@ pub fn cg_update(
     let d = dir.dims();
     let nx = d.nx;
     let dx = x_degrees(nx);
-    par_rows(
+    par_runs(
         d,
+        rows_per_run(d),
         [x, r, z],
-        move || vec![0.0f32; 2 * nx],
-        |row, [xo, ro, zo], tmp| {
-            let nb = RowNeighbours::new(d, row);
+        precondition_scratch(),
+        |run, [xo, ro, zo], tmp, acc| {
+            let len = run.rows() * nx;
             let (gr, dr, qr) = (
-                cut(rows4(g, row.range(nx)), nx),
-                cut(rows4(dir, row.range(nx)), nx),
-                cut(rows4(q, row.range(nx)), nx),
+                cut(rows4(g, run.range(nx)), len),
+                cut(rows4(dir, run.range(nx)), len),
+                cut(rows4(q, run.range(nx)), len),
             );
             for c in 0..4 {
-                let (xc, rc, dc, qc) = (&mut xo[c][..nx], &mut ro[c][..nx], dr[c], qr[c]);
-                for j in 0..nx {
+                let (xc, rc, dc, qc) = (&mut xo[c][..len], &mut ro[c][..len], dr[c], qr[c]);
+                for j in 0..len {
                     xc[j] += alpha * dc[j];
                     rc[j] -= alpha * qc[j];
                 }
             }
             let [r0, r1, r2, r3] = ro;
-            let rr = [&r0[..nx], &r1[..nx], &r2[..nx], &r3[..nx]];
+            let rr = [&r0[..len], &r1[..len], &r2[..len], &r3[..len]];
             let [z0, z1, z2, z3] = zo;
-            let zz = [&mut z0[..nx], &mut z1[..nx], &mut z2[..nx], &mut z3[..nx]];
-            let (t_rz, t_rr) = tmp.split_at_mut(nx);
-            precondition_row(
-                &gr,
-                p,
-                nb.count as f32,
-                &dx[..nx],
-                &rr,
-                zz,
-                &mut t_rz[..nx],
-                &mut t_rr[..nx],
-            );
-            [sum_f64(t_rz), sum_f64(t_rr)]
+            let zz = [
+                &mut z0[..len],
+                &mut z1[..len],
+                &mut z2[..len],
+                &mut z3[..len],
+            ];
+            precondition_run(d, run, &dx, &gr, p, &rr, zz, tmp, acc);
         },
     )
 }
@@ -310,10 +340,9 @@ pub fn residual(
     x: &VecField4,
     r: &mut VecField4,
 ) -> f64 {
-    let nx = x.dims().nx;
-    op_rows(g, x, r, |row, [o0, o1, o2, o3], tmp| {
-        let br = cut(rows4(b, row.range.clone()), nx);
-        for j in 0..row.dx.len() {
+    op_rows(g, x, r, true, |row, [o0, o1, o2, o3], tmp| {
+        let br = cut(rows4(b, row.range.clone()), row.deg.len());
+        for j in 0..row.deg.len() {
             let v = row.op(p, j);
             let rc = [
                 br[0][j] - v[0],
@@ -327,7 +356,6 @@ pub fn residual(
             o3[j] = rc[3];
             tmp[j] = rc[0] * rc[0] + rc[1] * rc[1] + rc[2] * rc[2] + rc[3] * rc[3];
         }
-        sum_f64(tmp)
     })
 }
 
@@ -340,22 +368,21 @@ pub fn jacobi_sweep(
     x: &VecField4,
     out: &mut VecField4,
 ) {
-    let nx = x.dims().nx;
-    op_rows(g, x, out, |row, [o0, o1, o2, o3], _| {
+    op_rows(g, x, out, false, |row, [o0, o1, o2, o3], _| {
         let (gr, xr, s) = (&row.g, &row.x, &row.s);
-        let br = cut(rows4(b, row.range.clone()), nx);
-        for j in 0..row.dx.len() {
+        let br = cut(rows4(b, row.range.clone()), row.deg.len());
+        for j in 0..row.deg.len() {
+            let y = |c: usize| br[c][j] + p.beta * s[c][j];
             let (xn, _, _) = block_inverse_at(
                 [gr[0][j], gr[1][j], gr[2][j], gr[3][j]],
                 row.diag(p, j),
-                std::array::from_fn(|c| br[c][j] + p.beta * s[c][j]),
+                [y(0), y(1), y(2), y(3)],
             );
             o0[j] = (1.0 - omega) * xr[0][j] + omega * xn[0];
             o1[j] = (1.0 - omega) * xr[1][j] + omega * xn[1];
             o2[j] = (1.0 - omega) * xr[2][j] + omega * xn[2];
             o3[j] = (1.0 - omega) * xr[3][j] + omega * xn[3];
         }
-        0.0
     });
 }
 

@@ -8,7 +8,7 @@
 //! until β_A > β_max or l0_iters steps   (κ = 1: β_A held, l0_iters steps)
 //! ```
 
-use super::{linear_solve, LinearWork};
+use super::{linear_solve, linear_solve_from_zero, LinearWork};
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::kernels::ustep::OpParams;
@@ -41,9 +41,10 @@ pub struct DataTerm<'a, B: Backend> {
 /// One half-quadratic step at weight `beta_a`: the v-step on the current `du`, then the
 /// u-step warm-started from it. Returns (kept cells, linear iterations).
 ///
-/// `du_is_zero` says the caller knows `du = 0` (the first step of an increment): then
-/// `v = 0` without a v-step pass. With no kept cell `Dᵀv = 0` is not added either. Both
-/// shortcuts leave every value as the full step would (`b + β_A·0 = b`).
+/// `from_zero` starts the step from `du = 0` (the step sets it; the first step of an
+/// increment): then `v = 0` without a v-step pass, and the u-step starts from the
+/// residual `b`. With no kept cell `Dᵀv = 0` is not added either. These shortcuts leave
+/// every value as the full step from `du = 0` would (`b + β_A·0 = b`, `b − A·0 = b`).
 #[allow(clippy::too_many_arguments)]
 pub fn step<B: Backend>(
     be: &B,
@@ -53,10 +54,10 @@ pub fn step<B: Backend>(
     b: &mut B::Vector,
     mask: &mut B::Mask,
     du: &mut B::Vector,
-    du_is_zero: bool,
+    from_zero: bool,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<(usize, usize)> {
-    let kept = if du_is_zero {
+    let kept = if from_zero {
         0
     } else {
         be.vstep_mask(du, params.beta_s() / beta_a, mask)
@@ -69,7 +70,11 @@ pub fn step<B: Backend>(
         beta_t: params.beta_t,
         beta: beta_a,
     };
-    let s = linear_solve(be, params, data.g, p, b, du, work)?;
+    let s = if from_zero {
+        linear_solve_from_zero(be, params, data.g, p, b, du, work)?
+    } else {
+        linear_solve(be, params, data.g, p, b, du, work)?
+    };
     Ok((kept, s.iterations))
 }
 
@@ -85,7 +90,6 @@ pub fn solve<B: Backend>(
     du: &mut B::Vector,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<L0Stats> {
-    be.zero_vector(du);
     let mut stats = L0Stats::default();
     let mut beta_a = params.beta_a0;
     while stats.steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {

@@ -1,6 +1,6 @@
 //! The L2 increment (SPEC §4.1): one linear solve `(g gᵀ + β_T I + β_S L) du = g r`.
 
-use super::{linear_solve, LinearWork, SolveStats};
+use super::{linear_solve_from_zero, LinearWork, SolveStats};
 use crate::backend::Backend;
 use crate::error::Result;
 use crate::kernels::ustep::OpParams;
@@ -15,10 +15,9 @@ pub fn solve<B: Backend>(
     du: &mut B::Vector,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<SolveStats> {
-    be.zero_vector(du);
     let p = OpParams {
         beta_t: params.beta_t,
         beta: params.beta_s(),
     };
-    linear_solve(be, params, g, p, b, du, work)
+    linear_solve_from_zero(be, params, g, p, b, du, work)
 }

@@ -90,6 +90,35 @@ pub fn linear_solve<B: Backend>(
     x: &mut B::Vector,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<SolveStats> {
+    solve_from(be, params, g, p, b, x, false, work)
+}
+
+/// [`linear_solve`] from `x = 0` (which it sets): the same solution, and one operator
+/// pass fewer for PCG, which starts from the residual `b`.
+pub fn linear_solve_from_zero<B: Backend>(
+    be: &B,
+    params: &Params,
+    g: &B::Vector,
+    p: OpParams,
+    b: &B::Vector,
+    x: &mut B::Vector,
+    work: &mut LinearWork<B::Vector>,
+) -> Result<SolveStats> {
+    be.zero_vector(x);
+    solve_from(be, params, g, p, b, x, true, work)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_from<B: Backend>(
+    be: &B,
+    params: &Params,
+    g: &B::Vector,
+    p: OpParams,
+    b: &B::Vector,
+    x: &mut B::Vector,
+    x_is_zero: bool,
+    work: &mut LinearWork<B::Vector>,
+) -> Result<SolveStats> {
     let stats = match params.solver {
         LinearSolver::Pcg => pcg::pcg(
             be,
@@ -97,6 +126,7 @@ pub fn linear_solve<B: Backend>(
             p,
             b,
             x,
+            x_is_zero,
             work,
             params.tol as f64,
             params.max_linear_iters,

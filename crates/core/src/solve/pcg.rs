@@ -31,6 +31,8 @@ fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
 }
 
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations, starting from `x`.
+/// `x_is_zero` says the caller knows `x = 0`: the first residual is then `b` itself, and
+/// the operator pass that would compute `b − A·0` is skipped (the same values).
 #[allow(clippy::too_many_arguments)]
 pub fn pcg<B: Backend>(
     be: &B,
@@ -38,6 +40,7 @@ pub fn pcg<B: Backend>(
     p: OpParams,
     b: &B::Vector,
     x: &mut B::Vector,
+    x_is_zero: bool,
     w: &mut LinearWork<B::Vector>,
     tol: f64,
     max_iter: usize,
@@ -46,7 +49,12 @@ pub fn pcg<B: Backend>(
         Some(bb) => bb,
         None => return Ok(SolveStats::solved()),
     };
-    let mut rr = be.residual(g, p, b, x, &mut w.r);
+    let mut rr = if x_is_zero {
+        be.copy_vector(b, &mut w.r);
+        bb
+    } else {
+        be.residual(g, p, b, x, &mut w.r)
+    };
     let [mut rz, _] = be.precondition(g, p, &w.r, &mut w.z);
     be.copy_vector(&w.z, &mut w.d);
     let target = tol * tol * bb;
