@@ -76,6 +76,12 @@ fn cut(v: [&[f32]; 4], n: usize) -> [&[f32]; 4] {
     v.map(|r| &r[..n])
 }
 
+/// [`cut`] for the four output rows.
+#[inline(always)]
+fn cut_mut(v: [&mut [f32]; 4], n: usize) -> [&mut [f32]; 4] {
+    v.map(|r| &mut r[..n])
+}
+
 /// `(A x)_j = g (g·x) + β_T x + β (deg x − Σ_n x_n)` at cell j of a row.
 #[inline(always)]
 fn op_cell(
@@ -149,13 +155,7 @@ fn op_rows(
                 deg: &deg[..len],
                 range: r.range(nx),
             };
-            let [o0, o1, o2, o3] = o;
-            let o = [
-                &mut o0[..len],
-                &mut o1[..len],
-                &mut o2[..len],
-                &mut o3[..len],
-            ];
+            let o = cut_mut(o, len);
             f(&row, o, &mut tmp[..len]);
             if reduce {
                 add_row_sums(tmp, nx, r.rows(), &mut acc[0]);
@@ -221,13 +221,7 @@ pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4
                 cut(rows4(g, run.range(nx)), len),
                 cut(rows4(r, run.range(nx)), len),
             );
-            let [o0, o1, o2, o3] = o;
-            let o = [
-                &mut o0[..len],
-                &mut o1[..len],
-                &mut o2[..len],
-                &mut o3[..len],
-            ];
+            let o = cut_mut(o, len);
             precondition_run(d, run, &dx, &gr, p, &rr, o, tmp, acc);
         },
     )
@@ -309,13 +303,7 @@ pub fn cg_update(
             }
             let [r0, r1, r2, r3] = ro;
             let rr = [&r0[..len], &r1[..len], &r2[..len], &r3[..len]];
-            let [z0, z1, z2, z3] = zo;
-            let zz = [
-                &mut z0[..len],
-                &mut z1[..len],
-                &mut z2[..len],
-                &mut z3[..len],
-            ];
+            let zz = cut_mut(zo, len);
             precondition_run(d, run, &dx, &gr, p, &rr, zz, tmp, acc);
         },
     )
