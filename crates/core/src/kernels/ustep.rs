@@ -10,9 +10,9 @@ use glam::Vec4;
 use super::par_plane_sum;
 use super::rows::{
     add_row_sums, neighbour_sum_run, par_rows, par_runs, rows4, rows_per_run, run_degrees,
-    x_degrees, Run, RUN_CELLS,
+    x_degrees, Run,
 };
-use crate::field::{Field4, VecField4};
+use crate::field::{Dims, Field4, VecField4};
 
 /// The scalars of one linear system.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -43,10 +43,17 @@ fn block_inverse_at(g: [f32; 4], a: f32, y: [f32; 4]) -> ([f32; 4], f32, f32) {
     (z, yz, yy)
 }
 
+/// The longest run on grid `d`, in cells: [`rows_per_run`] rows (one row, longer than
+/// `RUN_CELLS` itself, on a grid whose rows are).
+fn run_len(d: Dims) -> usize {
+    rows_per_run(d) * d.nx
+}
+
 /// Scratch of the operator kernels: the neighbour sums of the four components of a run,
 /// one run of per-cell values to reduce, and the run's degrees.
-fn op_scratch() -> impl Fn() -> Vec<f32> + Sync + Send {
-    || vec![0.0; 6 * RUN_CELLS.max(1)]
+fn op_scratch(d: Dims) -> impl Fn() -> Vec<f32> + Sync + Send {
+    let len = run_len(d);
+    move || vec![0.0; 6 * len]
 }
 
 /// Splits op scratch into the four neighbour-sum runs, the reduction run and the degrees,
@@ -142,7 +149,7 @@ fn op_rows(
         d,
         rows,
         [out],
-        op_scratch(),
+        op_scratch(d),
         |r, [o], scratch, acc: &mut [f64; 1]| {
             let len = r.rows() * nx;
             let (mut sums, tmp, deg) = split_scratch(scratch, len);
@@ -201,8 +208,9 @@ pub fn dot(a: &VecField4, b: &VecField4) -> f64 {
 
 /// Scratch of the preconditioner kernels: each cell's `r·z` and `r·r` on a run, and the
 /// run's degrees.
-fn precondition_scratch() -> impl Fn() -> Vec<f32> + Sync + Send {
-    || vec![0.0f32; 3 * RUN_CELLS.max(1)]
+fn precondition_scratch(d: Dims) -> impl Fn() -> Vec<f32> + Sync + Send {
+    let len = run_len(d);
+    move || vec![0.0f32; 3 * len]
 }
 
 /// `z = M⁻¹ r` (block Jacobi); returns `[r·z, r·r]`.
@@ -214,7 +222,7 @@ pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4
         d,
         rows_per_run(d),
         [z],
-        precondition_scratch(),
+        precondition_scratch(d),
         |run, [o], tmp, acc| {
             let len = run.rows() * nx;
             let (gr, rr) = (
@@ -232,7 +240,7 @@ pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn precondition_run(
-    d: crate::field::Dims,
+    d: Dims,
     run: Run,
     dx: &[f32],
     g: &[&[f32]; 4],
@@ -286,7 +294,7 @@ pub fn cg_update(
         d,
         rows_per_run(d),
         [x, r, z],
-        precondition_scratch(),
+        precondition_scratch(d),
         |run, [xo, ro, zo], tmp, acc| {
             let len = run.rows() * nx;
             let (gr, dr, qr) = (
@@ -465,6 +473,9 @@ mod tests {
             Dims::new(7, 1, 1, 3),
             Dims::new(2, 2, 2, 1),
             Dims::new(1, 1, 1, 1),
+            // Rows longer than a run (one row a run), and runs that end inside a plane.
+            Dims::new(1030, 2, 1, 2),
+            Dims::new(300, 5, 2, 1),
         ] {
             let (g, x, b) = (random_vec(d, 1), random_vec(d, 2), random_vec(d, 3));
             let mut out = VecField4::zeros(d);
