@@ -132,6 +132,18 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
     };
     let s = solve::l0::solve(be, &p0, &data, &mut b, &mut mask, &mut du_l0, &mut w).unwrap();
     assert_eq!(s.kept, 0);
+    // The step from du = 0 skips the v-step and Dᵀv; run them to show that they would keep
+    // no cell and leave the right-hand side as it is.
+    let zero = be.vector(d).unwrap();
+    assert_eq!(be.vstep_mask(&zero, p0.beta_s() / p0.beta_a0, &mut mask), 0);
+    let mut b_dtv = be.vector(d).unwrap();
+    be.copy_vector(&rhs, &mut b_dtv);
+    be.add_dtv(&zero, &mask, p0.beta_a0, &mut b_dtv);
+    let (want, got) = (
+        be.download_vector(&rhs).unwrap(),
+        be.download_vector(&b_dtv).unwrap(),
+    );
+    assert_eq!(want, got, "Dᵀv of v = 0 must leave b as it is");
     let (x, y) = (
         be.download_vector(&du_l2).unwrap(),
         be.download_vector(&du_l0).unwrap(),

@@ -90,6 +90,8 @@ pub fn solve<B: Backend>(
     du: &mut B::Vector,
     work: &mut LinearWork<B::Vector>,
 ) -> Result<L0Stats> {
+    // The first step starts from du = 0 and sets it; this covers a schedule of no step.
+    be.zero_vector(du);
     let mut stats = L0Stats::default();
     let mut beta_a = params.beta_a0;
     while stats.steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
