@@ -108,7 +108,7 @@ fn warp_composed_row(
         }
     }
     gather.taps(row, 1.0, s.w.each_ref().map(|w| &w[..nx]), &mut s.taps);
-    gather.sample(&s.taps, src, out);
+    gather.sample(&mut s.taps, src, out);
 }
 
 #[cfg(test)]

@@ -125,36 +125,42 @@ impl Gather {
 
     /// `out[j]` = the quadrilinear sample of `data` at cell j's taps.
     #[inline(always)]
-    pub fn sample(&self, taps: &RowTaps, data: &[f32], out: &mut [f32]) {
-        let nx = out.len();
-        self.check(taps, nx, data.len());
-        out.fill(0.0);
-        for k in 0..8 {
-            // SAFETY: `check` proved base[j] + max_offset < data.len() for j < nx, and
-            // row_offset[k] + step[0] ≤ max_offset.
-            unsafe { self.accumulate(taps, k, data, out) };
-        }
+    pub fn sample(&self, taps: &mut RowTaps, data: &[f32], out: &mut [f32]) {
+        self.sample_fields(taps, [data], [out]);
     }
 
-    /// [`sample`](Self::sample) of the four components of a vector field, the tap rows'
-    /// weights made once for all four.
+    /// [`sample`](Self::sample) of the four components of a vector field.
     #[inline(always)]
     pub fn sample4(&self, taps: &mut RowTaps, data: [&[f32]; 4], out: [&mut [f32]; 4]) {
-        let nx = out[0].len();
+        self.sample_fields(taps, data, out);
+    }
+
+    /// Samples `C` fields at the same taps, the tap rows' weights made once for all.
+    #[inline(always)]
+    fn sample_fields<const C: usize>(
+        &self,
+        taps: &mut RowTaps,
+        data: [&[f32]; C],
+        out: [&mut [f32]; C],
+    ) {
+        let Some(nx) = out.first().map(|o| o.len()) else {
+            return;
+        };
         Self::weights(taps, nx);
         for (d, o) in data.into_iter().zip(out) {
             let o = &mut o[..nx];
             self.check(taps, nx, d.len());
             o.fill(0.0);
             for k in 0..8 {
-                // SAFETY: as in `sample`.
-                unsafe { self.accumulate_weighted(taps, k, d, o) };
+                // SAFETY: `check` proved base[j] + max_offset < d.len() for j < nx, and
+                // row_offset[k] + step[0] ≤ max_offset.
+                unsafe { self.accumulate(taps, k, d, o) };
             }
         }
     }
 
     /// Stores the weight `(w_t·w_z)·w_y` of each of the eight tap rows of the first `nx`
-    /// cells in `taps.w`.
+    /// cells in `taps.w`: the weights and the operations of `Stencil`.
     #[inline(always)]
     fn weights(taps: &mut RowTaps, nx: usize) {
         let [_, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
@@ -170,12 +176,14 @@ impl Gather {
         }
     }
 
-    /// [`accumulate`](Self::accumulate) with tap row k's weights from `taps.w`.
+    /// `out[j] += w_k(j)·((1 − fx)·data[i] + fx·data[i + step_x])`, `i` = base[j] plus
+    /// tap row k's offset, `w_k` from [`weights`](Self::weights): one (t, z, y) row of
+    /// every cell's stencil, in `Stencil`'s order.
     ///
     /// # Safety
-    /// As for `accumulate`.
+    /// `base[j] + max_offset < data.len()` for every `j < out.len()`.
     #[inline(always)]
-    unsafe fn accumulate_weighted(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
+    unsafe fn accumulate(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
         let nx = out.len();
         let off = self.row_offset[k];
         let sx = self.step[0];
@@ -185,32 +193,6 @@ impl Gather {
             // SAFETY: i + sx ≤ base[j] + max_offset < data.len() (the caller's promise).
             let (a, b) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
             out[j] += w[j] * ((1.0 - fx[j]) * a + fx[j] * b);
-        }
-    }
-
-    /// `out[j] += w_k(j)·((1 − fx)·data[i] + fx·data[i + step_x])`, `i` = base[j] plus
-    /// tap row k's offset: one (t, z, y) row of every cell's stencil, with the weight and
-    /// the operations of `Stencil` (`w = (w_t·w_z)·w_y`).
-    ///
-    /// # Safety
-    /// `base[j] + max_offset < data.len()` for every `j < out.len()`.
-    #[inline(always)]
-    unsafe fn accumulate(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
-        let nx = out.len();
-        let off = self.row_offset[k];
-        let sx = self.step[0];
-        let base = &taps.base[..nx];
-        let [fx, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
-        let (hi_t, hi_z, hi_y) = (k >> 2 & 1 == 1, k >> 1 & 1 == 1, k & 1 == 1);
-        for j in 0..nx {
-            let wt = if hi_t { ft[j] } else { 1.0 - ft[j] };
-            let wz = if hi_z { fz[j] } else { 1.0 - fz[j] };
-            let wy = if hi_y { fy[j] } else { 1.0 - fy[j] };
-            let w = wt * wz * wy;
-            let i = base[j] + off;
-            // SAFETY: i + sx ≤ base[j] + max_offset < data.len() (the caller's promise).
-            let (a, b) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
-            out[j] += w * ((1.0 - fx[j]) * a + fx[j] * b);
         }
     }
 }
@@ -255,7 +237,7 @@ mod tests {
                 let alpha = 0.75;
                 g.taps([y, z, t], alpha, disp.each_ref().map(|v| &v[..]), &mut taps);
                 let mut out = vec![0.0; d.nx];
-                g.sample(&taps, &data, &mut out);
+                g.sample(&mut taps, &data, &mut out);
                 for x in 0..d.nx {
                     let pos = [
                         x as f32 - alpha * disp[0][x],
@@ -278,6 +260,6 @@ mod tests {
         let mut taps = RowTaps::new(4);
         let zero = [0.0f32; 4];
         g.taps([2, 1, 1], 1.0, [&zero, &zero, &zero, &zero], &mut taps);
-        g.sample(&taps, &[0.0; 40], &mut [0.0; 4]);
+        g.sample(&mut taps, &[0.0; 40], &mut [0.0; 4]);
     }
 }
