@@ -448,8 +448,9 @@ pub fn load(p: &Path) -> Field4 {
     io::load(p, LoadOptions::default()).unwrap().field
 }
 
-/// End to end on a real pair in both directions: final < initial, L0 < L2 (at 32⁴), the flow
-/// file round-trips, and interpolation reproduces A at α = 0 and ≈ B at α = 1.
+/// End to end on a real pair in both directions: final < initial, L0 < L2 (at 32⁴, inputs as
+/// stored), the defaults below both with the pieces carried, the flow file round-trips,
+/// and interpolation reproduces A at α = 0 and ≈ B at α = 1.
 pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
     let (a, b) = real_fields(pair, size);
     let tmp = std::env::temp_dir().join(format!(
@@ -467,6 +468,7 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
             &Params {
                 method: Method::L2,
                 project: false,
+                redistance: false,
                 ..Params::default()
             },
             &mut |_| {},
@@ -478,11 +480,37 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
             t,
             &Params {
                 project: false,
+                redistance: false,
                 ..Params::default()
             },
             &mut |_| {},
         )
         .unwrap();
+        // The defaults (re-distanced coarse levels, projection): below L0 as stored (and
+        // at 32⁴ below L2 too; at 16⁴ the pair is two pyramid levels and the two meet),
+        // and the target's drops carried.
+        let def = register(be, s, t, &Params::default(), &mut |_| {}).unwrap();
+        let ed = def.report.final_error;
+        let bar = if size == 32 {
+            l2.report.final_error.min(l0.report.final_error)
+        } else {
+            l0.report.final_error
+        };
+        assert!(
+            ed < bar,
+            "{pair} {name}: default {ed} not below L2 {} / L0 {} as stored",
+            l2.report.final_error,
+            l0.report.final_error
+        );
+        if let Some(r) = def.report.pieces.as_ref().and_then(|p| p.class(8)?.recall) {
+            // At 16⁴ a drop is a dozen cells, and a cell of its rim is a tenth of it.
+            let want = if size == 32 { 0.95 } else { 0.85 };
+            assert!(
+                r >= want,
+                "{pair} {name}: {:.1} % of the pieces carried",
+                100.0 * r
+            );
+        }
         let (i, e2, e0) = (
             l0.report.initial_error,
             l2.report.final_error,
@@ -494,8 +522,10 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
             "{pair} {name}: too little improvement"
         );
         if size == 32 {
-            // Measured on the bundled 32⁴ pairs (docs/tuning.md §8): the default L0 ends
-            // below the default L2 in all four cases, by 15 % to 51 %.
+            // Measured on the bundled 32⁴ pairs as stored (docs/tuning.md §8): L0 ends
+            // below L2 in all four cases, by 15 % to 51 %. (Re-distanced, both end within
+            // a few cells of zero error at 32⁴ and the comparison is noise: §10; at 64⁴ L0
+            // wins all four there too.)
             assert!(e0 < e2, "{pair} {name}: L0 {e0} is not below L2 {e2}");
         }
         let f = tmp.join(format!("{name}.npz"));
@@ -512,6 +542,144 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
         );
     }
     let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// A drop that moves further than 4× the stored band, beside a large still body (a pool),
+/// is carried by the registration because the inputs are re-distanced (SPEC §1) — and is
+/// lost without it, which the test checks too, so it cannot pass for another reason.
+pub fn far_drop_is_carried<B: Backend>(be: &B) {
+    let d = Dims::new(24, 24, 24, 16);
+    let band = 1.5; // the cache's narrow band: 8 cells of motion is more than 4× it
+    let take = |x0: f32| {
+        Field4::from_fn(d, |[x, y, z, t]| {
+            let pool = z as f32 - 5.5;
+            let c = [x0 + 0.25 * t as f32, 12.0, 16.0 - 0.25 * t as f32];
+            let drop =
+                ((x as f32 - c[0]).powi(2) + (y as f32 - c[1]).powi(2) + (z as f32 - c[2]).powi(2))
+                    .sqrt()
+                    - 3.0;
+            pool.min(drop).clamp(-band, band)
+        })
+    };
+    let (a, b) = (take(5.0), take(13.0));
+    let run = |redistance: bool| {
+        let p = Params {
+            redistance,
+            ..Params::default()
+        };
+        let r = register(be, &a, &b, &p, &mut |_| {}).unwrap();
+        let pieces = r.report.pieces.clone().unwrap();
+        let c = pieces.class(32).unwrap().clone();
+        assert_eq!(c.pieces, d.nt, "one drop a frame");
+        eprintln!(
+            "far drop, redistance {redistance}: error {:.4} %, {}",
+            r.report.final_error,
+            pieces.summary()
+        );
+        c.recall.unwrap()
+    };
+    let carried = run(true);
+    assert!(
+        carried >= 0.95,
+        "re-distanced: {:.1} % of the drop carried",
+        100.0 * carried
+    );
+    let stored = run(false);
+    assert!(
+        stored < 0.5,
+        "as stored: {:.1} % carried — the test no longer needs re-distancing",
+        100.0 * stored
+    );
+}
+
+/// SPEC §7: a blob translated 12 cells, with a piecewise-constant flow (the shift on the
+/// blob, zero elsewhere), gives the blob whole at α = 0.5, exactly half-way, with the
+/// material-following scheme — and the scaled warp does not (it reads the flow of the air
+/// half-way). α = 0 gives A, α = 1 gives B (two-way) and W(A, u) (one-way).
+pub fn material_in_between<B: Backend>(be: &B) {
+    use l0flow::core::interpolate::{interpolate_with, Scheme};
+    let d = Dims::new(32, 16, 16, 8);
+    let (r, shift) = (3.5f32, 12.0f32);
+    let centre = |x0: f32, t: usize| [x0 + 0.25 * t as f32, 7.5, 7.5];
+    let ball = |x0: f32| {
+        Field4::from_fn(d, |[x, y, z, t]| {
+            let c = centre(x0, t);
+            (((x as f32 - c[0]).powi(2) + (y as f32 - c[1]).powi(2) + (z as f32 - c[2]).powi(2))
+                .sqrt()
+                - r)
+                .clamp(-5.0, 5.0)
+        })
+    };
+    let (a, b) = (ball(6.0), ball(6.0 + shift));
+    let on = |psi: &Field4, s: f32| {
+        VecField4::from_fn(d, |[x, y, z, t]| {
+            let v = psi.get(x, y, z, t);
+            glam::Vec4::new(if v < 1.5 { s } else { 0.0 }, 0.0, 0.0, 0.0)
+        })
+    };
+    let (u12, u21) = (on(&b, shift), on(&a, -shift));
+    // Liquid share of the cells within r − 0.5 of a centre, over all frames.
+    let inside = |f: &Field4, x0: f32| {
+        let (mut n, mut wet) = (0, 0);
+        for t in 0..d.nt {
+            let c = centre(x0, t);
+            for z in 0..d.nz {
+                for y in 0..d.ny {
+                    for x in 0..d.nx {
+                        let q = ((x as f32 - c[0]).powi(2)
+                            + (y as f32 - c[1]).powi(2)
+                            + (z as f32 - c[2]).powi(2))
+                        .sqrt();
+                        if q < r - 0.5 {
+                            n += 1;
+                            wet += (f.get(x, y, z, t) < 0.0) as usize;
+                        }
+                    }
+                }
+            }
+        }
+        wet as f64 / n as f64
+    };
+    let half = 6.0 + 0.5 * shift;
+    let material = interpolate_with(be, &a, &b, &u12, Some(&u21), 0.5, Scheme::Material).unwrap();
+    assert_eq!(
+        inside(&material, half),
+        1.0,
+        "material: the blob is not whole half-way"
+    );
+    // (A cell or two at the rim, where the blob's flow and the air's meet.)
+    assert!(
+        inside(&material, 6.0) < 0.05,
+        "material: liquid left where A's blob was"
+    );
+    assert!(
+        inside(&material, 6.0 + shift) < 0.05,
+        "material: liquid already where B's is"
+    );
+    let one_way = interpolate_with(be, &a, &b, &u12, None, 0.5, Scheme::Material).unwrap();
+    assert_eq!(
+        inside(&one_way, half),
+        1.0,
+        "material one-way: the blob is not whole"
+    );
+    let scaled = interpolate_with(be, &a, &b, &u12, Some(&u21), 0.5, Scheme::Scaled).unwrap();
+    let kept = inside(&scaled, half);
+    assert!(kept < 0.5, "the scaled warp kept {:.0} % of the blob half-way: the test no longer tells the schemes apart", 100.0 * kept);
+    // The ends.
+    let e = l0flow::core::kernels::metric::error;
+    let at0 = interpolate_with(be, &a, &b, &u12, Some(&u21), 0.0, Scheme::Material).unwrap();
+    assert_eq!(at0, a, "α = 0 is not A");
+    let at1 = interpolate_with(be, &a, &b, &u12, Some(&u21), 1.0, Scheme::Material).unwrap();
+    assert_eq!(at1, b, "α = 1 is not B");
+    let w = interpolate_with(be, &a, &b, &u12, None, 1.0, Scheme::Scaled).unwrap();
+    let w1 = interpolate_with(be, &a, &b, &u12, None, 1.0, Scheme::Material).unwrap();
+    let worst = w
+        .data()
+        .iter()
+        .zip(w1.data())
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    assert!(worst < 1e-3, "one-way α = 1 is {worst} from W(A, u)");
+    assert!(e(&w1, &w) < 1e-9);
 }
 
 /// Instantiates the suite for one backend: `backend_suite!(cpu, || Some(CpuBackend), 32);`
@@ -564,6 +732,8 @@ macro_rules! backend_suite {
             });
             t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
             t!(composition_law, |be| suite::composition_law(be));
+            t!(far_drop_is_carried, |be| suite::far_drop_is_carried(be));
+            t!(material_in_between, |be| suite::material_in_between(be));
             t!(stop_rule, |be| suite::stop_rule(be, $size));
             t!(real_pair_droplets, |be| suite::real_pair(
                 be, "droplets", $size

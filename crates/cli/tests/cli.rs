@@ -251,6 +251,20 @@ fn register_interpolate_roundtrip_small_synthetic() {
     let o = run(&[&"error", &a, &b, &"--flow", &flow, &"--json"]);
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((j["error"].as_f64().unwrap() - report["final_error"].as_f64().unwrap()).abs() < 1e-9);
+    // ... and the same separate-pieces measure as the report (one ball: no separate piece).
+    assert_eq!(j["pieces"], report["pieces"]);
+    assert_eq!(j["pieces"]["classes"][0]["pieces"], 0);
+    assert_eq!(report["params"]["redistance"], true);
+    let o = run(&[&"error", &a, &b, &"--flow", &flow, &"--per-frame"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("B's separate pieces in W(A, u)"), "{text}");
+    assert!(
+        text.lines()
+            .filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()))
+            .count()
+            >= n,
+        "{text}"
+    );
     // interpolate writes a Blender-style .uni sequence that loads back.
     let out = d.join("out");
     let o = run(&[

@@ -40,6 +40,8 @@ pub trait Backend {
     type Vector;
     /// One flag per cell (the v-step's kept cells).
     type Mask;
+    /// The forward splat's integer accumulators ([`crate::kernels::splat`]).
+    type Splat;
 
     /// A short description, e.g. `cpu (rayon, 2 threads)`.
     fn describe(&self) -> String;
@@ -105,6 +107,31 @@ pub trait Backend {
     fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
     /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).
     fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
+    /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
+    fn splat(&self, dims: Dims) -> Result<Self::Splat>;
+    /// Back to no source.
+    fn splat_clear(&self, s: &mut Self::Splat);
+    /// The key pass ([`crate::kernels::splat::splat_key`]).
+    fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32);
+    /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]).
+    fn splat_accumulate(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+    );
+    /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
+    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);
+    /// One hole-filling pass ([`crate::kernels::splat::fill_holes`]).
+    fn fill_holes(
+        &self,
+        src: &Self::Vector,
+        fallback: Option<&Self::Vector>,
+        out: &mut Self::Vector,
+    );
     /// The projection correction ([`crate::kernels::project`]).
     fn project_step(
         &self,

@@ -15,6 +15,7 @@ impl Backend for CpuBackend {
     type Scalar = Field4;
     type Vector = VecField4;
     type Mask = Vec<u8>;
+    type Splat = kernels::splat::SplatBuffers;
 
     fn describe(&self) -> String {
         format!("cpu (rayon, {} threads)", rayon::current_num_threads())
@@ -101,6 +102,38 @@ impl Backend for CpuBackend {
     }
     fn blend(&self, a: &Field4, b: &Field4, alpha: f32, out: &mut Field4) {
         kernels::blend::blend(a, b, alpha, out)
+    }
+    fn splat(&self, dims: Dims) -> Result<kernels::splat::SplatBuffers> {
+        Ok(kernels::splat::SplatBuffers::new(dims))
+    }
+    fn splat_clear(&self, s: &mut kernels::splat::SplatBuffers) {
+        s.clear()
+    }
+    fn splat_key(
+        &self,
+        s: &mut kernels::splat::SplatBuffers,
+        psi: &Field4,
+        u: &VecField4,
+        shift: f32,
+    ) {
+        kernels::splat::splat_key(s, psi, u, shift)
+    }
+    fn splat_accumulate(
+        &self,
+        s: &mut kernels::splat::SplatBuffers,
+        psi: &Field4,
+        u: &VecField4,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+    ) {
+        kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept)
+    }
+    fn splat_resolve(&self, s: &kernels::splat::SplatBuffers, out: &mut VecField4) {
+        kernels::splat::splat_resolve(s, out)
+    }
+    fn fill_holes(&self, src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
+        kernels::splat::fill_holes(src, fallback, out)
     }
     fn project_step(&self, w: &Field4, t: &Field4, band: f32, max_step: f32, out: &mut VecField4) {
         kernels::project::project_step(w, t, band, max_step, out)

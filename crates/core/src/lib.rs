@@ -23,6 +23,7 @@ pub mod field;
 pub mod interpolate;
 pub mod io;
 pub mod kernels;
+pub mod levelset;
 pub mod params;
 pub mod pipeline;
 pub mod profile;

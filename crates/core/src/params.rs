@@ -74,6 +74,20 @@ pub struct Params {
     pub levels: Option<usize>,
     /// Narrow band half-width `b` in cells of each level (SPEC §1).
     pub band: f32,
+    /// Re-distance both inputs before the pyramid (SPEC §1, [`crate::levelset::redistance`]):
+    /// a signed distance rebuilt per frame far beyond the narrow band a cache stores, so
+    /// that the coarse levels still see a band of `band` cells. `false`
+    /// (`--no-redistance`) registers the inputs as stored.
+    pub redistance: bool,
+    /// Cells within this distance of the surface keep their stored values when
+    /// re-distancing.
+    pub redistance_keep: f32,
+    /// With `redistance`: re-distance the finest level too (each coarser level is
+    /// re-distanced from its own restriction either way). `false` (the default) solves the
+    /// finest level on the inputs as stored: the coarse levels find the large motion, and
+    /// the finest aligns the stored band only — measured at 64⁴ as good or better on the
+    /// error and the pieces, and 2× faster (docs/tuning.md §10).
+    pub redistance_finest: bool,
     /// `β_S`: for L2 the smoothness weight, for L0 the weight of the count of non-zero
     /// Jacobians (the v-step threshold is `β_S/β_A`). The two play different roles, so
     /// the default depends on the method: see [`Params::beta_s`].
@@ -139,6 +153,9 @@ impl Default for Params {
             gradient: GradientChoice::Source,
             levels: None,
             band: 5.0,
+            redistance: true,
+            redistance_keep: crate::levelset::redistance::DEFAULT_KEEP,
+            redistance_finest: false,
             beta_s: None,
             beta_t: 0.01,
             beta_a0: 0.5,
@@ -212,6 +229,7 @@ impl Params {
             }
         };
         pos("band", self.band)?;
+        pos("redistance_keep", self.redistance_keep)?;
         pos("beta_s", self.beta_s())?;
         pos("beta_t", self.beta_t)?;
         pos("beta_a0", self.beta_a0)?;

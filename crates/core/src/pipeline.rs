@@ -209,6 +209,14 @@ pub fn register_owned<B: Backend>(
     }
     be.check_memory(memory_estimate(dims, be.mask_bytes()))?;
     let t0 = Instant::now();
+    let (mut source, mut target) = (source, target);
+    if params.redistance && params.redistance_finest {
+        // A host pass on either backend, linear in the cells. Signs are kept, so the
+        // errors and pieces below are those of the inputs as stored.
+        crate::levelset::redistance(&mut source, params.redistance_keep);
+        crate::levelset::redistance(&mut target, params.redistance_keep);
+    }
+    let mut redistance_seconds = t0.elapsed().as_secs_f64();
     let grid = pyramid_dims(dims, params.levels);
     // Raw (unclamped) pyramids; each level is clamped to the band in its own cells.
     let mut raw_src = vec![be.upload_scalar_owned(source)?];
@@ -217,6 +225,20 @@ pub fn register_owned<B: Backend>(
         let (mut s, mut t) = (be.scalar(grid[l])?, be.scalar(grid[l])?);
         be.restrict(&raw_src[l - 1], 0.5, &mut s);
         be.restrict(&raw_tgt[l - 1], 0.5, &mut t);
+        if params.redistance {
+            // Each coarse level rebuilt from its own zero level set (a sixteenth of the
+            // cells of the level above: a host round trip is cheap).
+            let t1 = Instant::now();
+            let redo = |x: B::Scalar| -> Result<B::Scalar> {
+                let mut f = be.download_scalar(&x)?;
+                drop(x);
+                crate::levelset::redistance(&mut f, params.redistance_keep);
+                be.upload_scalar_owned(f)
+            };
+            s = redo(s)?;
+            t = redo(t)?;
+            redistance_seconds += t1.elapsed().as_secs_f64();
+        }
         raw_src.push(s);
         raw_tgt.push(t);
     }
@@ -310,6 +332,15 @@ pub fn register_owned<B: Backend>(
         None
     };
     let final_error = raw_error(&mut w);
+    // The separate pieces (SPEC §6), on the host: the target's, covered by the source and
+    // by W(source, u) (left in `warped` by the last error). One host field at a time
+    // beside the target's.
+    let (initial_pieces, pieces) = {
+        let tgt = be.download_scalar(&raw_tgt[0])?;
+        let initial = crate::levelset::pieces(&be.download_scalar(&raw_src[0])?, &tgt);
+        let after = crate::levelset::pieces(&be.download_scalar(&w.warped)?, &tgt);
+        (initial, after)
+    };
     // Free every device buffer but `u` before the host copy of it exists (at 64⁴ on the
     // CPU backend that copy would otherwise come on top of the solve's peak).
     // (A block, so the rest of `w` is dropped here; a `let LevelWork { u, .. } = w`
@@ -341,6 +372,9 @@ pub fn register_owned<B: Backend>(
         full_dims: None,
         initial_error,
         final_error,
+        initial_pieces: Some(initial_pieces),
+        pieces: Some(pieces),
+        redistance_seconds,
         seconds: t0.elapsed().as_secs_f64(),
         levels,
         projection,

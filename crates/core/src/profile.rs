@@ -72,6 +72,15 @@ pub mod traffic {
     pub const VSTEP_MASK: u64 = 17;
     /// `b += β Dᵀv`: read u 16, mask 1, b 16, write b 16.
     pub const ADD_DTV: u64 = 49;
+    /// Splat key pass: read ψ and u (20), one atomic min per reached cell (≈ 4 · 16 cells
+    /// counted as 4 bytes each, scattered).
+    pub const SPLAT_KEY: u64 = 84;
+    /// Splat accumulation: read ψ, u (20), the 16 keys and five sums of the reached cells.
+    pub const SPLAT_ACCUMULATE: u64 = 404;
+    /// Splat resolve: read five sums (20), write u (16).
+    pub const SPLAT_RESOLVE: u64 = 36;
+    /// Hole fill: read u (16), write u (16) (neighbours only at holes).
+    pub const FILL_HOLES: u64 = 32;
     /// Finiteness test: read 16.
     pub const ALL_FINITE: u64 = 16;
 }
@@ -144,6 +153,7 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     type Scalar = B::Scalar;
     type Vector = B::Vector;
     type Mask = B::Mask;
+    type Splat = B::Splat;
 
     fn describe(&self) -> String {
         self.inner.describe()
@@ -241,6 +251,45 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar) {
         let n = self.cells_s(a) * traffic::BLEND as f64;
         self.time("blend", 1, n, || self.inner.blend(a, b, alpha, out))
+    }
+    fn splat(&self, dims: Dims) -> Result<Self::Splat> {
+        self.inner.splat(dims)
+    }
+    fn splat_clear(&self, s: &mut Self::Splat) {
+        self.time("splat_clear", 1, 0.0, || self.inner.splat_clear(s))
+    }
+    fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32) {
+        let n = self.cells_s(psi) * traffic::SPLAT_KEY as f64;
+        self.time("splat_key", 1, n, || self.inner.splat_key(s, psi, u, shift))
+    }
+    fn splat_accumulate(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+    ) {
+        let n = self.cells_s(psi) * traffic::SPLAT_ACCUMULATE as f64;
+        self.time("splat_accumulate", 1, n, || {
+            self.inner.splat_accumulate(s, psi, u, shift, gain, accept)
+        })
+    }
+    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector) {
+        let n = self.cells_v(out) * traffic::SPLAT_RESOLVE as f64;
+        self.time("splat_resolve", 1, n, || self.inner.splat_resolve(s, out))
+    }
+    fn fill_holes(
+        &self,
+        src: &Self::Vector,
+        fallback: Option<&Self::Vector>,
+        out: &mut Self::Vector,
+    ) {
+        let n = self.cells_v(src) * traffic::FILL_HOLES as f64;
+        self.time("fill_holes", 1, n, || {
+            self.inner.fill_holes(src, fallback, out)
+        })
     }
     fn project_step(
         &self,

@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::field::Dims;
+use crate::levelset::PieceMeasure;
 use crate::params::Params;
 
 /// One residual iteration.
@@ -71,6 +72,16 @@ pub struct Report {
     pub initial_error: f64,
     /// SPEC §6 error of W(source, u) vs target on the finest grid, percent.
     pub final_error: f64,
+    /// The target's separate liquid pieces (SPEC §6) covered by the source as it is, on
+    /// the finest grid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_pieces: Option<PieceMeasure>,
+    /// The target's separate liquid pieces covered by W(source, u), on the finest grid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pieces: Option<PieceMeasure>,
+    /// Wall time of re-distancing the inputs (`params.redistance`), seconds; part of
+    /// `seconds`.
+    pub redistance_seconds: f64,
     /// Wall time of the whole registration, seconds.
     pub seconds: f64,
     /// The pyramid levels, coarsest first.
@@ -122,10 +133,25 @@ impl Report {
                 p.error_before, p.error_after, p.passes_accepted, p.seconds
             ));
         }
+        if let (Some(a), Some(b)) = (&self.initial_pieces, &self.pieces) {
+            s.push_str(&format!(
+                "target's separate pieces, source:    {}\n",
+                a.summary()
+            ));
+            s.push_str(&format!(
+                "target's separate pieces, W(src, u): {}\n",
+                b.summary()
+            ));
+        }
         s.push_str(&format!(
-            "{} {}: error {:.4} % -> {:.4} % ({:.1}% of initial) in {:.2} s\n",
+            "{} {}{}: error {:.4} % -> {:.4} % ({:.1}% of initial) in {:.2} s\n",
             self.method,
             self.backend,
+            if self.params.redistance {
+                ", re-distanced"
+            } else {
+                ", as stored"
+            },
             self.initial_error,
             self.final_error,
             100.0 * self.final_error / self.initial_error.max(1e-300),

@@ -495,8 +495,24 @@ pub fn interpolate_frames(
 
 /// SPEC §6's error of `W(A, u)` against `B`, at `B`'s resolution, one frame at a time.
 pub fn error_frames(a: &mut FrameReader, b: &mut FrameReader, ap: Apply<'_>) -> Result<f64> {
+    Ok(measure_frames(a, b, ap)?.error)
+}
+
+/// What [`measure_frames`] measures: the SPEC §6 error and the separate-pieces measure.
+#[derive(Clone, Debug)]
+pub struct Measures {
+    /// SPEC §6 error, percent of the domain.
+    pub error: f64,
+    /// `B`'s separate liquid pieces covered by `W(A, u)`.
+    pub pieces: crate::levelset::PieceMeasure,
+}
+
+/// SPEC §6's error of `W(A, u)` against `B` and how much of `B`'s separate liquid pieces
+/// it covers, at `B`'s resolution, one frame at a time.
+pub fn measure_frames(a: &mut FrameReader, b: &mut FrameReader, ap: Apply<'_>) -> Result<Measures> {
     let out = b.dims();
     let mut sum = 0.0f64;
+    let mut pieces = Vec::with_capacity(out.nt);
     for t in 0..out.nt {
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
@@ -506,8 +522,12 @@ pub fn error_frames(a: &mut FrameReader, b: &mut FrameReader, ap: Apply<'_>) -> 
         let fb = b.frame(t)?;
         b.keep(next_frame(t, out, b.dims()), usize::MAX);
         sum += frame_error(&wa, &fb, out.nx);
+        pieces.push(crate::levelset::pieces::frame_pieces(&fb, &wa, out));
     }
-    Ok(100.0 * sum / out.len() as f64)
+    Ok(Measures {
+        error: 100.0 * sum / out.len() as f64,
+        pieces: crate::levelset::PieceMeasure::from_frames(&pieces),
+    })
 }
 
 #[cfg(test)]

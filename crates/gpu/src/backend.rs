@@ -93,6 +93,23 @@ const KERNELS: &[(&str, &str, &[u32])] = &[
     ("resample.wgsl", "restrict_level", &[1, 2]),
     ("resample.wgsl", "prolong_level", &[3, 4, 5, 6, 7, 8, 9, 10]),
     ("blend.wgsl", "blend", &[1, 2, 3]),
+    ("splat.wgsl", "splat_clear", &[6, 7, 8, 9, 10, 11]),
+    ("splat.wgsl", "splat_key", &[1, 2, 3, 4, 5, 6]),
+    (
+        "splat.wgsl",
+        "splat_accumulate",
+        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+    ),
+    (
+        "splat.wgsl",
+        "splat_resolve",
+        &[7, 8, 9, 10, 11, 12, 13, 14, 15],
+    ),
+    (
+        "splat.wgsl",
+        "fill_holes",
+        &[16, 17, 18, 19, 20, 21, 22, 23, 12, 13, 14, 15],
+    ),
     ("vecops.wgsl", "mean_vector", &[1, 2, 3, 4, 5, 6, 7, 8]),
     ("vecops.wgsl", "xpay", &[1, 2, 3, 4, 5, 6, 7, 8]),
     ("vecops.wgsl", "axpy", &[1, 2, 3, 4, 5, 6, 7, 8]),
@@ -145,6 +162,28 @@ pub struct GpuScalar {
 pub struct GpuVector {
     comps: [wgpu::Buffer; 4],
     dims: Dims,
+}
+
+/// The forward splat's accumulators on the device: a key, four flow sums and a weight
+/// sum per cell (u32 / i32 atomics), one buffer each.
+pub struct GpuSplat {
+    key: wgpu::Buffer,
+    acc: [wgpu::Buffer; 4],
+    weight: wgpu::Buffer,
+    dims: Dims,
+}
+
+impl GpuSplat {
+    fn all(&self) -> [&wgpu::Buffer; 6] {
+        [
+            &self.key,
+            &self.acc[0],
+            &self.acc[1],
+            &self.acc[2],
+            &self.acc[3],
+            &self.weight,
+        ]
+    }
 }
 
 /// The v-step mask on the device (one u32 per cell).
@@ -503,6 +542,7 @@ impl Backend for GpuBackend {
     type Scalar = GpuScalar;
     type Vector = GpuVector;
     type Mask = GpuMask;
+    type Splat = GpuSplat;
 
     fn describe(&self) -> String {
         self.ctx.describe()
@@ -679,6 +719,72 @@ impl Backend for GpuBackend {
             Params::grid(a.dims).with(alpha, 0.0, 0.0),
             &[&a.buf, &b.buf, &out.buf],
         );
+    }
+
+    fn splat(&self, dims: Dims) -> Result<GpuSplat> {
+        Self::check_cells(dims)?;
+        let bytes = 4 * dims.len() as u64;
+        let b = |label| self.alloc(label, bytes, None);
+        let mut s = GpuSplat {
+            key: b("splat key")?,
+            acc: [
+                b("splat sum x")?,
+                b("splat sum y")?,
+                b("splat sum z")?,
+                b("splat sum t")?,
+            ],
+            weight: b("splat weight")?,
+            dims,
+        };
+        self.splat_clear(&mut s);
+        Ok(s)
+    }
+
+    fn splat_clear(&self, s: &mut GpuSplat) {
+        self.run("splat_clear", Params::grid(s.dims), &s.all());
+    }
+
+    fn splat_key(&self, s: &mut GpuSplat, psi: &GpuScalar, u: &GpuVector, shift: f32) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.push(&s.key);
+        self.run("splat_key", Params::grid(s.dims).with(shift, 0.0, 0.0), &b);
+    }
+
+    fn splat_accumulate(
+        &self,
+        s: &mut GpuSplat,
+        psi: &GpuScalar,
+        u: &GpuVector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+    ) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.extend(s.all());
+        self.run(
+            "splat_accumulate",
+            Params::grid(s.dims).with(shift, gain, accept),
+            &b,
+        );
+    }
+
+    fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {
+        let mut b: Vec<&wgpu::Buffer> = s.all()[1..].to_vec();
+        b.extend(out.refs());
+        self.run("splat_resolve", Params::grid(s.dims), &b);
+    }
+
+    fn fill_holes(&self, src: &GpuVector, fallback: Option<&GpuVector>, out: &mut GpuVector) {
+        let mut b = src.refs().to_vec();
+        // Without a fallback the shader never reads it (P.d = 0): bind the source there.
+        b.extend(fallback.unwrap_or(src).refs());
+        b.extend(out.refs());
+        let last = if fallback.is_some() { 1.0 } else { 0.0 };
+        let mut p = Params::grid(src.dims);
+        p.d = last;
+        self.run("fill_holes", p, &b);
     }
 
     fn project_step(

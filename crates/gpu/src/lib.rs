@@ -20,5 +20,5 @@ pub mod backend;
 pub mod context;
 pub mod shaders;
 
-pub use backend::{GpuBackend, GpuMask, GpuScalar, GpuVector};
+pub use backend::{GpuBackend, GpuMask, GpuScalar, GpuSplat, GpuVector};
 pub use context::{AdapterPreference, GpuContext};

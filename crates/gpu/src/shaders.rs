@@ -27,6 +27,7 @@ pub const FILES: &[(&str, &str)] = &[
         include_str!("../../../shaders/resample.wgsl"),
     ),
     ("rhs.wgsl", include_str!("../../../shaders/rhs.wgsl")),
+    ("splat.wgsl", include_str!("../../../shaders/splat.wgsl")),
     ("ustep.wgsl", include_str!("../../../shaders/ustep.wgsl")),
     ("vecops.wgsl", include_str!("../../../shaders/vecops.wgsl")),
     ("vstep.wgsl", include_str!("../../../shaders/vstep.wgsl")),

@@ -411,3 +411,90 @@ fn cg_batches_match_the_host_loop() {
             .all(|&v| v == 0.0));
     }
 }
+
+/// The forward splat (shaders/splat.wgsl against kernels::splat): the integer sums make
+/// the two agree but for the rounding of a weight product (FMA), so the carried flow
+/// matches to 1e-3 and the holes are the same cells; then a whole material-following
+/// in-between on the real pair.
+#[test]
+fn splat_kernels() {
+    let Some(g) = gpu() else { return };
+    let cpu = CpuBackend;
+    for (k, (a, b)) in inputs().into_iter().enumerate() {
+        let d = a.dims();
+        let scale = if k == 0 { 3.0 } else { 1.5 };
+        let (u12, u21) = (rand_vector(d, 7, scale), rand_vector(d, 8, scale));
+        let on = |be_cpu: bool| -> (VecField4, VecField4) {
+            macro_rules! body {
+                ($be:expr) => {{
+                    let be = $be;
+                    let (ga, gb) = (be.upload_scalar(&a).unwrap(), be.upload_scalar(&b).unwrap());
+                    let (gu, gv) = (
+                        be.upload_vector(&u12).unwrap(),
+                        be.upload_vector(&u21).unwrap(),
+                    );
+                    let mut s = be.splat(d).unwrap();
+                    be.splat_key(&mut s, &gb, &gu, 0.6);
+                    be.splat_key(&mut s, &ga, &gv, 0.4);
+                    be.splat_accumulate(&mut s, &gb, &gu, 0.6, 1.0, 1.0);
+                    be.splat_accumulate(&mut s, &ga, &gv, 0.4, -1.0, 1.0);
+                    let mut r = be.vector(d).unwrap();
+                    be.splat_resolve(&s, &mut r);
+                    let mut f1 = be.vector(d).unwrap();
+                    be.fill_holes(&r, None, &mut f1);
+                    let mut f2 = be.vector(d).unwrap();
+                    be.fill_holes(&f1, Some(&gu), &mut f2);
+                    (
+                        be.download_vector(&r).unwrap(),
+                        be.download_vector(&f2).unwrap(),
+                    )
+                }};
+            }
+            if be_cpu {
+                body!(&cpu)
+            } else {
+                body!(&g)
+            }
+        };
+        let (rc, fc) = on(true);
+        let (rg, fg) = on(false);
+        let holes = |v: &VecField4| v.comp(0).iter().map(|x| x.is_nan()).collect::<Vec<_>>();
+        assert_eq!(holes(&rc), holes(&rg), "splat_resolve: holes differ");
+        assert!(holes(&rc).iter().any(|&h| !h), "nothing landed");
+        let finite = |v: &VecField4| {
+            let c = |k: usize| {
+                v.comp(k)
+                    .iter()
+                    .map(|&x| if x.is_nan() { 0.0 } else { x })
+                    .collect::<Vec<f32>>()
+            };
+            VecField4::from_components(d, [c(0), c(1), c(2), c(3)]).unwrap()
+        };
+        close_v("splat_resolve", &finite(&rc), &finite(&rg), 1e-3);
+        assert!(
+            fc.first_non_finite().is_none(),
+            "the last fill pass leaves no hole"
+        );
+        close_v("fill_holes", &fc, &fg, 1e-3);
+    }
+    // The whole in-between, two-way, on the real pair with smooth flows.
+    let (a, b) = inputs().pop().unwrap();
+    let d = a.dims();
+    let smooth = |sign: f32| {
+        VecField4::from_fn(d, |[x, _, z, t]| {
+            sign * Vec4::new(
+                3.0 * (z as f32 / 31.0),
+                0.5,
+                -(x as f32) / 31.0,
+                0.25 * t as f32 / 31.0,
+            )
+        })
+    };
+    let (u12, u21) = (smooth(1.0), smooth(-1.0));
+    use l0flow_core::interpolate::{interpolate_with, Scheme};
+    for alpha in [0.0, 0.3, 1.0] {
+        let c = interpolate_with(&cpu, &a, &b, &u12, Some(&u21), alpha, Scheme::Material).unwrap();
+        let gg = interpolate_with(&g, &a, &b, &u12, Some(&u21), alpha, Scheme::Material).unwrap();
+        close_s(&format!("material in-between α = {alpha}"), &c, &gg, 1e-3);
+    }
+}

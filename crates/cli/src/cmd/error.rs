@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use l0flow_core::{io::npy, kernels, resolution, Dims, Field4, VecField4};
+use l0flow_core::resolution::Measures;
+use l0flow_core::{io::npy, kernels, levelset, resolution, Dims, Field4, VecField4};
 
 use super::{load_pair, LoadArgs};
 
@@ -26,6 +27,9 @@ pub struct ErrorArgs {
     /// Print JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Also print the separate-pieces measure frame by frame (a lost drop shows as a dip).
+    #[arg(long)]
+    pub per_frame: bool,
 }
 
 /// The streaming path, for a flow solved on a coarser grid (`register --grid`): the errors
@@ -34,12 +38,13 @@ fn run_streaming(a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<(
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
     let identity = VecField4::zeros(Dims::new(1, 1, 1, 1));
-    let initial = resolution::error_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
+    let initial =
+        resolution::measure_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
     let after = match (flow, &a.flow) {
         (Some(f), Some(p)) => {
             let f = super::interpolate::for_source(f, p, ra.dims(), "A", a.refine)?;
             let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
-            Some(resolution::error_frames(&mut ra, &mut rb, f.apply())?)
+            Some(resolution::measure_frames(&mut ra, &mut rb, f.apply())?)
         }
         _ => None,
     };
@@ -60,7 +65,10 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         return run_streaming(&a, flow);
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
-    let initial = kernels::metric::error(&fa.field, &fb.field);
+    let initial = Measures {
+        error: kernels::metric::error(&fa.field, &fb.field),
+        pieces: levelset::pieces(&fa.field, &fb.field),
+    };
     let warped = match (flow, &a.flow) {
         (Some(f), Some(p)) => {
             let u = f.u;
@@ -78,18 +86,27 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let after = warped
-        .as_ref()
-        .map(|w| kernels::metric::error(w, &fb.field));
+    let after = warped.as_ref().map(|w| Measures {
+        error: kernels::metric::error(w, &fb.field),
+        pieces: levelset::pieces(w, &fb.field),
+    });
     print_errors(&a, initial, after, fa.field.dims())
 }
 
-fn print_errors(a: &ErrorArgs, initial: f64, after: Option<f64>, d: Dims) -> anyhow::Result<()> {
+fn print_errors(
+    a: &ErrorArgs,
+    initial: Measures,
+    after: Option<Measures>,
+    d: Dims,
+) -> anyhow::Result<()> {
+    let last = after.as_ref().unwrap_or(&initial);
     if a.json {
         let mut j = serde_json::json!({
-            "error": after.unwrap_or(initial),
-            "initial_error": initial,
+            "error": last.error,
+            "initial_error": initial.error,
             "unit": "percent of the 4D domain",
+            "pieces": last.pieces,
+            "initial_pieces": initial.pieces,
             "dims": {"x": d.nx, "y": d.ny, "z": d.nz, "t": d.nt},
             "a": a.a, "b": a.b,
         });
@@ -97,13 +114,37 @@ fn print_errors(a: &ErrorArgs, initial: f64, after: Option<f64>, d: Dims) -> any
             j["flow"] = serde_json::json!(p);
         }
         println!("{}", serde_json::to_string_pretty(&j).context("json")?);
-    } else if let Some(e) = after {
+        return Ok(());
+    }
+    if let Some(e) = &after {
         println!(
-            "{e:.4} %  (W(A, u) vs B; A vs B: {initial:.4} %, {:.1}% of it)",
-            100.0 * e / initial.max(1e-300)
+            "{:.4} %  (W(A, u) vs B; A vs B: {:.4} %, {:.1}% of it)",
+            e.error,
+            initial.error,
+            100.0 * e.error / initial.error.max(1e-300)
+        );
+        println!("B's separate pieces in W(A, u): {}", e.pieces.summary());
+        println!(
+            "B's separate pieces in A:       {}",
+            initial.pieces.summary()
         );
     } else {
-        println!("{initial:.4} %");
+        println!("{:.4} %", initial.error);
+        println!("B's separate pieces in A: {}", initial.pieces.summary());
+    }
+    if a.per_frame {
+        println!("frame  B's pieces  cells  covered");
+        for f in &last.pieces.per_frame {
+            let share = if f.cells > 0 {
+                format!("{:.1} %", 100.0 * f.covered_cells as f64 / f.cells as f64)
+            } else {
+                "-".into()
+            };
+            println!(
+                "{:>5}  {:>10}  {:>5}  {}",
+                f.frame, f.pieces, f.cells, share
+            );
+        }
     }
     Ok(())
 }

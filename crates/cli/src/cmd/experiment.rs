@@ -10,7 +10,7 @@ use clap::Args;
 use l0flow_core::io::preview::{self, SheetOptions};
 use l0flow_core::pipeline::Registration;
 use l0flow_core::report::Report;
-use l0flow_core::{interpolate, kernels, resolution, Dims, Field4, Method, Params};
+use l0flow_core::{interpolate, kernels, levelset, resolution, Dims, Field4, Method, Params};
 use plotters::prelude::*;
 
 use super::register::RegisterJob;
@@ -62,8 +62,46 @@ struct Row {
     l2: f64,
     l0: f64,
     l0_projected: f64,
+    /// L0 + projection on the inputs as stored (no re-distancing).
+    l0_stored: f64,
     seconds_l2: f64,
     seconds_l0: f64,
+    /// The target's separate pieces covered: volume-weighted recall (≥ 8 cells) and the
+    /// share of pieces of ≥ 32 cells at least half covered, for L2, L0 and L0 as stored.
+    pieces_l2: PieceCols,
+    pieces_l0: PieceCols,
+    pieces_l0_stored: PieceCols,
+}
+
+/// The two piece figures a table shows (SPEC §6).
+#[derive(serde::Serialize, Clone, Copy)]
+struct PieceCols {
+    recall_8: Option<f64>,
+    half_covered_32: Option<f64>,
+}
+
+impl PieceCols {
+    fn of(m: &l0flow_core::levelset::PieceMeasure) -> Self {
+        PieceCols {
+            recall_8: m.class(8).and_then(|c| c.recall),
+            half_covered_32: m.class(32).and_then(|c| c.half_covered),
+        }
+    }
+
+    fn of_report(r: &Report) -> Self {
+        r.pieces.as_ref().map_or(
+            PieceCols {
+                recall_8: None,
+                half_covered_32: None,
+            },
+            Self::of,
+        )
+    }
+
+    fn cell(&self) -> String {
+        let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.0}", 100.0 * v));
+        format!("{} / {}", pct(self.recall_8), pct(self.half_covered_32))
+    }
 }
 
 /// An in-between at α = 0.5 against the simulation of the in-between parameters.
@@ -75,6 +113,11 @@ struct MidRow {
     cross_fade: f64,
     one_way: f64,
     two_way: f64,
+    pieces_cross_fade: PieceCols,
+    pieces_two_way: PieceCols,
+    /// The paper's scaled warp, two-way, for comparison.
+    two_way_scaled: f64,
+    pieces_two_way_scaled: PieceCols,
 }
 
 fn register(
@@ -245,6 +288,10 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
         ..Params::default()
     };
     let l0_params = Params::default();
+    let l0_stored_params = Params {
+        redistance: false,
+        ..Params::default()
+    };
     let mut rows = Vec::new();
     let mut md = String::new();
     let mut first_reports: Option<(Report, Report)> = None;
@@ -262,10 +309,11 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
         let mut l0_flows = Vec::new();
         for (dir, s, t) in [("A→B", &fa, &fb), ("B→A", &fb, &fa)] {
             if v != Verbosity::Quiet {
-                eprintln!("== {name} {dir} ({d}): L2, then L0 + projection");
+                eprintln!("== {name} {dir} ({d}): L2, L0 + projection, L0 as stored");
             }
             let r2 = register(a.backend, s, t, &l2_params, quiet)?;
             let r0 = register(a.backend, s, t, &l0_params, quiet)?;
+            let r0s = register(a.backend, s, t, &l0_stored_params, quiet)?;
             let l0 = r0
                 .report
                 .projection
@@ -279,8 +327,12 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 l2: r2.report.final_error,
                 l0,
                 l0_projected: r0.report.final_error,
+                l0_stored: r0s.report.final_error,
                 seconds_l2: r2.report.seconds,
                 seconds_l0: r0.report.seconds,
+                pieces_l2: PieceCols::of_report(&r2.report),
+                pieces_l0: PieceCols::of_report(&r0.report),
+                pieces_l0_stored: PieceCols::of_report(&r0s.report),
             });
             if first_reports.is_none() {
                 first_reports = Some((r0.report.clone(), r2.report.clone()));
@@ -319,6 +371,15 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             let half =
                 interpolate::interpolate(cpu, &fa, &fb, &l0_flows[0], Some(&l0_flows[1]), 0.5)?;
             let one_way = interpolate::interpolate(cpu, &fa, &fb, &l0_flows[0], None, 0.5)?;
+            let scaled = interpolate::interpolate_with(
+                cpu,
+                &fa,
+                &fb,
+                &l0_flows[0],
+                Some(&l0_flows[1]),
+                0.5,
+                interpolate::Scheme::Scaled,
+            )?;
             let mut fade = Field4::zeros(d);
             kernels::blend::blend(&fa, &fb, 0.5, &mut fade);
             let e = kernels::metric::error;
@@ -329,6 +390,10 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 cross_fade: e(&fade, &fm),
                 one_way: e(&one_way, &fm),
                 two_way: e(&half, &fm),
+                pieces_cross_fade: PieceCols::of(&levelset::pieces(&fade, &fm)),
+                pieces_two_way: PieceCols::of(&levelset::pieces(&half, &fm)),
+                two_way_scaled: e(&scaled, &fm),
+                pieces_two_way_scaled: PieceCols::of(&levelset::pieces(&scaled, &fm)),
             });
             let p = a.output.join(format!("{name}_alpha05_vs_simulated.png"));
             preview::contact_sheet(
@@ -398,7 +463,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
     let _ =
         writeln!(
         md,
-        "Inputs: {}{}. Backend: {:?}. Defaults of `l0flow_core::Params` (L2 without projection).\n",
+        "Inputs: {}{}. Backend: {:?}. Defaults of `l0flow_core::Params` (L2 without projection; inputs re-distanced unless \"as stored\").\n",
         pairs
             .iter()
             .map(|p| p.display().to_string())
@@ -408,12 +473,12 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
         a.backend
     );
     let _ = writeln!(md, "## Table 1: errors (SPEC §6, % of the 4D domain)\n");
-    let _ = writeln!(md, "| pair | dir | grid | initial | L2 | L0 | L0 + projection | L2/initial | L0/initial | s L2 | s L0 |");
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| pair | dir | grid | initial | L2 | L0 | L0 + projection | L0 + projection, as stored | L2/initial | L0/initial | s L2 | s L0 |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.1} | {:.1} |",
+            "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.1} | {:.1} |",
             r.pair,
             r.direction,
             r.dims,
@@ -421,10 +486,27 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             r.l2,
             r.l0,
             r.l0_projected,
+            r.l0_stored,
             r.l2 / r.initial,
             r.l0 / r.initial,
             r.seconds_l2,
             r.seconds_l0
+        );
+    }
+    let _ = writeln!(md, "\nThe target's separate liquid pieces (SPEC §6) in W(source, u): % of their cells covered (pieces ≥ 8 cells) / % of the pieces of ≥ 32 cells at least half covered:\n");
+    let _ = writeln!(
+        md,
+        "| pair | dir | L2 | L0 + projection | L0 + projection, as stored |\n|---|---|---|---|---|"
+    );
+    for r in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} |",
+            r.pair,
+            r.direction,
+            r.pieces_l2.cell(),
+            r.pieces_l0.cell(),
+            r.pieces_l0_stored.cell()
         );
     }
     let _ = writeln!(
@@ -454,14 +536,24 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             "\n## α = 0.5 against the simulated in-between (variant M)\n"
         );
         let _ = writeln!(md, "Error (SPEC §6, %) of each animation against M, the simulation of the parameters halfway between A's and B's:\n");
-        let _ = writeln!(md, "| pair | A | B | cross-fade ½A + ½B | l0flow one-way | l0flow two-way |\n|---|---|---|---|---|---|");
+        let _ = writeln!(md, "| pair | A | B | cross-fade ½A + ½B | scaled warp, two-way | material, one-way | material, two-way (default) | M's pieces: cross-fade | scaled | material |\n|---|---|---|---|---|---|---|---|---|---|");
         for m in &mids {
             let _ = writeln!(
                 md,
-                "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-                m.pair, m.a, m.b, m.cross_fade, m.one_way, m.two_way
+                "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {} | {} | {} |",
+                m.pair,
+                m.a,
+                m.b,
+                m.cross_fade,
+                m.two_way_scaled,
+                m.one_way,
+                m.two_way,
+                m.pieces_cross_fade.cell(),
+                m.pieces_two_way_scaled.cell(),
+                m.pieces_two_way.cell()
             );
         }
+        let _ = writeln!(md, "\n(Pieces: % of M's separate-piece cells covered, pieces ≥ 8 cells / % of its pieces of ≥ 32 cells at least half covered.)");
     }
     let _ = writeln!(md, "\n## Figure 3: convergence for κ = {:?}\n", a.kappas);
     let _ = writeln!(md, "![κ convergence](kappa_convergence.png)\n");

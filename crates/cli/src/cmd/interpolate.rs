@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
+use l0flow_core::interpolate::Scheme;
 use l0flow_core::io::{anim, mesh, npy, uni};
+use l0flow_core::levelset::volume;
 use l0flow_core::{interpolate, resolution, Backend, Dims, Field4, VecField4};
 
 use super::{ensure_dir, load_pair, LoadArgs};
@@ -79,6 +81,14 @@ pub struct InterpolateArgs {
     /// Compute backend.
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
+    /// In-between scheme: `material` (the flow carried to time α, so drops travel whole)
+    /// or `scaled` (the paper's scaled backward warp, for comparison).
+    #[arg(long, default_value_t = Scheme::Material)]
+    pub scheme: Scheme,
+    /// Shift each output frame's level set so that its liquid volume matches
+    /// (1 − α)·V_A + α·V_B (at most 2 cells).
+    #[arg(long)]
+    pub keep_volume: bool,
     /// Work frame by frame on the CPU, holding only the input frames each output frame
     /// needs (automatic when a flow was solved on a coarser grid): for long sequences at
     /// full resolution.
@@ -98,6 +108,7 @@ struct InterpJob<'a> {
     u12: &'a VecField4,
     u21: Option<&'a VecField4>,
     alphas: &'a [f32],
+    scheme: Scheme,
 }
 
 impl Job for InterpJob<'_> {
@@ -106,8 +117,14 @@ impl Job for InterpJob<'_> {
         self.alphas
             .iter()
             .map(|&al| {
-                Ok(interpolate::interpolate(
-                    be, self.a, self.b, self.u12, self.u21, al,
+                Ok(interpolate::interpolate_with(
+                    be,
+                    self.a,
+                    self.b,
+                    self.u12,
+                    self.u21,
+                    al,
+                    self.scheme,
                 )?)
             })
             .collect()
@@ -160,6 +177,18 @@ fn run_streaming(
 ) -> anyhow::Result<()> {
     if a.backend == BackendChoice::Gpu {
         eprintln!("l0flow: note: frame-by-frame interpolation runs on the CPU");
+    }
+    if a.scheme == Scheme::Material {
+        eprintln!(
+            "l0flow: note: the frame-by-frame path (flows from `register --grid`, or --stream) \
+             applies the scaled warp; the material-following scheme needs flows on the \
+             animations' own grid"
+        );
+    }
+    if a.keep_volume {
+        anyhow::bail!(
+            "--keep-volume needs flows on the animations' own grid (not the frame-by-frame path)"
+        );
     }
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     let out = ra.dims();
@@ -347,7 +376,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         _ => None,
     };
     ensure_dir(&a.output)?;
-    let fields = with_backend(
+    let mut fields = with_backend(
         a.backend,
         InterpJob {
             a: &fa.field,
@@ -355,6 +384,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
             u12: &u12,
             u21: u21.as_ref(),
             alphas: &a.alpha,
+            scheme: a.scheme,
         },
     )?;
     let first = if fa.source.folder.is_some() {
@@ -362,15 +392,55 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     } else {
         1
     };
-    for (al, f) in a.alpha.iter().zip(&fields) {
+    let (va, vb) = (
+        volume::frame_volumes(&fa.field),
+        volume::frame_volumes(&fb.field),
+    );
+    let mut report = Vec::new();
+    for (al, f) in a.alpha.iter().zip(fields.iter_mut()) {
+        let want = volume::blended_volumes(&va, &vb, *al);
+        let before = volume::frame_volumes(f);
+        let offsets = a.keep_volume.then(|| volume::keep_volume(f, &want, 2.0));
+        let got = volume::frame_volumes(f);
         let p = write_result(&a.output, a.format, *al, f, first)?;
+        let dev: Vec<f64> = got
+            .iter()
+            .zip(&want)
+            .map(|(&g, &w)| if w > 0.0 { g as f64 / w - 1.0 } else { 0.0 })
+            .collect();
+        let worst = dev.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+        let mean = dev.iter().sum::<f64>() / dev.len().max(1) as f64;
         if v != Verbosity::Quiet {
             println!(
-                "alpha {al:.2} ({}): {}",
+                "alpha {al:.2} ({}, {} scheme): {}  volume vs (1 − α)·V_A + α·V_B: mean {:+.1} %, worst frame {:.1} %{}",
                 if u21.is_some() { "two-way" } else { "one-way" },
-                p.display()
+                a.scheme,
+                p.display(),
+                100.0 * mean,
+                100.0 * worst,
+                if a.keep_volume { " (--keep-volume)" } else { "" }
             );
         }
+        report.push(serde_json::json!({
+            "alpha": al,
+            "written": p,
+            "volume_cells": got,
+            "volume_before_keep": before,
+            "volume_target": want,
+            "level_set_offsets": offsets,
+        }));
     }
+    let json = serde_json::json!({
+        "l0flow_version": env!("CARGO_PKG_VERSION"),
+        "scheme": a.scheme.to_string(),
+        "two_way": u21.is_some(),
+        "keep_volume": a.keep_volume,
+        "a": a.a, "b": a.b, "flow_ab": a.flow_ab, "flow_ba": a.flow_ba,
+        "alphas": report,
+    });
+    l0flow_core::io::atomic::write_bytes(
+        &a.output.join("interpolate.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
     Ok(())
 }

@@ -72,6 +72,13 @@ pub struct ParamArgs {
     /// Skip the projection step.
     #[arg(long)]
     pub no_project: bool,
+    /// Re-distance both inputs before the pyramid (the default): a signed distance far
+    /// beyond the narrow band a cache stores, so the coarse levels see far-moving drops.
+    #[arg(long, overrides_with = "no_redistance")]
+    pub redistance: bool,
+    /// Register the inputs as stored (narrow band), without re-distancing.
+    #[arg(long)]
+    pub no_redistance: bool,
     /// Parameters from a TOML file (flags override it).
     #[arg(long, value_name = "params.toml")]
     pub config: Option<PathBuf>,
@@ -112,6 +119,12 @@ impl ParamArgs {
         }
         if self.no_project {
             p.project = false;
+        }
+        if self.redistance {
+            p.redistance = true;
+        }
+        if self.no_redistance {
+            p.redistance = false;
         }
         p.validate()?;
         Ok(p)

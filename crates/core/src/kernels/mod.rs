@@ -16,6 +16,7 @@ pub mod metric;
 pub mod project;
 pub mod resample;
 mod rows;
+pub mod splat;
 pub mod ustep;
 pub mod vstep;
 pub mod warp;

@@ -1,0 +1,11 @@
+//! Level-set geometry on the host, frame by frame: re-distancing the narrow-band inputs
+//! (SPEC §1) and the separate-pieces measure (SPEC §6). Neither is a solver kernel: both
+//! run once per registration (or measure), before the upload or after the download, on
+//! either backend.
+
+pub mod pieces;
+pub mod redistance;
+pub mod volume;
+
+pub use pieces::{pieces, PieceMeasure};
+pub use redistance::redistance;

@@ -1,0 +1,98 @@
+//! Liquid volume per frame, and keeping it: an in-between should hold about
+//! `(1 − α)·V_A + α·V_B` of liquid in every frame (mantaflow users notice lost liquid
+//! first).
+
+use rayon::prelude::*;
+
+use crate::field::Field4;
+
+/// Liquid cells (ψ < 0) of every frame.
+pub fn frame_volumes(psi: &Field4) -> Vec<u64> {
+    let d = psi.dims();
+    (0..d.nt)
+        .into_par_iter()
+        .map(|t| psi.frame(t).iter().filter(|&&v| v < 0.0).count() as u64)
+        .collect()
+}
+
+/// The volume an in-between at `alpha` should have per frame: `(1 − α)·V_A + α·V_B`.
+pub fn blended_volumes(va: &[u64], vb: &[u64], alpha: f32) -> Vec<f64> {
+    va.iter()
+        .zip(vb)
+        .map(|(&a, &b)| (1.0 - alpha as f64) * a as f64 + alpha as f64 * b as f64)
+        .collect()
+}
+
+/// Shifts each frame's level set by one offset (`ψ − c`, at most `max_shift` cells either
+/// way) so that its liquid volume comes as close as a cell to `target[t]`: the smallest
+/// change that restores a frame's volume, with the surface's shape kept. Returns the
+/// offsets. Bisection on the offset (volume is monotone in it).
+pub fn keep_volume(psi: &mut Field4, target: &[f64], max_shift: f32) -> Vec<f32> {
+    let d = psi.dims();
+    assert_eq!(target.len(), d.nt, "keep_volume: one target per frame");
+    let n = d.frame_len();
+    psi.data_mut()
+        .par_chunks_mut(n)
+        .zip(target.par_iter())
+        .map(|(frame, &want)| {
+            let vol = |c: f32| frame.iter().filter(|&&v| v - c < 0.0).count() as f64;
+            // vol grows with c.
+            let (mut lo, mut hi) = (-max_shift, max_shift);
+            if vol(lo) >= want {
+                hi = lo;
+            } else if vol(hi) <= want {
+                lo = hi;
+            }
+            for _ in 0..32 {
+                if hi - lo < 1e-4 {
+                    break;
+                }
+                let mid = 0.5 * (lo + hi);
+                if vol(mid) < want {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let c = if (vol(lo) - want).abs() <= (vol(hi) - want).abs() {
+                lo
+            } else {
+                hi
+            };
+            for v in frame.iter_mut() {
+                *v -= c;
+            }
+            c
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Dims;
+
+    #[test]
+    fn keep_volume_restores_a_shrunk_ball() {
+        let d = Dims::new(24, 24, 24, 2);
+        let ball = |r: f32| {
+            Field4::from_fn(d, |[x, y, z, _]| {
+                ((x as f32 - 11.5).powi(2) + (y as f32 - 11.5).powi(2) + (z as f32 - 11.5).powi(2))
+                    .sqrt()
+                    - r
+            })
+        };
+        let want = frame_volumes(&ball(6.0));
+        let mut small = ball(5.0);
+        assert!(frame_volumes(&small)[0] < want[0] * 9 / 10);
+        let target: Vec<f64> = want.iter().map(|&v| v as f64).collect();
+        let c = keep_volume(&mut small, &target, 3.0);
+        assert!((c[0] - 1.0).abs() < 0.3, "offset {}", c[0]);
+        let got = frame_volumes(&small);
+        assert!(
+            (got[0] as f64 - target[0]).abs() <= 0.01 * target[0],
+            "{got:?} vs {target:?}"
+        );
+        assert_eq!(blended_volumes(&[10, 20], &[30, 40], 0.5), vec![20.0, 30.0]);
+    }
+}

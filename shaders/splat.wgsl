@@ -1,0 +1,194 @@
+// The forward splat of SPEC §7 (CPU twin: kernels::splat, which documents the method).
+// A source cell p lands at p - shift·u(p) and reaches the 2^4 cells around it with
+// quadrilinear weights. splat_key keeps each cell's lowest psi (atomicMin on an
+// order-preserving u32); splat_accumulate adds, in fixed point, w·gain·u and w of the
+// sources within `accept` cells of it; splat_resolve takes the mean (NaN where none
+// landed); fill_holes fills a hole from its face neighbours, or from the fallback on the
+// last pass. Integer sums make the result independent of the order sources land in.
+// P.a = shift, P.b = gain, P.c = accept (splat_*); P.d = 1 on the last fill_holes pass.
+
+@group(0) @binding(1) var<storage, read> psi: array<f32>;
+@group(0) @binding(2) var<storage, read> ux: array<f32>;
+@group(0) @binding(3) var<storage, read> uy: array<f32>;
+@group(0) @binding(4) var<storage, read> uz: array<f32>;
+@group(0) @binding(5) var<storage, read> ut: array<f32>;
+@group(0) @binding(6) var<storage, read_write> key: array<atomic<u32>>;
+@group(0) @binding(7) var<storage, read_write> acc_x: array<atomic<i32>>;
+@group(0) @binding(8) var<storage, read_write> acc_y: array<atomic<i32>>;
+@group(0) @binding(9) var<storage, read_write> acc_z: array<atomic<i32>>;
+@group(0) @binding(10) var<storage, read_write> acc_t: array<atomic<i32>>;
+@group(0) @binding(11) var<storage, read_write> weight: array<atomic<i32>>;
+@group(0) @binding(12) var<storage, read_write> out_x: array<f32>;
+@group(0) @binding(13) var<storage, read_write> out_y: array<f32>;
+@group(0) @binding(14) var<storage, read_write> out_z: array<f32>;
+@group(0) @binding(15) var<storage, read_write> out_t: array<f32>;
+@group(0) @binding(16) var<storage, read> src_x: array<f32>;
+@group(0) @binding(17) var<storage, read> src_y: array<f32>;
+@group(0) @binding(18) var<storage, read> src_z: array<f32>;
+@group(0) @binding(19) var<storage, read> src_t: array<f32>;
+@group(0) @binding(20) var<storage, read> fb_x: array<f32>;
+@group(0) @binding(21) var<storage, read> fb_y: array<f32>;
+@group(0) @binding(22) var<storage, read> fb_z: array<f32>;
+@group(0) @binding(23) var<storage, read> fb_t: array<f32>;
+
+const NO_KEY: u32 = 0xffffffffu;
+const FIX: f32 = 16384.0;
+
+fn ordered(f: f32) -> u32 {
+    let b = bitcast<u32>(f);
+    return select(b | 0x80000000u, ~b, (b & 0x80000000u) != 0u);
+}
+
+fn unordered(k: u32) -> f32 {
+    return bitcast<f32>(select(~k, k & 0x7fffffffu, (k & 0x80000000u) != 0u));
+}
+
+fn fixp(x: f32) -> i32 {
+    return i32(floor(x * FIX + 0.5));
+}
+
+fn flow(i: u32) -> vec4<f32> {
+    return vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
+}
+
+// Corner k (bit a = the upper tap on axis a) of a source at pos: its cell, and its weight
+// (0 when outside the grid). Weight = wt·wz·wy·wx, as the CPU twin multiplies it.
+struct Corner {
+    idx: u32,
+    w: f32,
+}
+
+fn corner(pos: vec4<f32>, k: u32) -> Corner {
+    let n = dims();
+    var idx = 0u;
+    var w = 1.0;
+    var inside = true;
+    for (var j = 0u; j < 4u; j++) {
+        let a = 3u - j;
+        let bit = (k >> a) & 1u;
+        var c = 0i;
+        var wa = select(1.0, 0.0, bit == 1u);
+        if (n[a] > 1u) {
+            let p = clamp(pos[a], -2.0, f32(n[a]) + 1.0);
+            let fl = floor(p);
+            let f = p - fl;
+            c = i32(fl) + i32(bit);
+            wa = select(1.0 - f, f, bit == 1u);
+        }
+        inside = inside && c >= 0 && c < i32(n[a]);
+        w = w * wa;
+        idx = idx * n[a] + u32(clamp(c, 0, i32(n[a]) - 1));
+    }
+    if (!inside || !(w > 0.0)) {
+        return Corner(0u, 0.0);
+    }
+    return Corner(idx, w);
+}
+
+fn landing(i: u32) -> vec4<f32> {
+    return vec4<f32>(coords(i)) - P.a * flow(i);
+}
+
+@compute @workgroup_size(256)
+fn splat_clear(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    atomicStore(&key[i], NO_KEY);
+    atomicStore(&acc_x[i], 0);
+    atomicStore(&acc_y[i], 0);
+    atomicStore(&acc_z[i], 0);
+    atomicStore(&acc_t[i], 0);
+    atomicStore(&weight[i], 0);
+}
+
+@compute @workgroup_size(256)
+fn splat_key(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let pos = landing(i);
+    let k = ordered(psi[i]);
+    for (var c = 0u; c < 16u; c++) {
+        let q = corner(pos, c);
+        if (q.w > 0.0) {
+            atomicMin(&key[q.idx], k);
+        }
+    }
+}
+
+@compute @workgroup_size(256)
+fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let pos = landing(i);
+    let v = psi[i];
+    let g = vec4<f32>(P.b * ux[i], P.b * uy[i], P.b * uz[i], P.b * ut[i]);
+    for (var c = 0u; c < 16u; c++) {
+        let q = corner(pos, c);
+        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + P.c) {
+            atomicAdd(&acc_x[q.idx], fixp(q.w * g.x));
+            atomicAdd(&acc_y[q.idx], fixp(q.w * g.y));
+            atomicAdd(&acc_z[q.idx], fixp(q.w * g.z));
+            atomicAdd(&acc_t[q.idx], fixp(q.w * g.w));
+            atomicAdd(&weight[q.idx], fixp(q.w));
+        }
+    }
+}
+
+@compute @workgroup_size(256)
+fn splat_resolve(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let w = atomicLoad(&weight[i]);
+    if (w > 0) {
+        let fw = f32(w);
+        out_x[i] = f32(atomicLoad(&acc_x[i])) / fw;
+        out_y[i] = f32(atomicLoad(&acc_y[i])) / fw;
+        out_z[i] = f32(atomicLoad(&acc_z[i])) / fw;
+        out_t[i] = f32(atomicLoad(&acc_t[i])) / fw;
+    } else {
+        let nan = bitcast<f32>(0x7fc00000u);
+        out_x[i] = nan;
+        out_y[i] = nan;
+        out_z[i] = nan;
+        out_t[i] = nan;
+    }
+}
+
+fn is_hole(v: f32) -> bool {
+    // NaN without relying on the compiler keeping v != v.
+    return (bitcast<u32>(v) & 0x7fffffffu) > 0x7f800000u;
+}
+
+@compute @workgroup_size(256)
+fn fill_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    var v = vec4<f32>(src_x[i], src_y[i], src_z[i], src_t[i]);
+    if (is_hole(v.x)) {
+        let c = coords(i);
+        let n = dims();
+        let st = strides();
+        var sum = vec4<f32>(0.0);
+        var count = 0u;
+        for (var a = 0u; a < 4u; a++) {
+            for (var up = 0u; up < 2u; up++) {
+                let ok = select(c[a] > 0u, c[a] + 1u < n[a], up == 1u);
+                if (!ok) { continue; }
+                let j = select(i - st[a], i + st[a], up == 1u);
+                if (!is_hole(src_x[j])) {
+                    sum = sum + vec4<f32>(src_x[j], src_y[j], src_z[j], src_t[j]);
+                    count += 1u;
+                }
+            }
+        }
+        if (count > 0u) {
+            v = sum / f32(count);
+        } else if (P.d > 0.5) {
+            v = vec4<f32>(fb_x[i], fb_y[i], fb_z[i], fb_t[i]);
+        }
+    }
+    out_x[i] = v.x;
+    out_y[i] = v.y;
+    out_z[i] = v.z;
+    out_t[i] = v.w;
+}
