@@ -86,5 +86,43 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
+    // Design variants (docs/tuning.md §11): the two directions as two one-way in-betweens
+    // blended, instead of one merged flow; and the flows without their t component.
+    let t0 = Instant::now();
+    let ab = interpolate_with(&CpuBackend, &a, &b, &u12, None, alpha, Scheme::Material)?;
+    let ba = interpolate_with(
+        &CpuBackend,
+        &b,
+        &a,
+        &u21,
+        None,
+        1.0 - alpha,
+        Scheme::Material,
+    )?;
+    let mut avg = Field4::zeros(a.dims());
+    kernels::blend::blend(&ab, &ba, alpha, &mut avg);
+    row(
+        "variant: two one-ways blended",
+        &avg,
+        t0.elapsed().as_secs_f64(),
+    );
+    let t0 = Instant::now();
+    let (mut v12, mut v21) = (u12.clone(), u21.clone());
+    v12.comp_mut(3).fill(0.0);
+    v21.comp_mut(3).fill(0.0);
+    let f = interpolate_with(
+        &CpuBackend,
+        &a,
+        &b,
+        &v12,
+        Some(&v21),
+        alpha,
+        Scheme::Material,
+    )?;
+    row(
+        "variant: t component zeroed",
+        &f,
+        t0.elapsed().as_secs_f64(),
+    );
     Ok(())
 }

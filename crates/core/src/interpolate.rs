@@ -53,7 +53,8 @@ impl std::fmt::Display for Scheme {
     }
 }
 
-/// Sources within this many cells (in ψ) of a cell's most liquid one are averaged there.
+/// Sources within this many cells (in ψ) of a cell's most liquid one are averaged there
+/// (0.5–4 measured within 1 % of each other on the droplets pair: docs/tuning.md §11).
 pub const ACCEPT: f32 = 1.0;
 /// Hole-filling passes; what is left takes `u12` at the cell.
 pub const FILL_PASSES: usize = 4;

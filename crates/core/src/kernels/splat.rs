@@ -20,8 +20,9 @@
 //! is left after the passes takes a fallback flow.
 //!
 //! Sums are fixed-point integers (WGSL has no float atomics), so the result does not depend
-//! on the order sources land in: the CPU's parallel splat and the GPU's atomics give the
-//! same integers.
+//! on the order sources land in: the CPU's parallel splat is deterministic, and the GPU's
+//! atomics give the same integers up to the last bit of a landing position (a GPU may fuse
+//! `p − shift·u` into one multiply-add), which the twin test bounds.
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering::Relaxed};
 

@@ -192,7 +192,9 @@ fn redistance_frame(phi: &mut [f32], d: Dims, keep: f32, s: &mut Scratch) {
             // No usable surface point (a degenerate band): the nearest cell's distance.
             d2.sqrt()
         };
-        phi[i] = rebuilt.max(keep).copysign(v);
+        // The sign as the rest of the module reads it (−0.0 is air, like +0.0).
+        let r = rebuilt.max(keep);
+        phi[i] = if v < 0.0 { -r } else { r };
     }
 }
 
