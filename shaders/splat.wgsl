@@ -4,7 +4,7 @@
 // order-preserving u32); splat_accumulate adds, in fixed point, w·gain·u and w of the
 // sources within `accept` cells of it; splat_resolve takes the mean (NaN where none
 // landed); fill_holes fills a hole from its face neighbours, or from the fallback on the
-// last pass. Integer sums make the result independent of the order sources land in.
+// last pass (spatial neighbours only: a frame fills from itself). Integer sums make the result independent of the order sources land in.
 // P.a = shift, P.b = gain, P.c = accept (splat_*); P.d = 1 on the last fill_holes pass.
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
@@ -170,7 +170,7 @@ fn fill_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
         let st = strides();
         var sum = vec4<f32>(0.0);
         var count = 0u;
-        for (var a = 0u; a < 4u; a++) {
+        for (var a = 0u; a < 3u; a++) {
             for (var up = 0u; up < 2u; up++) {
                 let ok = select(c[a] > 0u, c[a] + 1u < n[a], up == 1u);
                 if (!ok) { continue; }

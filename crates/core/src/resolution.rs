@@ -493,6 +493,120 @@ pub fn interpolate_frames(
     Ok(())
 }
 
+/// The material-following in-between (SPEC §7, [`crate::interpolate::Scheme::Material`]) on
+/// grid `out`, one frame at a time: for output frame `t`, the sources of every frame whose
+/// material can land in `t` (as far as the flows' t components reach) are splatted into
+/// that frame alone ([`kernels::splat::splat_key_frame`]), with the whole-animation splat's
+/// corners and weights, holes filled within the frame, and A (and B, two-way) sampled along
+/// the carried flow. A and B must be on `out`'s grid (full-resolution takes of one size; the
+/// flows may come from any solve grid). Memory: the flows of the frames in reach, and the
+/// input frames the lookups need. `emit` receives each frame `(t, values)`.
+pub fn interpolate_frames_material(
+    a: &mut FrameReader,
+    b: &mut FrameReader,
+    ab: Apply<'_>,
+    ba: Option<Apply<'_>>,
+    alpha: f32,
+    out: Dims,
+    mut emit: impl FnMut(usize, Vec<f32>) -> Result<()>,
+) -> Result<()> {
+    use crate::interpolate::{ACCEPT, FILL_PASSES};
+    use crate::kernels::splat;
+    if !(0.0..=1.0).contains(&alpha) {
+        return Err(Error::invalid(format!(
+            "alpha must be in [0, 1], got {alpha}"
+        )));
+    }
+    if a.dims() != out || b.dims() != out {
+        return Err(Error::invalid(format!(
+            "the material-following in-between needs A and B on the output grid ({out}); A is {}, B is {}",
+            a.dims(),
+            b.dims()
+        )));
+    }
+    let d3 = Dims::new(out.nx, out.ny, out.nz, 1);
+    // How many frames away a source can be and still land in frame t: its t displacement,
+    // in output frames, times the shift, plus the one-frame reach of the corners.
+    let reach = |u: &VecField4, shift: f32| {
+        let gain = out.nt as f32 / u.dims().nt as f32;
+        let m = u.comp(3).iter().fold(0.0f32, |m, v| m.max(v.abs())) * gain;
+        (shift * m).ceil() as usize + 1
+    };
+    let k = reach(ab.u, 1.0 - alpha).max(ba.map_or(0, |ba| reach(ba.u, alpha)));
+    let mut flows12: std::collections::BTreeMap<usize, VecField4> = Default::default();
+    let mut flows21: std::collections::BTreeMap<usize, VecField4> = Default::default();
+    let mut acc = splat::SplatBuffers::new(d3);
+    for t in 0..out.nt {
+        if crate::cancel::requested() {
+            return Err(Error::Interrupted);
+        }
+        let (lo, hi) = (t.saturating_sub(k), (t + k).min(out.nt - 1));
+        flows12.retain(|&s, _| s >= lo);
+        flows21.retain(|&s, _| s >= lo);
+        for s in lo..=hi {
+            if !flows12.contains_key(&s) {
+                let f = applied_flow(a, ab, b, out, s)?;
+                flows12.insert(s, f);
+            }
+            if let Some(ba) = ba {
+                if !flows21.contains_key(&s) {
+                    let f = applied_flow(b, ba, a, out, s)?;
+                    flows21.insert(s, f);
+                }
+            }
+        }
+        acc.clear();
+        for pass in 0..2 {
+            for s in lo..=hi {
+                let frames = (s, t, out.nt);
+                let psi2 = b.frame(s)?;
+                let f12 = &flows12[&s];
+                if pass == 0 {
+                    splat::splat_key_frame(&acc, &psi2, f12, frames, 1.0 - alpha);
+                } else {
+                    splat::splat_accumulate_frame(
+                        &acc,
+                        &psi2,
+                        f12,
+                        frames,
+                        1.0 - alpha,
+                        1.0,
+                        ACCEPT,
+                    );
+                }
+                if ba.is_some() {
+                    let psi1 = a.frame(s)?;
+                    let f21 = &flows21[&s];
+                    if pass == 0 {
+                        splat::splat_key_frame(&acc, &psi1, f21, frames, alpha);
+                    } else {
+                        splat::splat_accumulate_frame(
+                            &acc, &psi1, f21, frames, alpha, -1.0, ACCEPT,
+                        );
+                    }
+                }
+            }
+        }
+        let mut ua = VecField4::zeros(d3);
+        splat::splat_resolve(&acc, &mut ua);
+        let mut tmp = VecField4::zeros(d3);
+        for pass in 0..FILL_PASSES {
+            let last = pass + 1 == FILL_PASSES;
+            splat::fill_holes(&ua, last.then(|| &flows12[&t]), &mut tmp);
+            std::mem::swap(&mut ua, &mut tmp);
+        }
+        let mut wa = sample_frame(a, &ua, alpha, out, t)?;
+        if ba.is_some() {
+            let wb = sample_frame(b, &ua, alpha - 1.0, out, t)?;
+            wa.par_iter_mut()
+                .zip(wb.par_iter())
+                .for_each(|(x, &y)| *x = (1.0 - alpha) * *x + alpha * y);
+        }
+        emit(t, wa)?;
+    }
+    Ok(())
+}
+
 /// SPEC §6's error of `W(A, u)` against `B`, at `B`'s resolution, one frame at a time.
 pub fn error_frames(a: &mut FrameReader, b: &mut FrameReader, ap: Apply<'_>) -> Result<f64> {
     Ok(measure_frames(a, b, ap)?.error)
@@ -758,5 +872,69 @@ mod tests {
         }));
         assert!(refined < 0.5 * plain, "plain {plain}, refined {refined}");
         assert!(held <= 3, "{held} frames held");
+    }
+
+    #[test]
+    fn frame_by_frame_material_in_between_matches_the_whole_animation() {
+        use crate::interpolate::{interpolate_with, Scheme};
+        use crate::io::FrameReader;
+        let d = Dims::new(20, 12, 10, 9);
+        let a = blob(d, [6.0, 6.0, 5.0, 4.0], 3.5);
+        let b = blob(d, [13.0, 5.5, 5.0, 5.0], 3.5);
+        // Piecewise flows with a t component (the window must reach other frames).
+        let flow = |psi: &Field4, v: Vec4| {
+            VecField4::from_fn(d, |[x, y, z, t]| {
+                if psi.get(x, y, z, t) < 1.0 {
+                    v
+                } else {
+                    Vec4::ZERO
+                }
+            })
+        };
+        let (u12, u21) = (
+            flow(&b, Vec4::new(7.0, -0.5, 0.0, 1.0)),
+            flow(&a, Vec4::new(-7.0, 0.5, 0.0, -1.0)),
+        );
+        for (alpha, two_way) in [(0.5, true), (0.3, false), (0.8, true)] {
+            let whole = interpolate_with(
+                &crate::cpu::CpuBackend,
+                &a,
+                &b,
+                &u12,
+                two_way.then_some(&u21),
+                alpha,
+                Scheme::Material,
+            )
+            .unwrap();
+            let (mut ra, mut rb) = (
+                FrameReader::from_field(&a, "a"),
+                FrameReader::from_field(&b, "b"),
+            );
+            let mut frames = Field4::zeros(d);
+            let n = d.frame_len();
+            interpolate_frames_material(
+                &mut ra,
+                &mut rb,
+                Apply::plain(&u12),
+                two_way.then(|| Apply::plain(&u21)),
+                alpha,
+                d,
+                |t, f| {
+                    frames.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
+                    Ok(())
+                },
+            )
+            .unwrap();
+            let worst = whole
+                .data()
+                .iter()
+                .zip(frames.data())
+                .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            assert!(
+                worst < 1e-4,
+                "α = {alpha}, two-way {two_way}: frames differ by {worst}"
+            );
+            assert!(whole.data().iter().any(|&v| v < 0.0));
+        }
     }
 }

@@ -178,18 +178,6 @@ fn run_streaming(
     if a.backend == BackendChoice::Gpu {
         eprintln!("l0flow: note: frame-by-frame interpolation runs on the CPU");
     }
-    if a.scheme == Scheme::Material {
-        eprintln!(
-            "l0flow: note: the frame-by-frame path (flows from `register --grid`, or --stream) \
-             applies the scaled warp; the material-following scheme needs flows on the \
-             animations' own grid"
-        );
-    }
-    if a.keep_volume {
-        anyhow::bail!(
-            "--keep-volume needs flows on the animations' own grid (not the frame-by-frame path)"
-        );
-    }
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     let out = ra.dims();
     resolution::check_same_domain(out, &a.a, rb.dims(), &a.b)?;
@@ -198,6 +186,33 @@ fn run_streaming(
         (Some(f), Some(p)) => Some(for_source(f, p, rb.dims(), "B", a.refine)?),
         _ => None,
     };
+    let material = a.scheme == Scheme::Material && rb.dims() == out;
+    if a.scheme == Scheme::Material && !material {
+        eprintln!(
+            "l0flow: note: A is {out} and B is {}: the frame-by-frame material-following \
+             in-between needs takes of one size, so this one applies the scaled warp",
+            rb.dims()
+        );
+    }
+    if a.keep_volume && !material {
+        anyhow::bail!("--keep-volume needs the material-following scheme on takes of one size");
+    }
+    // Per-frame liquid volumes of A and B, for --keep-volume (one pass over each).
+    let volumes = |path: &Path| -> anyhow::Result<Vec<u64>> {
+        let mut r = a.load.reader(path)?;
+        (0..r.dims().nt)
+            .map(|t| {
+                let f = r.frame(t)?;
+                r.keep(t + 1, usize::MAX);
+                Ok(f.iter().filter(|&&v| v < 0.0).count() as u64)
+            })
+            .collect()
+    };
+    let (va, vb) = if a.keep_volume {
+        (volumes(&a.a)?, volumes(&a.b)?)
+    } else {
+        (Vec::new(), Vec::new())
+    };
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
@@ -205,6 +220,7 @@ fn run_streaming(
         1
     };
     for &al in &a.alpha {
+        let want = volume::blended_volumes(&va, &vb, al);
         let u21 = fba.as_ref().map(|f| f.apply());
         let bar = crate::output::frame_bar(out.nt as u64, &alpha_name(al), v);
         // Each frame goes out as soon as it is made; an .npy is assembled first.
@@ -217,8 +233,14 @@ fn run_streaming(
         }
         let mut whole = (a.format == Format::Npy).then(|| Field4::zeros(out));
         let dims3 = [out.nx, out.ny, out.nz];
-        resolution::interpolate_frames(&mut ra, &mut rb, fab.apply(), u21, al, out, |t, f| {
+        let d3 = Dims::new(out.nx, out.ny, out.nz, 1);
+        let emit = |t: usize, mut f: Vec<f32>| -> l0flow_core::Result<()> {
             bar.inc(1);
+            if a.keep_volume {
+                let mut one = Field4::from_vec(d3, f)?;
+                volume::keep_volume(&mut one, &want[t..t + 1], 2.0);
+                f = one.into_vec();
+            }
             let number = first as usize + t;
             if let Some(field) = whole.as_mut() {
                 let n = out.frame_len();
@@ -229,7 +251,20 @@ fn run_streaming(
                 Some(ext) => write_mesh_frame(&dir, ext, number, dims3, &f, None).map(|_| ()),
                 None => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
             }
-        })?;
+        };
+        if material {
+            resolution::interpolate_frames_material(
+                &mut ra,
+                &mut rb,
+                fab.apply(),
+                u21,
+                al,
+                out,
+                emit,
+            )?;
+        } else {
+            resolution::interpolate_frames(&mut ra, &mut rb, fab.apply(), u21, al, out, emit)?;
+        }
         let written = match whole {
             Some(field) => write_result(&a.output, a.format, al, &field, first)?,
             None => dir,
@@ -237,8 +272,10 @@ fn run_streaming(
         bar.finish_and_clear();
         if v != Verbosity::Quiet {
             println!(
-                "alpha {al:.2} ({}, {out}, flow solved on {}): {}",
+                "alpha {al:.2} ({}, {} scheme{}, {out}, flow solved on {}): {}",
                 if fba.is_some() { "two-way" } else { "one-way" },
+                if material { "material" } else { "scaled" },
+                if a.keep_volume { ", --keep-volume" } else { "" },
                 fab.u.dims(),
                 written.display()
             );

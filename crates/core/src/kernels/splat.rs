@@ -202,6 +202,71 @@ pub fn splat_accumulate(
     });
 }
 
+/// [`splat_key`] for the sources of one frame: `psi` and `u` are frame `src_t` of an
+/// animation of `nt` frames (`u` a one-frame field), and `s` holds output frame `out_t`
+/// only. The corners and weights are those of the whole-animation splat, so splatting
+/// every frame whose material can reach `out_t` gives that frame of it exactly.
+pub fn splat_key_frame(
+    s: &SplatBuffers,
+    psi: &[f32],
+    u: &VecField4,
+    (src_t, out_t, nt): (usize, usize, usize),
+    shift: f32,
+) {
+    for_frame_corners(s, psi, u, (src_t, out_t, nt), shift, |c, _w, v, _i| {
+        s.key[c].fetch_min(ordered(v), Relaxed);
+    });
+}
+
+/// [`splat_accumulate`] for the sources of one frame (see [`splat_key_frame`]).
+pub fn splat_accumulate_frame(
+    s: &SplatBuffers,
+    psi: &[f32],
+    u: &VecField4,
+    frames: (usize, usize, usize),
+    shift: f32,
+    gain: f32,
+    accept: f32,
+) {
+    for_frame_corners(s, psi, u, frames, shift, |c, w, v, i| {
+        if v <= unordered(s.key[c].load(Relaxed)) + accept {
+            for a in 0..4 {
+                s.acc[a][c].fetch_add(fix(w * (gain * u.comp(a)[i])), Relaxed);
+            }
+            s.weight[c].fetch_add(fix(w), Relaxed);
+        }
+    });
+}
+
+/// Calls `f(cell of out_t, weight, ψ, source index)` for every corner in frame `out_t` of
+/// every source of frame `src_t`.
+fn for_frame_corners(
+    s: &SplatBuffers,
+    psi: &[f32],
+    u: &VecField4,
+    (src_t, out_t, nt): (usize, usize, usize),
+    shift: f32,
+    f: impl Fn(usize, f32, f32, usize) + Sync,
+) {
+    let d3 = s.dims;
+    let n3 = d3.frame_len();
+    assert!(
+        d3.nt == 1 && psi.len() == n3 && u.dims() == d3,
+        "splat: one frame of sources into one frame"
+    );
+    let d = Dims { nt, ..d3 };
+    let base = out_t * n3;
+    (0..n3).into_par_iter().for_each(|i| {
+        let [x, y, z, _] = d3.coords(i);
+        let pos = landing([x, y, z, src_t], u, i, shift);
+        for (c, w) in corners(pos, d) {
+            if w > 0.0 && (base..base + n3).contains(&c) {
+                f(c - base, w, psi[i], i);
+            }
+        }
+    });
+}
+
 /// The carried flow: each cell's weighted mean, NaN (in every component) where no source
 /// landed — the holes [`fill_holes`] fills.
 pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {
@@ -225,9 +290,11 @@ pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {
         });
 }
 
-/// One hole-filling pass: a hole (NaN) of `src` takes the mean of its face neighbours
-/// that are not holes (axes in x, y, z, t order, − before +); one with none stays a hole,
-/// or takes `fallback` when given (the last pass). Other cells are copied.
+/// One hole-filling pass: a hole (NaN) of `src` takes the mean of its spatial face
+/// neighbours that are not holes (x, y, z, − before +; not along t, so that a frame is
+/// filled from itself alone and the frame-by-frame path makes the same frames); one with
+/// none stays a hole, or takes `fallback` when given (the last pass). Other cells are
+/// copied.
 pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
     let d = src.dims();
     assert_eq!(out.dims(), d, "fill_holes: dims");
@@ -243,7 +310,7 @@ pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecFi
             let c = d.coords(i);
             let mut sum = [0f32; 4];
             let mut count = 0u32;
-            for a in 0..4 {
+            for a in 0..3 {
                 for up in [false, true] {
                     let ok = if up { c[a] + 1 < n[a] } else { c[a] > 0 };
                     if !ok {
