@@ -74,10 +74,11 @@ pub struct Params {
     pub levels: Option<usize>,
     /// Narrow band half-width `b` in cells of each level (SPEC §1).
     pub band: f32,
-    /// Re-distance both inputs before the pyramid (SPEC §1, [`crate::levelset::redistance`]):
-    /// a signed distance rebuilt per frame far beyond the narrow band a cache stores, so
-    /// that the coarse levels still see a band of `band` cells. `false`
-    /// (`--no-redistance`) registers the inputs as stored.
+    /// Re-distance the inputs (SPEC §1, [`crate::levelset::redistance`]): a signed
+    /// distance rebuilt per frame far beyond the narrow band a cache stores, on every
+    /// coarse pyramid level (and the finest with `redistance_finest`), so that the coarse
+    /// levels still see a band of `band` cells. `false` (`--no-redistance`) registers the
+    /// inputs as stored.
     pub redistance: bool,
     /// Cells within this distance of the surface keep their stored values when
     /// re-distancing.

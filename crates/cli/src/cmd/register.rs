@@ -72,8 +72,10 @@ pub struct ParamArgs {
     /// Skip the projection step.
     #[arg(long)]
     pub no_project: bool,
-    /// Re-distance both inputs before the pyramid (the default): a signed distance far
-    /// beyond the narrow band a cache stores, so the coarse levels see far-moving drops.
+    /// Re-distance the inputs on every coarse pyramid level (the default): a signed
+    /// distance far beyond the narrow band a cache stores, so the coarse levels see
+    /// far-moving drops (the finest level keeps the band as stored; `--config` with
+    /// `redistance_finest = true` re-distances it too).
     #[arg(long, overrides_with = "no_redistance")]
     pub redistance: bool,
     /// Register the inputs as stored (narrow band), without re-distancing.
