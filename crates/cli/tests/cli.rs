@@ -285,6 +285,65 @@ fn register_interpolate_roundtrip_small_synthetic() {
     let o = run(&[&"error", &out.join("alpha_0.00"), &a, &"--json"]);
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["error"].as_f64().unwrap(), 0.0);
+    // The report says which scheme ran, with the per-frame volumes against their target.
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("interpolate.json")).unwrap()).unwrap();
+    assert_eq!(rep["scheme"], "material");
+    assert_eq!(
+        rep["alphas"][1]["volume_cells"].as_array().unwrap().len(),
+        n
+    );
+    // --keep-volume holds each frame's liquid volume to (1 − α)·V_A + α·V_B; --scheme
+    // scaled is recorded; the frame-by-frame path gives the same frames.
+    for (dir, extra) in [
+        ("kv", &["--keep-volume"][..]),
+        ("scaled", &["--scheme", "scaled"][..]),
+        ("stream", &["--stream"][..]),
+    ] {
+        let o_dir = d.join(dir);
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &"interpolate",
+            &a,
+            &b,
+            &"--flow-ab",
+            &flow,
+            &"--alpha",
+            &"0.5",
+            &"-o",
+            &o_dir,
+        ];
+        for e in extra {
+            args.push(e);
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{dir}: {}", stderr(&o));
+        if dir == "stream" {
+            let o = run(&[
+                &"error",
+                &o_dir.join("alpha_0.50"),
+                &out.join("alpha_0.50"),
+                &"--json",
+            ]);
+            let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            assert!(j["error"].as_f64().unwrap() < 1e-3, "--stream differs");
+            continue;
+        }
+        let rep: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(o_dir.join("interpolate.json")).unwrap())
+                .unwrap();
+        let al = &rep["alphas"][0];
+        if dir == "kv" {
+            assert_eq!(rep["keep_volume"], true);
+            let got = al["volume_cells"].as_array().unwrap();
+            let want = al["volume_target"].as_array().unwrap();
+            for (g, w) in got.iter().zip(want) {
+                let (g, w) = (g.as_f64().unwrap(), w.as_f64().unwrap());
+                assert!((g - w).abs() <= 0.01 * w + 1.0, "volume {g} against {w}");
+            }
+        } else {
+            assert_eq!(rep["scheme"], "scaled");
+        }
+    }
     // Previews: the register sheet, and float EXR slices with the deformation's channels.
     let sheet = d.join("reg.png");
     let o = run(&[

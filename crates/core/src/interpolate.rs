@@ -59,6 +59,17 @@ pub const ACCEPT: f32 = 1.0;
 /// Hole-filling passes; what is left takes `u12` at the cell.
 pub const FILL_PASSES: usize = 4;
 
+/// `alpha` is a weight of an in-between: in [0, 1].
+pub fn check_alpha(alpha: f32) -> Result<()> {
+    if (0.0..=1.0).contains(&alpha) {
+        Ok(())
+    } else {
+        Err(Error::invalid(format!(
+            "alpha must be in [0, 1], got {alpha}"
+        )))
+    }
+}
+
 /// The in-between animation at weight `alpha` ∈ [0, 1] with the default
 /// ([`Scheme::Material`]) scheme; two-way when `u21` is given.
 pub fn interpolate<B: Backend>(
@@ -129,11 +140,7 @@ pub fn interpolate_with<B: Backend>(
     scheme: Scheme,
 ) -> Result<Field4> {
     let d = a.dims();
-    if !(0.0..=1.0).contains(&alpha) {
-        return Err(Error::invalid(format!(
-            "alpha must be in [0, 1], got {alpha}"
-        )));
-    }
+    check_alpha(alpha)?;
     if b.dims() != d || u12.dims() != d || u21.is_some_and(|u| u.dims() != d) {
         return Err(Error::invalid(format!(
             "interpolate: A is {d}, B is {}, flow(s) {}{} — all must match",

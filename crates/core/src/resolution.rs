@@ -406,6 +406,13 @@ fn next_frame(t: usize, out: Dims, dims: Dims) -> usize {
     map_axis(t + 1, out.nt, dims.nt).floor().max(0.0) as usize
 }
 
+/// `a = (1 − α)·a + α·b`, the two ends of an in-between frame (as `kernels::blend`).
+fn blend_frames(a: &mut [f32], b: &[f32], alpha: f32) {
+    a.par_iter_mut()
+        .zip(b.par_iter())
+        .for_each(|(x, &y)| *x = (1.0 - alpha) * *x + alpha * y);
+}
+
 fn frame_error(a: &[f32], b: &[f32], nx: usize) -> f64 {
     // Row sums in f64, added in row order: deterministic for any thread count.
     let rows: Vec<f64> = a
@@ -467,11 +474,7 @@ pub fn interpolate_frames(
     out: Dims,
     mut emit: impl FnMut(usize, Vec<f32>) -> Result<()>,
 ) -> Result<()> {
-    if !(0.0..=1.0).contains(&alpha) {
-        return Err(Error::invalid(format!(
-            "alpha must be in [0, 1], got {alpha}"
-        )));
-    }
+    crate::interpolate::check_alpha(alpha)?;
     for t in 0..out.nt {
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
@@ -481,9 +484,7 @@ pub fn interpolate_frames(
         if let Some(ba) = ba {
             let flow = applied_flow(b, ba, a, out, t)?;
             let wb = sample_frame(b, &flow, 1.0 - alpha, out, t)?;
-            wa.par_iter_mut()
-                .zip(wb.par_iter())
-                .for_each(|(x, &y)| *x = (1.0 - alpha) * *x + alpha * y);
+            blend_frames(&mut wa, &wb, alpha);
         } else {
             // B served only as the refinement's target: drop the frames before the next.
             b.keep(next_frame(t, out, b.dims()), usize::MAX);
@@ -512,11 +513,7 @@ pub fn interpolate_frames_material(
 ) -> Result<()> {
     use crate::interpolate::{ACCEPT, FILL_PASSES};
     use crate::kernels::splat;
-    if !(0.0..=1.0).contains(&alpha) {
-        return Err(Error::invalid(format!(
-            "alpha must be in [0, 1], got {alpha}"
-        )));
-    }
+    crate::interpolate::check_alpha(alpha)?;
     if a.dims() != out || b.dims() != out {
         return Err(Error::invalid(format!(
             "the material-following in-between needs A and B on the output grid ({out}); A is {}, B is {}",
@@ -598,9 +595,7 @@ pub fn interpolate_frames_material(
         let mut wa = sample_frame(a, &ua, alpha, out, t)?;
         if ba.is_some() {
             let wb = sample_frame(b, &ua, alpha - 1.0, out, t)?;
-            wa.par_iter_mut()
-                .zip(wb.par_iter())
-                .for_each(|(x, &y)| *x = (1.0 - alpha) * *x + alpha * y);
+            blend_frames(&mut wa, &wb, alpha);
         }
         emit(t, wa)?;
     }

@@ -259,6 +259,11 @@ fn for_frame_corners(
     (0..n3).into_par_iter().for_each(|i| {
         let [x, y, z, _] = d3.coords(i);
         let pos = landing([x, y, z, src_t], u, i, shift);
+        // A source a frame or more away from `out_t` has no corner in it with a weight
+        // (most of the window's sources): skip its corners.
+        if nt > 1 && (pos[3] - out_t as f32).abs() >= 1.0 {
+            return;
+        }
         for (c, w) in corners(pos, d) {
             if w > 0.0 && (base..base + n3).contains(&c) {
                 f(c - base, w, psi[i], i);
