@@ -8,7 +8,8 @@ struct Params {
     nx: u32, ny: u32, nz: u32, nt: u32,
     // Number of cells of that grid.
     n: u32,
-    // A second grid (the coarse one of restrict / prolong).
+    // A second grid: the one the dispatch reads when it differs (restrict: the fine input;
+    // prolong: the coarse input).
     mx: u32, my: u32, mz: u32,
     mt: u32,
     // Number of partial sums to reduce (reduce.wgsl).

@@ -3,8 +3,9 @@
 //! [`crate::cpu::CpuBackend`] is the reference implementation and `l0flow-gpu`'s
 //! `GpuBackend` the second one.
 //!
-//! Each operation is one kernel (one WGSL shader entry point on the GPU) and is documented
-//! by its CPU twin in [`crate::kernels`]. Reductions return f64 scalars; they are the only
+//! Each operation is documented by its CPU twin in [`crate::kernels`]; on the GPU most are
+//! one WGSL entry point, a few several dispatches (`cg_update`'s three, `restrict_vector`
+//! once per component, a reduction's second pass). Reductions return f64 scalars; they are the only
 //! values read back during a solve.
 
 use crate::error::Result;
