@@ -194,8 +194,11 @@ fn run_streaming(
             rb.dims()
         );
     }
-    if a.keep_volume && !material {
-        anyhow::bail!("--keep-volume needs the material-following scheme on takes of one size");
+    if a.keep_volume && rb.dims() != out {
+        anyhow::bail!(
+            "--keep-volume needs A and B of one size (A is {out}, B is {}): their volumes are counted in cells",
+            rb.dims()
+        );
     }
     // Per-frame liquid volumes of A and B, for --keep-volume (one pass over each).
     let volumes = |path: &Path| -> anyhow::Result<Vec<u64>> {
