@@ -41,19 +41,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let p = pieces(f, &m);
         let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v));
         let got = volume::frame_volumes(f);
-        let dev: Vec<f64> = got
-            .iter()
-            .zip(&want)
-            .map(|(&g, &w)| if w > 0.0 { g as f64 / w - 1.0 } else { 0.0 })
-            .collect();
-        let worst = dev.iter().fold(0.0f64, |x, d| x.max(d.abs()));
+        let (mean, worst) = volume::deviation(&got, &want);
         println!(
             "{name:<30} error {:.4} %  pieces {:>5} % / {:>5} % of {}  volume {:+.1} % (worst {:.1} %)  {secs:.1} s",
             kernels::metric::error(f, &m),
             pct(p.class(8).and_then(|c| c.recall)),
             pct(p.class(32).and_then(|c| c.half_covered)),
             p.class(32).map_or(0, |c| c.pieces),
-            100.0 * dev.iter().sum::<f64>() / dev.len().max(1) as f64,
+            100.0 * mean,
             100.0 * worst
         );
     };

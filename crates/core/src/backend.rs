@@ -110,8 +110,6 @@ pub trait Backend {
     fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
     /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
     fn splat(&self, dims: Dims) -> Result<Self::Splat>;
-    /// Back to no source.
-    fn splat_clear(&self, s: &mut Self::Splat);
     /// The key pass ([`crate::kernels::splat::splat_key`]).
     fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32);
     /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]).

@@ -106,9 +106,6 @@ impl Backend for CpuBackend {
     fn splat(&self, dims: Dims) -> Result<kernels::splat::SplatBuffers> {
         Ok(kernels::splat::SplatBuffers::new(dims))
     }
-    fn splat_clear(&self, s: &mut kernels::splat::SplatBuffers) {
-        s.clear()
-    }
     fn splat_key(
         &self,
         s: &mut kernels::splat::SplatBuffers,

@@ -255,9 +255,6 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     fn splat(&self, dims: Dims) -> Result<Self::Splat> {
         self.inner.splat(dims)
     }
-    fn splat_clear(&self, s: &mut Self::Splat) {
-        self.time("splat_clear", 1, 0.0, || self.inner.splat_clear(s))
-    }
     fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32) {
         let n = self.cells_s(psi) * traffic::SPLAT_KEY as f64;
         self.time("splat_key", 1, n, || self.inner.splat_key(s, psi, u, shift))

@@ -725,7 +725,7 @@ impl Backend for GpuBackend {
         Self::check_cells(dims)?;
         let bytes = 4 * dims.len() as u64;
         let b = |label| self.alloc(label, bytes, None);
-        let mut s = GpuSplat {
+        let s = GpuSplat {
             key: b("splat key")?,
             acc: [
                 b("splat sum x")?,
@@ -736,12 +736,9 @@ impl Backend for GpuBackend {
             weight: b("splat weight")?,
             dims,
         };
-        self.splat_clear(&mut s);
+        // New buffers are zeroed; the key starts at "no source", not 0.
+        self.run("splat_clear", Params::grid(dims), &s.all());
         Ok(s)
-    }
-
-    fn splat_clear(&self, s: &mut GpuSplat) {
-        self.run("splat_clear", Params::grid(s.dims), &s.all());
     }
 
     fn splat_key(&self, s: &mut GpuSplat, psi: &GpuScalar, u: &GpuVector, shift: f32) {

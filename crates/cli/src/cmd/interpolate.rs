@@ -443,13 +443,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         let offsets = a.keep_volume.then(|| volume::keep_volume(f, &want, 2.0));
         let got = volume::frame_volumes(f);
         let p = write_result(&a.output, a.format, *al, f, first)?;
-        let dev: Vec<f64> = got
-            .iter()
-            .zip(&want)
-            .map(|(&g, &w)| if w > 0.0 { g as f64 / w - 1.0 } else { 0.0 })
-            .collect();
-        let worst = dev.iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        let mean = dev.iter().sum::<f64>() / dev.len().max(1) as f64;
+        let (mean, worst) = volume::deviation(&got, &want);
         if v != Verbosity::Quiet {
             println!(
                 "alpha {al:.2} ({}, {} scheme): {}  volume vs (1 − α)·V_A + α·V_B: mean {:+.1} %, worst frame {:.1} %{}",

@@ -98,16 +98,6 @@ impl SplatBuffers {
             a.par_iter_mut().for_each(|v| *v.get_mut() = 0);
         }
     }
-
-    /// The key of cell `i` as a level-set value (`+∞`-like for no source).
-    pub fn key(&self, i: usize) -> u32 {
-        self.key[i].load(Relaxed)
-    }
-
-    /// The weight sum of cell `i`, fixed point.
-    pub fn weight(&self, i: usize) -> i32 {
-        self.weight[i].load(Relaxed)
-    }
 }
 
 /// The 2⁴ corners a source at `pos` reaches on grid `d`: linear index and weight, corners

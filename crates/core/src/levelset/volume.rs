@@ -23,6 +23,18 @@ pub fn blended_volumes(va: &[u64], vb: &[u64], alpha: f32) -> Vec<f64> {
         .collect()
 }
 
+/// How far per-frame volumes are from their targets: (mean, worst |·|) of `got / want − 1`
+/// over the frames with a target (frames without liquid to match count as on target).
+pub fn deviation(got: &[u64], want: &[f64]) -> (f64, f64) {
+    let dev: Vec<f64> = got
+        .iter()
+        .zip(want)
+        .map(|(&g, &w)| if w > 0.0 { g as f64 / w - 1.0 } else { 0.0 })
+        .collect();
+    let worst = dev.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    (dev.iter().sum::<f64>() / dev.len().max(1) as f64, worst)
+}
+
 /// Shifts each frame's level set by one offset (`ψ − c`, at most `max_shift` cells either
 /// way) so that its liquid volume comes as close as a cell to `target[t]`: the smallest
 /// change that restores a frame's volume, with the surface's shape kept. Returns the
@@ -94,5 +106,10 @@ mod tests {
             "{got:?} vs {target:?}"
         );
         assert_eq!(blended_volumes(&[10, 20], &[30, 40], 0.5), vec![20.0, 30.0]);
+        let (mean, worst) = deviation(&[11, 18, 0], &[10.0, 20.0, 0.0]);
+        assert!(
+            mean.abs() < 1e-12 && (worst - 0.1).abs() < 1e-12,
+            "{mean} {worst}"
+        );
     }
 }
