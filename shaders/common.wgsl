@@ -14,9 +14,14 @@ struct Params {
     mt: u32,
     // Number of partial sums to reduce (reduce.wgsl).
     count: u32,
-    pad0: u32, pad1: u32,
+    // Blocks of one animation (warp.wgsl, splat.wgsl; CPU twin: field::Frames): the
+    // animation frames of the source block's and the output block's first frames.
+    t_src: u32, t_out: u32,
     // Kernel scalars (alpha, beta_t, beta, ...), see each kernel.
     a: f32, b: f32, c: f32, d: f32,
+    // Frames of the whole animation (the blocks' kernels), 0 elsewhere.
+    t_all: u32,
+    pad0: u32, pad1: u32, pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -75,10 +80,20 @@ struct Stencil {
 }
 
 fn stencil(pos: vec4<f32>, d: vec4<u32>) -> Stencil {
+    return stencil_in_frames(pos, d, 0u, d.w);
+}
+
+// The stencil with t in the time of an animation of `nt` frames, on a block of it (`d`)
+// that holds frames `first..`: the whole animation's t taps, indexed in the block (CPU
+// twin: Stencil::in_frames).
+fn stencil_in_frames(pos: vec4<f32>, d: vec4<u32>, first: u32, nt: u32) -> Stencil {
     let tx = taps(pos.x, d.x);
     let ty = taps(pos.y, d.y);
     let tz = taps(pos.z, d.z);
-    let tt = taps(pos.w, d.w);
+    var tt = taps(pos.w, nt);
+    let last = max(d.w, 1u) - 1u;
+    tt.i0 = min(tt.i0 - min(tt.i0, first), last);
+    tt.i1 = min(tt.i1 - min(tt.i1, first), last);
     var s: Stencil;
     s.x0 = tx.i0;
     s.x1 = tx.i1;

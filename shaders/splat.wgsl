@@ -5,6 +5,9 @@
 // sources within `accept` cells of it; splat_resolve takes the mean (NaN where none
 // landed); fill_holes fills a hole from its face neighbours, or from the fallback on the
 // last pass (spatial neighbours only: a frame fills from itself). Integer sums make the result independent of the order sources land in.
+// splat_key and splat_accumulate run over the source block (the grid P.n*, frames
+// P.t_src..) into the accumulators of the output block (frames P.t_out.., P.mt of them), of
+// P.t_all frames in all; splat_clear, splat_resolve and fill_holes over the output block.
 // P.a = shift, P.b = gain, P.c = accept (splat_*); P.d = 1 on the last fill_holes pass.
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
@@ -51,16 +54,18 @@ fn flow(i: u32) -> vec4<f32> {
     return vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
 }
 
-// Corner k (bit a = the upper tap on axis a) of a source at pos: its cell, and its weight
-// (0 when outside the grid). Weight = wt·wz·wy·wx, as the CPU twin multiplies it.
+// Corner k (bit a = the upper tap on axis a) of a source at pos (t in the animation's
+// time, of P.t_all frames): its cell in the output block (frames P.t_out.., P.mt of them),
+// and its weight (0 when outside the animation's grid or the block). Weight = wt·wz·wy·wx,
+// as the CPU twin multiplies it.
 struct Corner {
     idx: u32,
     w: f32,
 }
 
 fn corner(pos: vec4<f32>, k: u32) -> Corner {
-    let n = dims();
-    var idx = 0u;
+    let n = vec4<u32>(P.nx, P.ny, P.nz, P.t_all);
+    var c4 = vec4<i32>(0);
     var w = 1.0;
     var inside = true;
     for (var j = 0u; j < 4u; j++) {
@@ -77,16 +82,31 @@ fn corner(pos: vec4<f32>, k: u32) -> Corner {
         }
         inside = inside && c >= 0 && c < i32(n[a]);
         w = w * wa;
-        idx = idx * n[a] + u32(clamp(c, 0, i32(n[a]) - 1));
+        c4[a] = c;
     }
+    let t = c4.w - i32(P.t_out);
+    inside = inside && t >= 0 && t < i32(P.mt);
     if (!inside || !(w > 0.0)) {
         return Corner(0u, 0.0);
     }
+    let idx = ((u32(t) * P.nz + u32(c4.z)) * P.ny + u32(c4.y)) * P.nx + u32(c4.x);
     return Corner(idx, w);
 }
 
+// The source at cell i of the source block (frames P.t_src..) lands at p − shift·u(p), t in
+// the animation's time.
 fn landing(i: u32) -> vec4<f32> {
-    return vec4<f32>(coords(i)) - P.a * flow(i);
+    let q = coords(i);
+    let c = vec4<f32>(vec3<f32>(q.xyz), f32(q.w + P.t_src));
+    return c - P.a * flow(i);
+}
+
+// A source a frame or more outside the output block has no weighted corner in it (most
+// sources of a window): its corners are skipped.
+fn misses_block(pos: vec4<f32>) -> bool {
+    let first = f32(P.t_out);
+    let last = f32(P.t_out + P.mt) - 1.0;
+    return P.t_all > 1u && (pos.w < first - 1.0 || pos.w > last + 1.0);
 }
 
 @compute @workgroup_size(256)
@@ -106,6 +126,7 @@ fn splat_key(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
     let pos = landing(i);
+    if (misses_block(pos)) { return; }
     let k = ordered(psi[i]);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
@@ -120,6 +141,7 @@ fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
     let pos = landing(i);
+    if (misses_block(pos)) { return; }
     let v = psi[i];
     let g = vec4<f32>(P.b * ux[i], P.b * uy[i], P.b * uz[i], P.b * ut[i]);
     for (var c = 0u; c < 16u; c++) {

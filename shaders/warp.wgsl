@@ -1,5 +1,8 @@
 // Semi-Lagrangian warp W(psi, u, alpha)(p) = psi(p - alpha u(p)), quadrilinear, clamped
-// (SPEC §2). CPU twin: kernels::warp::warp. P.a = alpha.
+// (SPEC §2), between blocks of one animation: u and dst hold frames P.t_out.. (the grid
+// P.n*), psi frames P.t_src.. (P.mt of them), of P.t_all in all; the whole animation is
+// t_src = t_out = 0, mt = t_all = nt. CPU twins: kernels::warp::warp_frames (and warp, its
+// whole-animation case). P.a = alpha.
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
 @group(0) @binding(2) var<storage, read> ux: array<f32>;
@@ -12,9 +15,10 @@
 fn warp(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
-    let c = vec4<f32>(coords(i));
+    let q = coords(i);
+    let c = vec4<f32>(vec3<f32>(q.xyz), f32(q.w + P.t_out));
     let pos = c - P.a * vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
-    let s = stencil(pos, dims());
+    let s = stencil_in_frames(pos, vec4<u32>(P.nx, P.ny, P.nz, P.mt), P.t_src, P.t_all);
     var acc = 0.0;
     for (var k = 0u; k < 8u; k++) {
         acc += s.w[k] * ((1.0 - s.fx) * psi[s.row[k] + s.x0] + s.fx * psi[s.row[k] + s.x1]);

@@ -31,6 +31,14 @@ fn gpu_matches_cpu_on_real_pairs() {
     suite::backends_agree(&CpuBackend, &gpu);
 }
 
+/// The `--grid` path (flows on a coarse grid, applied block by block at full resolution)
+/// runs on the GPU too, to the CPU's result.
+#[test]
+fn gpu_matches_cpu_on_the_grid_path() {
+    let Some(gpu) = gpu_or_skip() else { return };
+    suite::grid_path_agrees(&CpuBackend, &gpu);
+}
+
 /// The CPU backend is bit-reproducible: the same inputs and parameters give the same
 /// flow, whatever the number of threads (reductions sum in plane order).
 #[test]

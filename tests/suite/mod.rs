@@ -846,3 +846,91 @@ pub fn backends_agree<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
         }
     }
 }
+
+/// The `--grid` path on two backends: flows solved on a 16⁴ grid of the bundled droplets
+/// pair, applied at its full 32⁴ block by block (refined per frame), give the same
+/// in-betweens (both schemes) and the same error on both.
+pub fn grid_path_agrees<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
+    use l0flow::core::interpolate::Scheme;
+    use l0flow::core::io::FrameReader;
+    use l0flow::core::resolution::{self, Apply, Blocks, Refine};
+    let (a, b) = real_fields("droplets", 32);
+    let coarse = Dims::cube(16);
+    let down =
+        |f: &Field4| resolution::downsample(&mut FrameReader::from_field(f, "x"), coarse).unwrap();
+    let (ca, cb) = (down(&a), down(&b));
+    let p = Params::default();
+    let u12 = register(a_be, &ca, &cb, &p, &mut |_| {}).unwrap().u;
+    let u21 = register(a_be, &cb, &ca, &p, &mut |_| {}).unwrap().u;
+    let refine = Some(Refine {
+        passes: 2,
+        max_step: 0.5,
+    });
+    let (ab, ba) = (Apply { u: &u12, refine }, Apply { u: &u21, refine });
+    fn stream<X: Backend>(
+        be: &X,
+        a: &Field4,
+        b: &Field4,
+        ab: Apply<'_>,
+        ba: Apply<'_>,
+        scheme: Scheme,
+    ) -> Field4 {
+        let d = a.dims();
+        let mut out = Field4::zeros(d);
+        let n = d.frame_len();
+        resolution::interpolate_stream(
+            be,
+            &mut FrameReader::from_field(a, "a"),
+            &mut FrameReader::from_field(b, "b"),
+            ab,
+            Some(ba),
+            0.5,
+            scheme,
+            d,
+            Blocks::Frames(5),
+            |t, f| {
+                out.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
+                Ok(())
+            },
+        )
+        .unwrap();
+        out
+    }
+    for scheme in [Scheme::Material, Scheme::Scaled] {
+        let (x, y) = (
+            stream(a_be, &a, &b, ab, ba, scheme),
+            stream(b_be, &a, &b, ab, ba, scheme),
+        );
+        let worst = x
+            .data()
+            .iter()
+            .zip(y.data())
+            .fold(0.0f32, |m, (p, q)| m.max((p - q).abs()));
+        let e = l0flow::core::kernels::metric::error(&x, &y);
+        assert!(
+            e < 1e-3,
+            "{scheme}: the backends' in-betweens differ on {e} % of the domain (largest difference {worst})"
+        );
+        assert!(x.data().iter().any(|&v| v < 0.0), "{scheme}: no liquid");
+    }
+    let measure = |be: &dyn Fn(&mut FrameReader, &mut FrameReader) -> f64| {
+        be(
+            &mut FrameReader::from_field(&a, "a"),
+            &mut FrameReader::from_field(&b, "b"),
+        )
+    };
+    let ea = measure(&|ra, rb| {
+        resolution::measure_stream(a_be, ra, rb, ab, Blocks::Frames(7))
+            .unwrap()
+            .error
+    });
+    let eb = measure(&|ra, rb| {
+        resolution::measure_stream(b_be, ra, rb, ab, Blocks::Frames(7))
+            .unwrap()
+            .error
+    });
+    assert!(
+        (ea - eb).abs() <= 1e-3 * ea.max(1e-3),
+        "W(A, u) vs B: {ea} % on one backend, {eb} % on the other"
+    );
+}

@@ -615,8 +615,9 @@ fn production_resolution_solves_on_a_coarse_grid_and_applies_at_full_resolution(
 
 #[test]
 fn a_coarse_grid_solve_runs_on_the_gpu_too() {
-    // The solve of `register --grid` is the ordinary pipeline on the resampled grid, so it
-    // runs on either backend and both agree; the full-resolution apply is CPU code.
+    // The solve of `register --grid` is the ordinary pipeline on the resampled grid, and
+    // the full-resolution apply (error, interpolate) runs block by block on the backend:
+    // both run on either backend and agree.
     let d = tmpdir("grid-gpu");
     let (a, b) = (
         repo().join("data/droplets/A"),
@@ -657,8 +658,56 @@ fn a_coarse_grid_solve_runs_on_the_gpu_too() {
     );
     assert!((eg - ec).abs() <= 1e-3 * ec, "GPU {eg} vs CPU {ec}");
     assert_eq!(g["full_dims"], c["full_dims"]);
-    let o = run(&[&"error", &a, &b, &"--flow", &f, &"--json"]);
+    let err = |backend: &str| {
+        let o = run(&[
+            &"error",
+            &a,
+            &b,
+            &"--flow",
+            &f,
+            &"--backend",
+            &backend,
+            &"--json",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        j["error"].as_f64().unwrap()
+    };
+    let (eg, ec) = (err("gpu"), err("cpu"));
+    assert!(
+        (eg - ec).abs() <= 1e-3 * ec.max(1e-3),
+        "W(A, u) at 32⁴: GPU {eg} vs CPU {ec}"
+    );
+    // The full-resolution in-between, on each backend, as .npy to compare.
+    let between = |backend: &str| {
+        let out = d.join(format!("between-{backend}"));
+        let o = run(&[
+            &"interpolate",
+            &a,
+            &b,
+            &"--flow-ab",
+            &f,
+            &"--alpha",
+            &"0.5",
+            &"--format",
+            &"npy",
+            &"--backend",
+            &backend,
+            &"-o",
+            &out,
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        out.join("alpha_0.50.npy")
+    };
+    let (pg, pc) = (between("gpu"), between("cpu"));
+    let o = run(&[&"error", &pg, &pc, &"--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let e = j["error"].as_f64().unwrap();
+    assert!(
+        e < 1e-3,
+        "the GPU and CPU in-betweens differ on {e} % of the domain"
+    );
 }
 
 #[test]

@@ -9,7 +9,7 @@
 //! values read back during a solve.
 
 use crate::error::Result;
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::ustep::OpParams;
 use crate::solve::LinearWork;
 
@@ -86,6 +86,16 @@ pub trait Backend {
     fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector);
     /// `out(p) = ψ(p − α u(p))` ([`crate::kernels::warp`]).
     fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar);
+    /// The warp between blocks of one animation: `psi` holds frames `f.src..`, `u` and
+    /// `out` frames `f.out..` ([`crate::kernels::warp::warp_frames`]).
+    fn warp_frames(
+        &self,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        alpha: f32,
+        f: Frames,
+        out: &mut Self::Scalar,
+    );
     /// `coarse = scale · mean of children` ([`crate::kernels::resample::restrict`]).
     fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar);
     /// `coarse = scale · mean of children`, per component
@@ -110,9 +120,19 @@ pub trait Backend {
     fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
     /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
     fn splat(&self, dims: Dims) -> Result<Self::Splat>;
-    /// The key pass ([`crate::kernels::splat::splat_key`]).
-    fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32);
-    /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]).
+    /// The key pass ([`crate::kernels::splat::splat_key`]): sources `psi`, `u` hold frames
+    /// `f.src..`, the splat frames `f.out..`.
+    fn splat_key(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames,
+    );
+    /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]), blocks as in
+    /// [`Backend::splat_key`].
+    #[allow(clippy::too_many_arguments)]
     fn splat_accumulate(
         &self,
         s: &mut Self::Splat,
@@ -121,6 +141,7 @@ pub trait Backend {
         shift: f32,
         gain: f32,
         accept: f32,
+        f: Frames,
     );
     /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);

@@ -4,7 +4,7 @@ use rayon::prelude::*;
 
 use crate::backend::Backend;
 use crate::error::Result;
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::{self, ustep::OpParams};
 
 /// The reference backend: host memory, rayon threads.
@@ -82,6 +82,9 @@ impl Backend for CpuBackend {
     fn warp(&self, psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
         kernels::warp::warp(psi, u, alpha, out)
     }
+    fn warp_frames(&self, psi: &Field4, u: &VecField4, alpha: f32, f: Frames, out: &mut Field4) {
+        kernels::warp::warp_frames(psi, u, alpha, f, out)
+    }
     fn restrict(&self, fine: &Field4, scale: f32, coarse: &mut Field4) {
         kernels::resample::restrict(fine, scale, coarse)
     }
@@ -112,8 +115,9 @@ impl Backend for CpuBackend {
         psi: &Field4,
         u: &VecField4,
         shift: f32,
+        f: Frames,
     ) {
-        kernels::splat::splat_key(s, psi, u, shift)
+        kernels::splat::splat_key(s, psi, u, shift, f)
     }
     fn splat_accumulate(
         &self,
@@ -123,8 +127,9 @@ impl Backend for CpuBackend {
         shift: f32,
         gain: f32,
         accept: f32,
+        f: Frames,
     ) {
-        kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept)
+        kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept, f)
     }
     fn splat_resolve(&self, s: &kernels::splat::SplatBuffers, out: &mut VecField4) {
         kernels::splat::splat_resolve(s, out)

@@ -108,6 +108,41 @@ impl Dims {
     }
 }
 
+/// Where two blocks of frames of one animation lie in it: a source block holding frames
+/// `src..` and an output block holding frames `out..`, of `nt` frames in all. Kernels that
+/// read a source block to make an output block (the windowed warp and splat) work in the
+/// animation's time — positions, clamping and interpolation weights along t are those of
+/// the whole animation — so the frames of an output block are those frames of the whole,
+/// bit for bit, whenever the source block holds every frame they reach.
+///
+/// ```
+/// use l0flow_core::field::Frames;
+/// let whole = Frames::whole(32);
+/// assert_eq!((whole.src, whole.out, whole.nt), (0, 0, 32));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Frames {
+    /// The animation frame of the source block's first frame.
+    pub src: usize,
+    /// The animation frame of the output block's first frame.
+    pub out: usize,
+    /// Frames of the whole animation.
+    pub nt: usize,
+}
+
+impl Frames {
+    /// Both blocks are the whole animation of `nt` frames.
+    pub fn whole(nt: usize) -> Self {
+        Frames { src: 0, out: 0, nt }
+    }
+
+    /// `src` holds `src_nt` frames and `out` `out_nt` from their first: both inside the
+    /// animation.
+    pub fn fits(&self, src_nt: usize, out_nt: usize) -> bool {
+        self.src + src_nt <= self.nt && self.out + out_nt <= self.nt
+    }
+}
+
 impl std::fmt::Display for Dims {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(

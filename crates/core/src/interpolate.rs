@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, Field4, Frames, VecField4};
 
 /// How an in-between is made.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -83,36 +83,108 @@ pub fn interpolate<B: Backend>(
     interpolate_with(be, a, b, u12, u21, alpha, Scheme::default())
 }
 
-/// The flow at time α, in u12's sense, on the common grid: `u12`'s material (and `u21`'s,
-/// two-way) splatted to where it is at α, holes filled, the rest from `u12`.
+/// A flow pair on one block of frames: `u12` and, two-way, `u21`.
+pub struct Flows<'a, V> {
+    /// The deformation A → B (on B's grid).
+    pub u12: &'a V,
+    /// The deformation B → A (on A's grid), two-way.
+    pub u21: Option<&'a V>,
+}
+
+impl<V> Clone for Flows<'_, V> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<V> Copy for Flows<'_, V> {}
+
+/// The flow at time α, in u12's sense, on the output block (`f.out..`, `out` cells): the
+/// material of `at_src` (the flows on the source block `f.src..` of `a` and `b`) splatted
+/// to where it is at α, holes filled, the rest from `fallback` (u12 on the output block).
+#[allow(clippy::too_many_arguments)]
 pub fn carried_flow<B: Backend>(
     be: &B,
     a: &B::Scalar,
     b: &B::Scalar,
-    u12: &B::Vector,
-    u21: Option<&B::Vector>,
+    at_src: Flows<'_, B::Vector>,
+    fallback: &B::Vector,
     alpha: f32,
-    dims: Dims,
+    f: Frames,
+    out: Dims,
 ) -> Result<B::Vector> {
-    let mut s = be.splat(dims)?;
-    be.splat_key(&mut s, b, u12, 1.0 - alpha);
+    let (u12, u21) = (at_src.u12, at_src.u21);
+    let mut s = be.splat(out)?;
+    be.splat_key(&mut s, b, u12, 1.0 - alpha, f);
     if let Some(v) = u21 {
-        be.splat_key(&mut s, a, v, alpha);
+        be.splat_key(&mut s, a, v, alpha, f);
     }
-    be.splat_accumulate(&mut s, b, u12, 1.0 - alpha, 1.0, ACCEPT);
+    be.splat_accumulate(&mut s, b, u12, 1.0 - alpha, 1.0, ACCEPT, f);
     if let Some(v) = u21 {
-        be.splat_accumulate(&mut s, a, v, alpha, -1.0, ACCEPT);
+        be.splat_accumulate(&mut s, a, v, alpha, -1.0, ACCEPT, f);
     }
-    let mut ua = be.vector(dims)?;
+    let mut ua = be.vector(out)?;
     be.splat_resolve(&s, &mut ua);
     drop(s);
-    let mut tmp = be.vector(dims)?;
+    let mut tmp = be.vector(out)?;
     for k in 0..FILL_PASSES {
         let last = k + 1 == FILL_PASSES;
-        be.fill_holes(&ua, last.then_some(u12), &mut tmp);
+        be.fill_holes(&ua, last.then_some(fallback), &mut tmp);
         std::mem::swap(&mut ua, &mut tmp);
     }
     Ok(ua)
+}
+
+/// The flows an in-between block is made from, by scheme.
+pub enum BlockFlows<'a, V> {
+    /// The scaled scheme warps along the flows on the output block.
+    Scaled(Flows<'a, V>),
+    /// The material scheme splats the flows on the source block, and falls back to `u12`
+    /// on the output block where no material lands.
+    Material {
+        /// The flows on the source block.
+        at_src: Flows<'a, V>,
+        /// `u12` on the output block.
+        fallback: &'a V,
+    },
+}
+
+/// The in-between frames of one output block (`f.out..`, `out` cells) from blocks of the
+/// inputs: the one place an in-between is made. The whole-animation path
+/// ([`interpolate_with`]) calls it once with every frame ([`Frames::whole`]); the
+/// frame-by-frame path ([`crate::resolution::interpolate_stream`]) once per block of
+/// output frames, with the source frames their material and lookups reach. `a` and `b`
+/// hold the source frames `f.src..`. Two-way when the flows hold `u21`.
+pub fn interpolate_block<B: Backend>(
+    be: &B,
+    a: &B::Scalar,
+    b: &B::Scalar,
+    flows: BlockFlows<'_, B::Vector>,
+    alpha: f32,
+    f: Frames,
+    out: Dims,
+) -> Result<B::Scalar> {
+    check_alpha(alpha)?;
+    let mut wa = be.scalar(out)?;
+    let mut wb = be.scalar(out)?;
+    match flows {
+        BlockFlows::Scaled(at_out) => {
+            be.warp_frames(a, at_out.u12, alpha, f, &mut wa);
+            let Some(u21) = at_out.u21 else { return Ok(wa) };
+            be.warp_frames(b, u21, 1.0 - alpha, f, &mut wb);
+        }
+        BlockFlows::Material { at_src, fallback } => {
+            let ua = carried_flow(be, a, b, at_src, fallback, alpha, f, out)?;
+            be.warp_frames(a, &ua, alpha, f, &mut wa);
+            if at_src.u21.is_none() {
+                return Ok(wa);
+            }
+            // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
+            be.warp_frames(b, &ua, alpha - 1.0, f, &mut wb);
+        }
+    }
+    let mut blended = be.scalar(out)?;
+    be.blend(&wa, &wb, alpha, &mut blended);
+    Ok(blended)
 }
 
 /// The in-between animation at weight `alpha` ∈ [0, 1] by `scheme`; two-way when `u21`
@@ -150,32 +222,21 @@ pub fn interpolate_with<B: Backend>(
                 .unwrap_or_default()
         )));
     }
-    let (ga, gu) = (be.upload_scalar(a)?, be.upload_vector(u12)?);
-    let mut wa = be.scalar(d)?;
-    if scheme == Scheme::Scaled {
-        be.warp(&ga, &gu, alpha, &mut wa);
-        let Some(u21) = u21 else {
-            return be.download_scalar(&wa);
-        };
-        let (gb, gv) = (be.upload_scalar(b)?, be.upload_vector(u21)?);
-        let mut wb = be.scalar(d)?;
-        be.warp(&gb, &gv, 1.0 - alpha, &mut wb);
-        let mut out = be.scalar(d)?;
-        be.blend(&wa, &wb, alpha, &mut out);
-        return be.download_scalar(&out);
-    }
-    let gb = be.upload_scalar(b)?;
+    let (ga, gb) = (be.upload_scalar(a)?, be.upload_scalar(b)?);
+    let gu = be.upload_vector(u12)?;
     let gv = u21.map(|v| be.upload_vector(v)).transpose()?;
-    let ua = carried_flow(be, &ga, &gb, &gu, gv.as_ref(), alpha, d)?;
-    drop((gu, gv));
-    be.warp(&ga, &ua, alpha, &mut wa);
-    if u21.is_none() {
-        return be.download_scalar(&wa);
-    }
-    // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
-    let mut wb = be.scalar(d)?;
-    be.warp(&gb, &ua, alpha - 1.0, &mut wb);
-    let mut out = be.scalar(d)?;
-    be.blend(&wa, &wb, alpha, &mut out);
+    // One block: the whole animation is its own source and output.
+    let at = Flows {
+        u12: &gu,
+        u21: gv.as_ref(),
+    };
+    let flows = match scheme {
+        Scheme::Scaled => BlockFlows::Scaled(at),
+        Scheme::Material => BlockFlows::Material {
+            at_src: at,
+            fallback: &gu,
+        },
+    };
+    let out = interpolate_block(be, &ga, &gb, flows, alpha, Frames::whole(d.nt), d)?;
     be.download_scalar(&out)
 }

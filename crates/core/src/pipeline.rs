@@ -517,6 +517,10 @@ fn l0_increment<B: Backend>(
     Ok((iters, steps, kept_best, best))
 }
 
+/// The band (in cells) of the projection's per-cell correction (SPEC §5), on the finest
+/// level and in the full-resolution apply alike.
+pub const PROJECT_BAND: f32 = 1.5;
+
 /// The projection step on the finest level (SPEC §5): bounded per-cell corrections,
 /// composed with `u`, each pass kept only if the error fell.
 fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<ProjectionReport> {
@@ -529,7 +533,13 @@ fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<
             return Err(Error::Interrupted);
         }
         be.warp(&w.src, &w.u, 1.0, &mut w.warped);
-        be.project_step(&w.warped, &w.tgt, 1.5, params.project_max_step, &mut w.du);
+        be.project_step(
+            &w.warped,
+            &w.tgt,
+            PROJECT_BAND,
+            params.project_max_step,
+            &mut w.du,
+        );
         be.compose(&w.u, &w.du, &mut w.u_new);
         let e = w.error_of(be, true);
         if e < err {

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use crate::backend::{Backend, CgBatch, CgState};
 use crate::error::Result;
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::ustep::OpParams;
 use crate::solve::LinearWork;
 
@@ -212,6 +212,19 @@ impl<B: Backend> Backend for Profiled<'_, B> {
         let b = self.cells_s(psi) * traffic::WARP as f64;
         self.time("warp", 1, b, || self.inner.warp(psi, u, alpha, out))
     }
+    fn warp_frames(
+        &self,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        alpha: f32,
+        f: Frames,
+        out: &mut Self::Scalar,
+    ) {
+        let b = self.cells_s(out) * traffic::WARP as f64;
+        self.time("warp_frames", 1, b, || {
+            self.inner.warp_frames(psi, u, alpha, f, out)
+        })
+    }
     fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar) {
         let b = self.cells_s(fine) * traffic::RESTRICT;
         self.time("restrict", 1, b, || {
@@ -255,9 +268,18 @@ impl<B: Backend> Backend for Profiled<'_, B> {
     fn splat(&self, dims: Dims) -> Result<Self::Splat> {
         self.inner.splat(dims)
     }
-    fn splat_key(&self, s: &mut Self::Splat, psi: &Self::Scalar, u: &Self::Vector, shift: f32) {
+    fn splat_key(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames,
+    ) {
         let n = self.cells_s(psi) * traffic::SPLAT_KEY as f64;
-        self.time("splat_key", 1, n, || self.inner.splat_key(s, psi, u, shift))
+        self.time("splat_key", 1, n, || {
+            self.inner.splat_key(s, psi, u, shift, f)
+        })
     }
     fn splat_accumulate(
         &self,
@@ -267,10 +289,12 @@ impl<B: Backend> Backend for Profiled<'_, B> {
         shift: f32,
         gain: f32,
         accept: f32,
+        f: Frames,
     ) {
         let n = self.cells_s(psi) * traffic::SPLAT_ACCUMULATE as f64;
         self.time("splat_accumulate", 1, n, || {
-            self.inner.splat_accumulate(s, psi, u, shift, gain, accept)
+            self.inner
+                .splat_accumulate(s, psi, u, shift, gain, accept, f)
         })
     }
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector) {

@@ -19,7 +19,7 @@ use bytemuck::{Pod, Zeroable};
 use l0flow_core::backend::{CgBatch, CgState};
 use l0flow_core::kernels::ustep::OpParams;
 use l0flow_core::solve::LinearWork;
-use l0flow_core::{Backend, Dims, Error, Field4, Result, VecField4};
+use l0flow_core::{Backend, Dims, Error, Field4, Frames, Result, VecField4};
 use wgpu::util::DeviceExt;
 
 use crate::context::{AdapterPreference, GpuContext};
@@ -39,12 +39,16 @@ struct Params {
     mz: u32,
     mt: u32,
     count: u32,
-    pad0: u32,
-    pad1: u32,
+    t_src: u32,
+    t_out: u32,
     a: f32,
     b: f32,
     c: f32,
     d: f32,
+    t_all: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 impl Params {
@@ -62,6 +66,13 @@ impl Params {
         self.a = a;
         self.b = b;
         self.c = c;
+        self
+    }
+    /// The blocks of one animation a windowed kernel reads and writes (`field::Frames`).
+    fn frames(mut self, f: Frames) -> Self {
+        self.t_src = f.src as u32;
+        self.t_out = f.out as u32;
+        self.t_all = f.nt as u32;
         self
     }
     fn second(mut self, d: Dims) -> Self {
@@ -502,6 +513,17 @@ impl GpuBackend {
         Ok(buf)
     }
 
+    /// The splat passes run over the source block (`psi`, `u`: the dispatch grid) into the
+    /// accumulators of the output block (the second grid).
+    fn splat_params(s: &GpuSplat, psi: &GpuScalar, u: &GpuVector, f: Frames) -> Params {
+        let (ds, d) = (psi.dims, s.dims);
+        assert!(
+            u.dims == ds && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
+            "splat: source block {ds} into {d}, {f:?}"
+        );
+        Params::grid(ds).second(d).frames(f)
+    }
+
     fn check_cells(dims: Dims) -> Result<()> {
         if dims.len() >= u32::MAX as usize / 2 {
             return Err(Error::Backend(format!(
@@ -666,10 +688,27 @@ impl Backend for GpuBackend {
     }
 
     fn warp(&self, psi: &GpuScalar, u: &GpuVector, alpha: f32, out: &mut GpuScalar) {
+        self.warp_frames(psi, u, alpha, Frames::whole(psi.dims.nt), out)
+    }
+
+    fn warp_frames(
+        &self,
+        psi: &GpuScalar,
+        u: &GpuVector,
+        alpha: f32,
+        f: Frames,
+        out: &mut GpuScalar,
+    ) {
+        let (ds, d) = (psi.dims, u.dims);
+        assert!(
+            out.dims == d && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
+            "warp_frames: blocks {ds} and {d}, {f:?}"
+        );
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.push(&out.buf);
-        self.run("warp", Params::grid(psi.dims).with(alpha, 0.0, 0.0), &b);
+        let p = Params::grid(d).second(ds).frames(f).with(alpha, 0.0, 0.0);
+        self.run("warp", p, &b);
     }
 
     fn restrict(&self, fine: &GpuScalar, scale: f32, coarse: &mut GpuScalar) {
@@ -741,11 +780,12 @@ impl Backend for GpuBackend {
         Ok(s)
     }
 
-    fn splat_key(&self, s: &mut GpuSplat, psi: &GpuScalar, u: &GpuVector, shift: f32) {
+    fn splat_key(&self, s: &mut GpuSplat, psi: &GpuScalar, u: &GpuVector, shift: f32, f: Frames) {
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.push(&s.key);
-        self.run("splat_key", Params::grid(s.dims).with(shift, 0.0, 0.0), &b);
+        let p = Self::splat_params(s, psi, u, f).with(shift, 0.0, 0.0);
+        self.run("splat_key", p, &b);
     }
 
     fn splat_accumulate(
@@ -756,15 +796,13 @@ impl Backend for GpuBackend {
         shift: f32,
         gain: f32,
         accept: f32,
+        f: Frames,
     ) {
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.extend(s.all());
-        self.run(
-            "splat_accumulate",
-            Params::grid(s.dims).with(shift, gain, accept),
-            &b,
-        );
+        let p = Self::splat_params(s, psi, u, f).with(shift, gain, accept);
+        self.run("splat_accumulate", p, &b);
     }
 
     fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {

@@ -14,7 +14,7 @@
 
 use glam::Vec4;
 use l0flow_core::kernels::ustep::OpParams;
-use l0flow_core::{cpu::CpuBackend, io, Backend, Dims, Field4, VecField4};
+use l0flow_core::{cpu::CpuBackend, io, Backend, Dims, Field4, Frames, VecField4};
 use l0flow_gpu::{AdapterPreference, GpuBackend};
 
 fn gpu() -> Option<GpuBackend> {
@@ -412,6 +412,82 @@ fn cg_batches_match_the_host_loop() {
     }
 }
 
+/// Frames `r` of a field, as a field of their own.
+fn frames_of(f: &Field4, r: std::ops::Range<usize>) -> Field4 {
+    let n = f.dims().frame_len();
+    let d = Dims {
+        nt: r.len(),
+        ..f.dims()
+    };
+    Field4::from_vec(d, f.data()[r.start * n..r.end * n].to_vec()).unwrap()
+}
+
+/// The kernels between blocks of one animation (`Frames`: warp.wgsl and splat.wgsl with
+/// a source block and an output block) against their CPU twins, on blocks whose lookups
+/// and landings also fall outside them (clamped and dropped alike).
+#[test]
+fn block_kernels() {
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let (out, src) = (d.nt / 4..d.nt / 2 + 1, 1..d.nt * 3 / 4 + 1);
+        let f = Frames {
+            src: src.start,
+            out: out.start,
+            nt: d.nt,
+        };
+        let (pa, pb) = (frames_of(&a, src.clone()), frames_of(&b, src.clone()));
+        let (bo, bs) = (Dims { nt: out.len(), ..d }, pa.dims());
+        let u_out = rand_vector(bo, 11, 2.5);
+        let (ga, gu) = (
+            g.upload_scalar(&pa).unwrap(),
+            g.upload_vector(&u_out).unwrap(),
+        );
+        let (mut co, mut go) = (Field4::zeros(bo), g.scalar(bo).unwrap());
+        for alpha in [1.0, -0.4] {
+            c.warp_frames(&pa, &u_out, alpha, f, &mut co);
+            g.warp_frames(&ga, &gu, alpha, f, &mut go);
+            close_s(
+                "warp_frames",
+                &co,
+                &g.download_scalar(&go).unwrap(),
+                STENCIL,
+            );
+        }
+        // The splat of the source block's material into the output block.
+        let u_src = rand_vector(bs, 12, 2.0);
+        let gb = g.upload_scalar(&pb).unwrap();
+        let gv = g.upload_vector(&u_src).unwrap();
+        let mut cs = c.splat(bo).unwrap();
+        let mut gs = g.splat(bo).unwrap();
+        c.splat_key(&mut cs, &pb, &u_src, 0.6, f);
+        g.splat_key(&mut gs, &gb, &gv, 0.6, f);
+        c.splat_accumulate(&mut cs, &pb, &u_src, 0.6, -1.0, 1.0, f);
+        g.splat_accumulate(&mut gs, &gb, &gv, 0.6, -1.0, 1.0, f);
+        let (mut rc, mut rg) = (VecField4::zeros(bo), g.vector(bo).unwrap());
+        c.splat_resolve(&cs, &mut rc);
+        g.splat_resolve(&gs, &mut rg);
+        let rg = g.download_vector(&rg).unwrap();
+        let holes = |v: &VecField4| v.comp(0).iter().map(|x| x.is_nan()).collect::<Vec<_>>();
+        assert_eq!(holes(&rc), holes(&rg), "block splat: holes differ");
+        assert!(
+            holes(&rc).iter().any(|&h| !h),
+            "block splat: nothing landed"
+        );
+        let finite = |v: &VecField4| {
+            let k = |a: usize| {
+                v.comp(a)
+                    .iter()
+                    .map(|&x| if x.is_nan() { 0.0 } else { x })
+                    .collect::<Vec<f32>>()
+            };
+            VecField4::from_components(bo, [k(0), k(1), k(2), k(3)]).unwrap()
+        };
+        close_v("block splat", &finite(&rc), &finite(&rg), 1e-3);
+    }
+}
+
 /// The forward splat (shaders/splat.wgsl against kernels::splat): the integer sums make
 /// the two agree but for the rounding of a weight product (FMA), so the carried flow
 /// matches to 1e-3 and the holes are the same cells; then a whole material-following
@@ -434,10 +510,11 @@ fn splat_kernels() {
                         be.upload_vector(&u21).unwrap(),
                     );
                     let mut s = be.splat(d).unwrap();
-                    be.splat_key(&mut s, &gb, &gu, 0.6);
-                    be.splat_key(&mut s, &ga, &gv, 0.4);
-                    be.splat_accumulate(&mut s, &gb, &gu, 0.6, 1.0, 1.0);
-                    be.splat_accumulate(&mut s, &ga, &gv, 0.4, -1.0, 1.0);
+                    let f = Frames::whole(d.nt);
+                    be.splat_key(&mut s, &gb, &gu, 0.6, f);
+                    be.splat_key(&mut s, &ga, &gv, 0.4, f);
+                    be.splat_accumulate(&mut s, &gb, &gu, 0.6, 1.0, 1.0, f);
+                    be.splat_accumulate(&mut s, &ga, &gv, 0.4, -1.0, 1.0, f);
                     let mut r = be.vector(d).unwrap();
                     be.splat_resolve(&s, &mut r);
                     let mut f1 = be.vector(d).unwrap();

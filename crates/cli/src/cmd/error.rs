@@ -5,9 +5,10 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use l0flow_core::resolution::Measures;
-use l0flow_core::{io::npy, kernels, levelset, resolution, Dims, Field4, VecField4};
+use l0flow_core::{io::npy, kernels, levelset, resolution, Backend, Dims, VecField4};
 
 use super::{load_pair, LoadArgs};
+use crate::backend::{with_backend, BackendChoice, Job};
 
 #[derive(Debug, Args)]
 pub struct ErrorArgs {
@@ -30,21 +31,53 @@ pub struct ErrorArgs {
     /// Also print the separate-pieces measure frame by frame (a lost drop shows as a dip).
     #[arg(long)]
     pub per_frame: bool,
+    /// Compute backend for W(A, u).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
+}
+
+/// The measures of `run`, on the chosen backend.
+struct Measure<'x> {
+    a: &'x ErrorArgs,
+    flow: Option<npy::FlowFile>,
+    streaming: bool,
+}
+
+impl Job for Measure<'_> {
+    type Output = ();
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+        if self.streaming {
+            run_streaming(be, self.a, self.flow)
+        } else {
+            run_whole(be, self.a, self.flow)
+        }
+    }
 }
 
 /// The streaming path, for a flow solved on a coarser grid (`register --grid`): the errors
 /// at B's full resolution, frame by frame.
-fn run_streaming(a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<()> {
+fn run_streaming<B: Backend>(
+    be: &B,
+    a: &ErrorArgs,
+    flow: Option<npy::FlowFile>,
+) -> anyhow::Result<()> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
     let identity = VecField4::zeros(Dims::new(1, 1, 1, 1));
-    let initial =
-        resolution::measure_frames(&mut ra, &mut rb, resolution::Apply::plain(&identity))?;
+    let blocks = resolution::Blocks::default();
+    let plain = resolution::Apply::plain(&identity);
+    let initial = resolution::measure_stream(be, &mut ra, &mut rb, plain, blocks)?;
     let after = match (flow, &a.flow) {
         (Some(f), Some(p)) => {
             let f = super::interpolate::for_source(f, p, ra.dims(), "A", a.refine)?;
             let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
-            Some(resolution::measure_frames(&mut ra, &mut rb, f.apply())?)
+            Some(resolution::measure_stream(
+                be,
+                &mut ra,
+                &mut rb,
+                f.apply(),
+                blocks,
+            )?)
         }
         _ => None,
     };
@@ -61,9 +94,16 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
         ra.dims() != rb.dims()
     };
-    if coarse_flow || sizes_differ {
-        return run_streaming(&a, flow);
-    }
+    let job = Measure {
+        a: &a,
+        flow,
+        streaming: coarse_flow || sizes_differ,
+    };
+    with_backend(a.backend, job)
+}
+
+/// The same-grid path: the whole animations at once.
+fn run_whole<B: Backend>(be: &B, a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<()> {
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let initial = Measures {
         error: kernels::metric::error(&fa.field, &fb.field),
@@ -80,9 +120,10 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
                     fa.field.dims()
                 );
             }
-            let mut w = Field4::zeros(u.dims());
-            kernels::warp::warp(&fa.field, &u, 1.0, &mut w);
-            Some(w)
+            let (ga, gu) = (be.upload_scalar(&fa.field)?, be.upload_vector(&u)?);
+            let mut w = be.scalar(u.dims())?;
+            be.warp(&ga, &gu, 1.0, &mut w);
+            Some(be.download_scalar(&w)?)
         }
         _ => None,
     };
@@ -90,7 +131,7 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
         error: kernels::metric::error(w, &fb.field),
         pieces: levelset::pieces(w, &fb.field),
     });
-    print_errors(&a, initial, after, fa.field.dims())
+    print_errors(a, initial, after, fa.field.dims())
 }
 
 fn print_errors(

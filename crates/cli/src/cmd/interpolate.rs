@@ -168,16 +168,36 @@ pub fn for_source(
     Ok(f)
 }
 
-/// The streaming path: any resolutions of one domain, output on A's grid, frame by frame.
+/// The streaming path: any resolutions of one domain, output on A's grid, block by block
+/// of output frames, on the chosen backend.
 fn run_streaming(
     a: &InterpolateArgs,
     v: Verbosity,
     fab: npy::FlowFile,
     fba: Option<npy::FlowFile>,
 ) -> anyhow::Result<()> {
-    if a.backend == BackendChoice::Gpu {
-        eprintln!("l0flow: note: frame-by-frame interpolation runs on the CPU");
+    struct Streaming<'x> {
+        a: &'x InterpolateArgs,
+        v: Verbosity,
+        fab: npy::FlowFile,
+        fba: Option<npy::FlowFile>,
     }
+    impl Job for Streaming<'_> {
+        type Output = ();
+        fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+            stream_on(be, self.a, self.v, self.fab, self.fba)
+        }
+    }
+    with_backend(a.backend, Streaming { a, v, fab, fba })
+}
+
+fn stream_on<B: Backend>(
+    be: &B,
+    a: &InterpolateArgs,
+    v: Verbosity,
+    fab: npy::FlowFile,
+    fba: Option<npy::FlowFile>,
+) -> anyhow::Result<()> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     let out = ra.dims();
     resolution::check_same_domain(out, &a.a, rb.dims(), &a.b)?;
@@ -186,14 +206,7 @@ fn run_streaming(
         (Some(f), Some(p)) => Some(for_source(f, p, rb.dims(), "B", a.refine)?),
         _ => None,
     };
-    let material = a.scheme == Scheme::Material && rb.dims() == out;
-    if a.scheme == Scheme::Material && !material {
-        eprintln!(
-            "l0flow: note: A is {out} and B is {}: the frame-by-frame material-following \
-             in-between needs takes of one size, so this one applies the scaled warp",
-            rb.dims()
-        );
-    }
+    let material = a.scheme == Scheme::Material;
     if a.keep_volume && rb.dims() != out {
         anyhow::bail!(
             "--keep-volume needs A and B of one size (A is {out}, B is {}): their volumes are counted in cells",
@@ -255,19 +268,18 @@ fn run_streaming(
                 None => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
             }
         };
-        if material {
-            resolution::interpolate_frames_material(
-                &mut ra,
-                &mut rb,
-                fab.apply(),
-                u21,
-                al,
-                out,
-                emit,
-            )?;
-        } else {
-            resolution::interpolate_frames(&mut ra, &mut rb, fab.apply(), u21, al, out, emit)?;
-        }
+        resolution::interpolate_stream(
+            be,
+            &mut ra,
+            &mut rb,
+            fab.apply(),
+            u21,
+            al,
+            a.scheme,
+            out,
+            resolution::Blocks::default(),
+            emit,
+        )?;
         let written = match whole {
             Some(field) => write_result(&a.output, a.format, al, &field, first)?,
             None => dir,

@@ -140,10 +140,24 @@ impl Stencil {
     /// The stencil at `pos = (x, y, z, t)` on `dims`, coordinates clamped to the grid.
     #[inline(always)]
     pub fn new(dims: Dims, pos: [f32; 4]) -> Self {
+        Self::in_frames(dims, pos, 0, dims.nt)
+    }
+
+    /// The stencil at `pos`, `t` in the time of an animation of `nt` frames, on a block of
+    /// it (`dims`) that holds frames `first..`: the t taps and weights are the whole
+    /// animation's (clamped to its ends), then indexed in the block. A tap outside the
+    /// block reads the block's nearest frame, which the callers' windows rule out.
+    #[inline(always)]
+    pub fn in_frames(dims: Dims, pos: [f32; 4], first: usize, nt: usize) -> Self {
         let (x0, x1, fx) = taps(pos[0], dims.nx);
         let (y0, y1, fy) = taps(pos[1], dims.ny);
         let (z0, z1, fz) = taps(pos[2], dims.nz);
-        let (t0, t1, ft) = taps(pos[3], dims.nt);
+        let (t0, t1, ft) = taps(pos[3], nt);
+        let last = dims.nt.saturating_sub(1);
+        let (t0, t1) = (
+            t0.saturating_sub(first).min(last),
+            t1.saturating_sub(first).min(last),
+        );
         let s = dims.strides();
         let (mut row, mut w) = ([0usize; 8], [0.0f32; 8]);
         let mut k = 0;

@@ -28,7 +28,7 @@ use std::sync::atomic::{AtomicI32, AtomicU32, Ordering::Relaxed};
 
 use rayon::prelude::*;
 
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, Field4, Frames, VecField4};
 
 /// Fixed-point scale of the sums (2¹⁴: 6·10⁻⁵ cells of resolution; flows up to ±128 cells
 /// on 30 sources a cell stay within an i32).
@@ -144,29 +144,25 @@ fn corners(pos: [f32; 4], d: Dims) -> [(usize, f32); 16] {
     out
 }
 
-/// Where the source at cell `i` (coordinates `c`) lands.
+/// Where the source at cell `i` (coordinates `c`, t in the animation's time) lands.
 #[inline(always)]
 fn landing(c: [usize; 4], u: &VecField4, i: usize, shift: f32) -> [f32; 4] {
     [0, 1, 2, 3].map(|a| c[a] as f32 - shift * u.comp(a)[i])
 }
 
-/// Key pass: every cell reached by a source keeps the lowest `ψ` among them.
-pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32) {
-    let d = s.dims;
-    assert!(psi.dims() == d && u.dims() == d, "splat_key: dims");
-    (0..d.len()).into_par_iter().for_each(|i| {
-        let pos = landing(d.coords(i), u, i, shift);
-        let k = ordered(psi.data()[i]);
-        for (c, w) in corners(pos, d) {
-            if w > 0.0 {
-                s.key[c].fetch_min(k, Relaxed);
-            }
-        }
+/// Key pass: every cell reached by a source keeps the lowest `ψ` among them. `psi` and
+/// `u` hold the source frames `f.src..` of an animation of `f.nt` frames, `s` the output
+/// frames `f.out..` ([`Frames`]); corners and weights are those of the whole animation's
+/// splat, so splatting every source frame whose material can reach an output block gives
+/// that block of the whole, bit for bit.
+pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
+    for_corners(s, psi, u, shift, f, |c, _w, v, _i| {
+        s.key[c].fetch_min(ordered(v), Relaxed);
     });
 }
 
 /// Accumulation pass: every source within `accept` cells of a cell's key adds
-/// `w·gain·u(p)` and `w` to it, in fixed point.
+/// `w·gain·u(p)` and `w` to it, in fixed point (blocks as in [`splat_key`]).
 pub fn splat_accumulate(
     s: &SplatBuffers,
     psi: &Field4,
@@ -174,51 +170,9 @@ pub fn splat_accumulate(
     shift: f32,
     gain: f32,
     accept: f32,
+    f: Frames,
 ) {
-    let d = s.dims;
-    assert!(psi.dims() == d && u.dims() == d, "splat_accumulate: dims");
-    (0..d.len()).into_par_iter().for_each(|i| {
-        let pos = landing(d.coords(i), u, i, shift);
-        let v = psi.data()[i];
-        let g = [0, 1, 2, 3].map(|a| gain * u.comp(a)[i]);
-        for (c, w) in corners(pos, d) {
-            if w > 0.0 && v <= unordered(s.key[c].load(Relaxed)) + accept {
-                for a in 0..4 {
-                    s.acc[a][c].fetch_add(fix(w * g[a]), Relaxed);
-                }
-                s.weight[c].fetch_add(fix(w), Relaxed);
-            }
-        }
-    });
-}
-
-/// [`splat_key`] for the sources of one frame: `psi` and `u` are frame `src_t` of an
-/// animation of `nt` frames (`u` a one-frame field), and `s` holds output frame `out_t`
-/// only. The corners and weights are those of the whole-animation splat, so splatting
-/// every frame whose material can reach `out_t` gives that frame of it exactly.
-pub fn splat_key_frame(
-    s: &SplatBuffers,
-    psi: &[f32],
-    u: &VecField4,
-    (src_t, out_t, nt): (usize, usize, usize),
-    shift: f32,
-) {
-    for_frame_corners(s, psi, u, (src_t, out_t, nt), shift, |c, _w, v, _i| {
-        s.key[c].fetch_min(ordered(v), Relaxed);
-    });
-}
-
-/// [`splat_accumulate`] for the sources of one frame (see [`splat_key_frame`]).
-pub fn splat_accumulate_frame(
-    s: &SplatBuffers,
-    psi: &[f32],
-    u: &VecField4,
-    frames: (usize, usize, usize),
-    shift: f32,
-    gain: f32,
-    accept: f32,
-) {
-    for_frame_corners(s, psi, u, frames, shift, |c, w, v, i| {
+    for_corners(s, psi, u, shift, f, |c, w, v, i| {
         if v <= unordered(s.key[c].load(Relaxed)) + accept {
             for a in 0..4 {
                 s.acc[a][c].fetch_add(fix(w * (gain * u.comp(a)[i])), Relaxed);
@@ -228,35 +182,40 @@ pub fn splat_accumulate_frame(
     });
 }
 
-/// Calls `f(cell of out_t, weight, ψ, source index)` for every corner in frame `out_t` of
-/// every source of frame `src_t`.
-fn for_frame_corners(
+/// Calls `f(cell of the output block, weight, ψ, source index)` for every corner in the
+/// output block of every source of the source block.
+fn for_corners(
     s: &SplatBuffers,
-    psi: &[f32],
+    psi: &Field4,
     u: &VecField4,
-    (src_t, out_t, nt): (usize, usize, usize),
     shift: f32,
-    f: impl Fn(usize, f32, f32, usize) + Sync,
+    f: Frames,
+    visit: impl Fn(usize, f32, f32, usize) + Sync,
 ) {
-    let d3 = s.dims;
-    let n3 = d3.frame_len();
+    let (ds, d) = (psi.dims(), s.dims);
     assert!(
-        d3.nt == 1 && psi.len() == n3 && u.dims() == d3,
-        "splat: one frame of sources into one frame"
+        u.dims() == ds && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
+        "splat: source block {ds} from frame {} into {d} from frame {} of {}",
+        f.src,
+        f.out,
+        f.nt
     );
-    let d = Dims { nt, ..d3 };
-    let base = out_t * n3;
-    (0..n3).into_par_iter().for_each(|i| {
-        let [x, y, z, _] = d3.coords(i);
-        let pos = landing([x, y, z, src_t], u, i, shift);
-        // A source a frame or more away from `out_t` has no corner in it with a weight
-        // (most of the window's sources): skip its corners.
-        if nt > 1 && (pos[3] - out_t as f32).abs() >= 1.0 {
+    // Corners in the animation's grid; the output block is a run of its cells.
+    let whole = Dims { nt: f.nt, ..d };
+    let n3 = d.frame_len();
+    let (lo, hi) = (f.out * n3, (f.out + d.nt) * n3);
+    let (first, last) = (f.out as f32, (f.out + d.nt) as f32 - 1.0);
+    (0..ds.len()).into_par_iter().for_each(|i| {
+        let [x, y, z, t] = ds.coords(i);
+        let pos = landing([x, y, z, f.src + t], u, i, shift);
+        // A source a frame or more outside the output block has no weighted corner in it
+        // (most sources of a window): skip its corners.
+        if f.nt > 1 && (pos[3] < first - 1.0 || pos[3] > last + 1.0) {
             return;
         }
-        for (c, w) in corners(pos, d) {
-            if w > 0.0 && (base..base + n3).contains(&c) {
-                f(c - base, w, psi[i], i);
+        for (c, w) in corners(pos, whole) {
+            if w > 0.0 && (lo..hi).contains(&c) {
+                visit(c - lo, w, psi.data()[i], i);
             }
         }
     });
@@ -380,8 +339,8 @@ mod tests {
             u.comp_mut(0)[x] = 8.0;
         }
         let s = SplatBuffers::new(d);
-        splat_key(&s, &psi2, &u, 0.5);
-        splat_accumulate(&s, &psi2, &u, 0.5, 1.0, 1.0);
+        splat_key(&s, &psi2, &u, 0.5, Frames::whole(1));
+        splat_accumulate(&s, &psi2, &u, 0.5, 1.0, 1.0, Frames::whole(1));
         let mut out = VecField4::zeros(d);
         splat_resolve(&s, &mut out);
         for x in 8..12 {
@@ -395,5 +354,59 @@ mod tests {
         assert!(!filled.comp(0)[12].is_nan());
         // The inner holes (no neighbour yet) take the fallback on a last pass.
         assert_eq!(filled.comp(0)[13], u.comp(0)[13]);
+    }
+
+    /// A block of output frames splatted from a block of source frames that holds every
+    /// source reaching it is that block of the whole animation's splat, bit for bit.
+    #[test]
+    fn a_block_of_frames_is_the_whole_splat_there() {
+        let d = Dims::new(6, 5, 4, 9);
+        let psi = Field4::from_fn(d, |[x, y, z, t]| {
+            (x as f32 * 0.8).sin() * 2.0 + y as f32 * 0.3 - z as f32 + 0.2 * t as f32
+        });
+        let u = VecField4::from_fn(d, |[x, y, z, t]| {
+            glam::Vec4::new(
+                (y as f32 + t as f32).sin() * 2.0,
+                (x as f32 * 0.7).cos(),
+                0.3 * z as f32 - 0.2 * t as f32,
+                (x as f32 + y as f32 * 0.5).sin() * 1.5,
+            )
+        });
+        let shift = 0.5;
+        let whole = SplatBuffers::new(d);
+        splat_key(&whole, &psi, &u, shift, Frames::whole(d.nt));
+        splat_accumulate(&whole, &psi, &u, shift, -1.0, 0.7, Frames::whole(d.nt));
+        let mut want = VecField4::zeros(d);
+        splat_resolve(&whole, &mut want);
+        // Output frames 3..6; |shift·u_t| ≤ 0.75, so sources of frames 1..8 reach them.
+        let (out, src) = (3..6, 1..8);
+        let block = |r: std::ops::Range<usize>| Dims { nt: r.len(), ..d };
+        let n3 = d.frame_len();
+        let psi_b = Field4::from_vec(
+            block(src.clone()),
+            psi.data()[src.start * n3..src.end * n3].to_vec(),
+        )
+        .unwrap();
+        let u_b = VecField4::from_components(
+            block(src.clone()),
+            [0, 1, 2, 3].map(|a| u.comp(a)[src.start * n3..src.end * n3].to_vec()),
+        )
+        .unwrap();
+        let f = Frames {
+            src: src.start,
+            out: out.start,
+            nt: d.nt,
+        };
+        let s = SplatBuffers::new(block(out.clone()));
+        splat_key(&s, &psi_b, &u_b, shift, f);
+        splat_accumulate(&s, &psi_b, &u_b, shift, -1.0, 0.7, f);
+        let mut got = VecField4::zeros(block(out.clone()));
+        splat_resolve(&s, &mut got);
+        for a in 0..4 {
+            let w = &want.comp(a)[out.start * n3..out.end * n3];
+            for (i, (g, w)) in got.comp(a).iter().zip(w).enumerate() {
+                assert_eq!(g.to_bits(), w.to_bits(), "component {a}, cell {i}");
+            }
+        }
     }
 }

@@ -3,9 +3,11 @@
 
 use multiversion::multiversion;
 
+use rayon::prelude::*;
+
 use super::gather::{Gather, RowTaps};
-use super::par_planes_init;
-use crate::field::{Field4, VecField4};
+use super::{par_planes_init, Stencil};
+use crate::field::{Field4, Frames, VecField4};
 
 /// `out(p) = ψ(p − α·u(p))`.
 pub fn warp(psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
@@ -27,6 +29,46 @@ pub fn warp(psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
             }
         },
     );
+}
+
+/// [`warp`] between blocks of one animation (see [`Frames`]): `psi` holds frames
+/// `f.src..` and `u` and `out` frames `f.out..`, of `f.nt` in all. Output frame `k` is
+/// animation frame `f.out + k`, sampled at `p − α·u(p)` in the animation's time. With
+/// [`Frames::whole`] and blocks of one size it is [`warp`], bit for bit.
+pub fn warp_frames(psi: &Field4, u: &VecField4, alpha: f32, f: Frames, out: &mut Field4) {
+    let (ds, d) = (psi.dims(), u.dims());
+    assert_eq!(out.dims(), d, "warp_frames: output dims");
+    assert!(
+        (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
+        "warp_frames: blocks {ds} from frame {} and {d} from frame {} of {}",
+        f.src,
+        f.out,
+        f.nt
+    );
+    if f == Frames::whole(d.nt) && ds == d {
+        return warp(psi, u, alpha, out);
+    }
+    let src = psi.data();
+    let c = u.comps();
+    out.data_mut()
+        .par_chunks_mut(d.nx)
+        .enumerate()
+        .for_each(|(r, row)| {
+            let (y, r2) = (r % d.ny, r / d.ny);
+            let (z, t) = (r2 % d.nz, r2 / d.nz);
+            let base = r * d.nx;
+            let tt = (f.out + t) as f32;
+            for (x, o) in row.iter_mut().enumerate() {
+                let i = base + x;
+                let pos = [
+                    x as f32 - alpha * c[0][i],
+                    y as f32 - alpha * c[1][i],
+                    z as f32 - alpha * c[2][i],
+                    tt - alpha * c[3][i],
+                ];
+                *o = Stencil::in_frames(ds, pos, f.src, f.nt).apply(src);
+            }
+        });
 }
 
 /// One row of [`warp`]. Compiled also for the wider vector units (multiversion picks one
@@ -136,5 +178,49 @@ mod tests {
         assert_eq!(o.get(0, 1, 1, 1), f.get(0, 1, 1, 1)); // clamped at the border
         warp(&f, &u, 0.0, &mut o);
         assert_eq!(o, f);
+    }
+
+    /// A block of output frames warped from a block of source frames that holds every
+    /// frame its lookups reach is that block of the whole warp, bit for bit.
+    #[test]
+    fn a_block_of_frames_is_the_whole_warp_there() {
+        let d = Dims::new(7, 4, 3, 10);
+        let psi = Field4::from_fn(d, |[x, y, z, t]| {
+            (x as f32 * 0.9).sin() * 2.0 + (y * y) as f32 * 0.3 - z as f32 + 0.5 * t as f32
+        });
+        let u = VecField4::from_fn(d, |[x, y, _, t]| {
+            Vec4::new(
+                (y as f32 + t as f32).sin() * 3.0,
+                0.5,
+                -0.7,
+                (x as f32).cos() * 1.9,
+            )
+        });
+        let mut want = Field4::zeros(d);
+        warp(&psi, &u, 0.8, &mut want);
+        let n3 = d.frame_len();
+        // Output frames 4..7 reach at most 0.8·1.9 + 1 < 3 frames: sources 1..10.
+        for (out, src) in [(4..7, 1..10), (0..2, 0..5), (8..10, 5..10)] {
+            let bo = Dims { nt: out.len(), ..d };
+            let bs = Dims { nt: src.len(), ..d };
+            let psi_b =
+                Field4::from_vec(bs, psi.data()[src.start * n3..src.end * n3].to_vec()).unwrap();
+            let u_b = VecField4::from_components(
+                bo,
+                [0, 1, 2, 3].map(|a| u.comp(a)[out.start * n3..out.end * n3].to_vec()),
+            )
+            .unwrap();
+            let mut got = Field4::zeros(bo);
+            let f = Frames {
+                src: src.start,
+                out: out.start,
+                nt: d.nt,
+            };
+            warp_frames(&psi_b, &u_b, 0.8, f, &mut got);
+            let w = &want.data()[out.start * n3..out.end * n3];
+            for (i, (g, w)) in got.data().iter().zip(w).enumerate() {
+                assert_eq!(g.to_bits(), w.to_bits(), "frames {out:?}, cell {i}");
+            }
+        }
     }
 }
