@@ -71,6 +71,29 @@ pub struct AnimSource {
     pub grid_type: Vec<String>,
     /// Non-finite values replaced by `--sanitize`.
     pub sanitized: usize,
+    /// Where an OpenVDB input sat in the world, so that OpenVDB output can sit there too.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vdb: Option<VdbSpace>,
+}
+
+/// The placement of an OpenVDB input: what its frames' transform and grid were.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct VdbSpace {
+    /// The grid read (`phi`, `surface`, ...).
+    pub grid: String,
+    /// Blender/mantaflow's dense layout (values in cells).
+    pub mantaflow: bool,
+    /// Stored as half floats.
+    pub half: bool,
+    /// Edge of a voxel in world units.
+    pub voxel_size: f64,
+    /// World position of index (0, 0, 0).
+    pub translation: [f64; 3],
+    /// Index of the animation's cell (0, 0, 0) (a sparse sequence's frames are placed in
+    /// the union of their boxes; this is its low corner).
+    pub index_origin: [i32; 3],
+    /// Width of the narrow band in cells.
+    pub band: f32,
 }
 
 /// A loaded animation: the 4D level set and where it came from.
@@ -229,6 +252,8 @@ pub struct Frame {
     pub sparse: bool,
     /// Width of the narrow band in cells (0 for `.uni`).
     pub band: f32,
+    /// The frame's grid and transform (`.vdb`).
+    pub vdb: Option<VdbSpace>,
 }
 
 /// Reads one frame file (`.uni` or `.vdb`).
@@ -251,6 +276,15 @@ pub fn read_frame(path: &Path) -> Result<Frame> {
                     ", sparse, world units"
                 }
             ),
+            vdb: Some(VdbSpace {
+                grid: v.grid.clone(),
+                mantaflow: v.mantaflow,
+                half: v.half,
+                voxel_size: v.voxel_size,
+                translation: v.translation,
+                index_origin: v.origin,
+                band: v.band,
+            }),
             data: v.data,
             grid_type: vec!["level set".into()],
             sparse: !v.mantaflow,
@@ -267,12 +301,13 @@ pub fn read_frame(path: &Path) -> Result<Frame> {
         data: g.data,
         sparse: false,
         band: 0.0,
+        vdb: None,
     })
 }
 
 /// Frames of one grid: the same box for all, or — for sparse level sets — each embedded in
 /// the union of their boxes. Other mismatches are an error naming the frame.
-fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec<f32>)> {
+fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec<f32>, [i32; 3])> {
     let f0 = &read[0];
     let same = read
         .iter()
@@ -283,7 +318,7 @@ fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec
         for f in &read {
             data.extend_from_slice(&f.data);
         }
-        return Ok((dims, data));
+        return Ok((dims, data, f0.origin));
     }
     if let Some(((_, p), f)) = frames
         .iter()
@@ -326,7 +361,7 @@ fn common_grid(frames: &[(u32, PathBuf)], read: Vec<Frame>) -> Result<(Dims, Vec
             }
         }
     }
-    Ok((dims, data))
+    Ok((dims, data, lo))
 }
 
 /// Loads an animation from a folder of frames or a `.npy`/`.npz` file.
@@ -412,7 +447,12 @@ fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
         .map(|(_, p)| read_frame(p))
         .collect::<Result<_>>()?;
     let (format, grid_type) = (read[0].format.clone(), read[0].grid_type.clone());
-    let (dims, data) = common_grid(&frames, read)?;
+    let vdb = read[0].vdb.clone();
+    let (dims, data, lo) = common_grid(&frames, read)?;
+    let vdb = vdb.map(|v| VdbSpace {
+        index_origin: lo,
+        ..v
+    });
     Ok(Animation {
         field: Field4::from_vec(dims, data)?,
         source: AnimSource {
@@ -423,6 +463,7 @@ fn load_sequence(path: &Path, range: Option<FrameRange>) -> Result<Animation> {
             last_frame: frames.last().unwrap().0,
             grid_type,
             sanitized: 0,
+            vdb,
         },
     })
 }
@@ -471,6 +512,7 @@ pub(crate) fn load_array(path: &Path, range: Option<FrameRange>) -> Result<Anima
             last_frame: last,
             grid_type: vec![],
             sanitized: 0,
+            vdb: None,
         },
     })
 }

@@ -55,6 +55,7 @@ impl FrameReader {
             last_frame: frames.last().unwrap().0,
             grid_type: first.grid_type.clone(),
             sanitized: 0,
+            vdb: first.vdb.clone(),
         };
         Ok(FrameReader {
             dims,
@@ -105,6 +106,7 @@ impl FrameReader {
                 last_frame: d.nt.saturating_sub(1) as u32,
                 grid_type: vec![],
                 sanitized: 0,
+                vdb: None,
             },
         }
     }

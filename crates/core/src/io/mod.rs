@@ -10,5 +10,5 @@ pub mod preview;
 pub mod uni;
 pub mod vdb;
 
-pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions};
+pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions, VdbSpace};
 pub use frames::FrameReader;
