@@ -8,6 +8,7 @@ use l0flow_core::io::{anim, mesh, npy, uni};
 use l0flow_core::levelset::volume;
 use l0flow_core::{interpolate, resolution, Backend, Dims, Field4, VecField4};
 
+use super::vdb_out::{self, VdbOutArgs};
 use super::{ensure_dir, load_pair, LoadArgs};
 use crate::backend::{with_backend, BackendChoice, Job};
 use crate::output::Verbosity;
@@ -23,6 +24,9 @@ pub enum Format {
     Obj,
     /// The same as binary PLY: OUT/alpha_0.50/mesh_####.ply.
     Ply,
+    /// One OpenVDB level set per frame: Blender's OUT/alpha_0.50/data/fluid_data_####.vdb,
+    /// or with --vdb-layout sparse OUT/alpha_0.50/surface.####.vdb (see --vdb-*).
+    Vdb,
 }
 
 impl Format {
@@ -98,6 +102,8 @@ pub struct InterpolateArgs {
     /// the flow file records, from the registration's projection settings; 0 disables).
     #[arg(long, value_name = "PASSES")]
     pub refine: Option<usize>,
+    #[command(flatten)]
+    pub vdb: VdbOutArgs,
     #[command(flatten)]
     pub load: LoadArgs,
 }
@@ -222,13 +228,20 @@ fn run_streaming(
     } else {
         1
     };
+    let vdb_opts = (a.format == Format::Vdb)
+        .then(|| {
+            a.vdb
+                .options(ra.source.vdb.as_ref(), [out.nx, out.ny, out.nz], 1.0)
+        })
+        .transpose()?;
     for &al in &a.alpha {
         let want = volume::blended_volumes(&va, &vb, al);
         let u21 = fba.as_ref().map(|f| f.apply());
         let bar = crate::output::frame_bar(out.nt as u64, &alpha_name(al), v);
         // Each frame goes out as soon as it is made; an .npy is assembled first.
-        let dir = match a.format {
-            Format::Uni => a.output.join(alpha_name(al)).join("data"),
+        let dir = match (a.format, &vdb_opts) {
+            (Format::Uni, _) => a.output.join(alpha_name(al)).join("data"),
+            (Format::Vdb, Some(o)) => vdb_out::alpha_frames_dir(&a.output.join(alpha_name(al)), o),
             _ => a.output.join(alpha_name(al)),
         };
         if a.format != Format::Npy {
@@ -250,9 +263,10 @@ fn run_streaming(
                 field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
                 return Ok(());
             }
-            match a.format.mesh_ext() {
-                Some(ext) => write_mesh_frame(&dir, ext, number, dims3, &f, None).map(|_| ()),
-                None => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
+            match (a.format.mesh_ext(), &vdb_opts) {
+                (Some(ext), _) => write_mesh_frame(&dir, ext, number, dims3, &f, None).map(|_| ()),
+                (None, Some(o)) => vdb_out::write_frame(&dir, o, number, dims3, &f).map(|_| ()),
+                (None, None) => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
             }
         };
         if material {
@@ -349,6 +363,11 @@ fn write_result_quietly(
             npy::write_field(&p, field)?;
             p
         }
+        Format::Vdb => {
+            let d = field.dims();
+            let opts = l0flow_core::io::vdb::VdbWriteOptions::blender([d.nx, d.ny, d.nz]);
+            write_vdb_sequence(&out.join(alpha_name(alpha)), field, first_frame, &opts)?
+        }
         Format::Obj | Format::Ply => {
             let dir = out.join(alpha_name(alpha));
             std::fs::create_dir_all(&dir).map_err(|e| l0flow_core::Error::io(&dir, e))?;
@@ -361,6 +380,28 @@ fn write_result_quietly(
             dir
         }
     })
+}
+
+/// Writes one `.vdb` per frame of `field` (frames numbered from `first`) under
+/// `alpha_dir`, in parallel; returns the folder of the frames.
+pub fn write_vdb_sequence(
+    alpha_dir: &Path,
+    field: &Field4,
+    first: u32,
+    opts: &l0flow_core::io::vdb::VdbWriteOptions,
+) -> anyhow::Result<PathBuf> {
+    use rayon::prelude::*;
+    let dir = vdb_out::alpha_frames_dir(alpha_dir, opts);
+    std::fs::create_dir_all(&dir).map_err(|e| l0flow_core::Error::io(&dir, e))?;
+    let d = field.dims();
+    (0..d.nt)
+        .into_par_iter()
+        .map(|t| {
+            let n = first as usize + t;
+            vdb_out::write_frame(&dir, opts, n, [d.nx, d.ny, d.nz], field.frame(t))
+        })
+        .collect::<l0flow_core::Result<Vec<_>>>()?;
+    Ok(dir)
 }
 
 /// Writes one mesh per frame of `field` into `dir` (frames numbered from `first`), in
@@ -436,13 +477,22 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         volume::frame_volumes(&fa.field),
         volume::frame_volumes(&fb.field),
     );
+    let vdb_opts = (a.format == Format::Vdb)
+        .then(|| {
+            a.vdb
+                .options(fa.source.vdb.as_ref(), [d.nx, d.ny, d.nz], 1.0)
+        })
+        .transpose()?;
     let mut report = Vec::new();
     for (al, f) in a.alpha.iter().zip(fields.iter_mut()) {
         let want = volume::blended_volumes(&va, &vb, *al);
         let before = volume::frame_volumes(f);
         let offsets = a.keep_volume.then(|| volume::keep_volume(f, &want, 2.0));
         let got = volume::frame_volumes(f);
-        let p = write_result(&a.output, a.format, *al, f, first)?;
+        let p = match &vdb_opts {
+            Some(o) => write_vdb_sequence(&a.output.join(alpha_name(*al)), f, first, o)?,
+            None => write_result(&a.output, a.format, *al, f, first)?,
+        };
         let (mean, worst) = volume::deviation(&got, &want);
         if v != Verbosity::Quiet {
             println!(

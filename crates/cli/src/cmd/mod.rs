@@ -10,6 +10,7 @@ pub mod mesh;
 pub mod preview;
 pub mod register;
 pub mod resample;
+pub mod vdb_out;
 
 use std::path::{Path, PathBuf};
 
