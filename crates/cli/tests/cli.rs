@@ -742,3 +742,150 @@ fn meshes_are_written_per_frame_for_blender() {
         "obj or ply",
     );
 }
+
+#[test]
+fn interpolate_writes_openvdb_for_blender_and_houdini() {
+    // Two balls in a 16⁴ box, B moved by +2 cells in x, and the flow between them.
+    let d = tmpdir("vdb");
+    let n = 16usize;
+    let ball = |cx: f32| -> Vec<f32> {
+        let mut v = Vec::with_capacity(n.pow(4));
+        for _t in 0..n {
+            for z in 0..n {
+                for y in 0..n {
+                    for x in 0..n {
+                        let r = ((x as f32 - cx).powi(2)
+                            + (y as f32 - 8.0).powi(2)
+                            + (z as f32 - 8.0).powi(2))
+                        .sqrt();
+                        v.push((r - 4.5).clamp(-7.0, 5.0));
+                    }
+                }
+            }
+        }
+        v
+    };
+    let (a, b) = (d.join("a.npy"), d.join("b.npy"));
+    write_npy_f32(&a, &[n, n, n, n], &ball(6.0));
+    write_npy_f32(&b, &[n, n, n, n], &ball(8.0));
+    let flow = d.join("a2b.npz");
+    let o = run(&[&"register", &a, &b, &"-o", &flow, &"--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let interp = |out: &Path, extra: &[&str]| {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &"interpolate",
+            &a,
+            &b,
+            &"--flow-ab",
+            &flow,
+            &"--alpha",
+            &"0.5",
+            &"-o",
+        ];
+        args.push(&out);
+        for e in extra {
+            args.push(e);
+        }
+        run(&args)
+    };
+    let info = |p: &Path| {
+        let o = run(&[&"info", &p]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+
+    // Blender's layout: alpha_0.50/data/fluid_data_####.vdb, the same values as the .uni.
+    let (uni, vdb) = (d.join("uni"), d.join("vdb"));
+    assert!(interp(&uni, &[]).status.success());
+    let o = interp(&vdb, &["--format", "vdb"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in 1..=n {
+        assert!(vdb
+            .join(format!("alpha_0.50/data/fluid_data_{f:04}.vdb"))
+            .is_file());
+    }
+    let text = info(&vdb.join("alpha_0.50"));
+    assert!(
+        text.contains("OpenVDB (grid phi, float, mantaflow)"),
+        "{text}"
+    );
+    assert!(text.contains("16 x 16 x 16"), "{text}");
+    let o = run(&[
+        &"error",
+        &uni.join("alpha_0.50"),
+        &vdb.join("alpha_0.50"),
+        &"--json",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["error"].as_f64(), Some(0.0), "{j}");
+
+    // Houdini's: surface.####.vdb, half floats, zip, frame by frame.
+    let sparse = d.join("sparse");
+    let o = interp(
+        &sparse,
+        &[
+            "--format",
+            "vdb",
+            "--vdb-layout",
+            "sparse",
+            "--vdb-half",
+            "--vdb-compression",
+            "zip",
+            "--stream",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(sparse.join("alpha_0.50/surface.0001.vdb").is_file());
+    let text = info(&sparse.join("alpha_0.50"));
+    assert!(text.contains("half float, sparse"), "{text}");
+
+    // An OpenVDB input's grid goes on to the output: resample the Blender layout.
+    let small = d.join("small");
+    let o = run(&[
+        &"resample",
+        &vdb.join("alpha_0.50"),
+        &"--grid",
+        &"8x8x8x16",
+        &"--format",
+        &"vdb",
+        &"-o",
+        &small,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = info(&small);
+    assert!(text.contains("8 x 8 x 8"), "{text}");
+
+    // Bad options and an output that cannot be written fail cleanly.
+    assert_clean_failure(
+        &interp(&d.join("x"), &["--format", "vdb", "--cell-size", "0"]),
+        "--cell-size",
+    );
+    assert_clean_failure(
+        &run(&[
+            &"resample",
+            &vdb.join("alpha_0.50"),
+            &"--grid",
+            &"8x16x16x16",
+            &"--format",
+            &"vdb",
+            &"-o",
+            &d.join("y"),
+        ]),
+        "cubic",
+    );
+    // A folder where frame 3 should go: that frame cannot be renamed into place.
+    let blocked = d.join("blocked");
+    let data = blocked.join("alpha_0.50/data");
+    std::fs::create_dir_all(data.join("fluid_data_0003.vdb/x")).unwrap();
+    assert_clean_failure(
+        &interp(&blocked, &["--format", "vdb"]),
+        "fluid_data_0003.vdb",
+    );
+    let partial: Vec<_> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".partial"))
+        .collect();
+    assert!(partial.is_empty(), "half-written files left: {partial:?}");
+    let _ = std::fs::remove_dir_all(&d);
+}
