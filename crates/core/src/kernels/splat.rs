@@ -61,28 +61,54 @@ pub fn unordered(k: u32) -> f32 {
 /// `x` in fixed point, rounded half up (the same expression as the shader's).
 #[inline(always)]
 pub fn fix(x: f32) -> i32 {
-    (x * FIX + 0.5).floor() as i32
+    // floor without the libm call (80 of them a source made it most of the accumulation
+    // pass): truncate, step down where truncation went up. Saturates as `floor as i32`.
+    let y = x * FIX + 0.5;
+    let i = y as i32;
+    if (i as f32) > y {
+        i.saturating_sub(1)
+    } else {
+        i
+    }
+}
+
+/// One cell's accumulators: the key, the four flow sums and the weight sum.
+///
+/// Why one struct a cell (not one array per sum, as the GPU's buffers): a corner's
+/// accumulation touches all six, and six arrays cost six cache misses a corner where one
+/// 24-byte cell costs one.
+struct Cell {
+    key: AtomicU32,
+    acc: [AtomicI32; 4],
+    weight: AtomicI32,
+}
+
+impl Cell {
+    fn empty() -> Self {
+        Cell {
+            key: AtomicU32::new(NO_KEY),
+            acc: Default::default(),
+            weight: AtomicI32::new(0),
+        }
+    }
 }
 
 /// The splat's accumulators over one grid: a key, four flow sums and a weight sum per
 /// cell, all integers.
 pub struct SplatBuffers {
     dims: Dims,
-    key: Vec<AtomicU32>,
-    acc: [Vec<AtomicI32>; 4],
-    weight: Vec<AtomicI32>,
+    cells: Vec<Cell>,
 }
 
 impl SplatBuffers {
     /// Cleared buffers for `dims`.
     pub fn new(dims: Dims) -> Self {
-        let n = dims.len();
-        let ints = || (0..n).map(|_| AtomicI32::new(0)).collect::<Vec<_>>();
         SplatBuffers {
             dims,
-            key: (0..n).map(|_| AtomicU32::new(NO_KEY)).collect(),
-            acc: [ints(), ints(), ints(), ints()],
-            weight: ints(),
+            cells: (0..dims.len())
+                .into_par_iter()
+                .map(|_| Cell::empty())
+                .collect(),
         }
     }
 
@@ -93,10 +119,7 @@ impl SplatBuffers {
 
     /// Back to no source.
     pub fn clear(&mut self) {
-        self.key.par_iter_mut().for_each(|k| *k.get_mut() = NO_KEY);
-        for a in self.acc.iter_mut().chain(std::iter::once(&mut self.weight)) {
-            a.par_iter_mut().for_each(|v| *v.get_mut() = 0);
-        }
+        self.cells.par_iter_mut().for_each(|c| *c = Cell::empty());
     }
 }
 
@@ -106,42 +129,49 @@ impl SplatBuffers {
 #[inline(always)]
 fn corners(pos: [f32; 4], d: Dims) -> [(usize, f32); 16] {
     let n = [d.nx, d.ny, d.nz, d.nt];
-    let mut lo = [0i64; 4];
-    let mut f = [0f32; 4];
+    let stride = [1, d.nx, d.nx * d.ny, d.nx * d.ny * d.nz];
+    // Per axis, the two taps: offset in the grid, weight, inside the grid. Computed once
+    // per axis (not per corner): the splat's cost is here.
+    let mut ax = [[(0usize, 0f32, true); 2]; 4];
     for a in 0..4 {
         if n[a] > 1 {
             // Clamped so that the shader's i32 conversion stays in range; no corner of a
             // point beyond [−1, n] is inside either way.
             let p = pos[a].clamp(-2.0, n[a] as f32 + 1.0);
-            let fl = p.floor();
-            lo[a] = fl as i64;
-            f[a] = p - fl;
+            let fl = floor_small(p);
+            let f = p - fl as f32;
+            for (bit, tap) in ax[a].iter_mut().enumerate() {
+                let c = fl + bit as i64;
+                let w = if bit == 1 { f } else { 1.0 - f };
+                let inside = c >= 0 && c < n[a] as i64;
+                *tap = (c.clamp(0, n[a] as i64 - 1) as usize * stride[a], w, inside);
+            }
+        } else {
+            ax[a] = [(0, 1.0, true), (0, 0.0, true)];
         }
     }
     let mut out = [(0usize, 0f32); 16];
     for (k, o) in out.iter_mut().enumerate() {
-        let mut idx = 0usize;
-        let mut w = 1.0f32;
-        let mut inside = true;
-        // t, then z, y, x: strides from the slowest axis.
-        for a in (0..4).rev() {
-            let bit = (k >> a) & 1;
-            let (c, wa) = if n[a] > 1 {
-                (lo[a] + bit as i64, if bit == 1 { f[a] } else { 1.0 - f[a] })
-            } else {
-                (0, if bit == 1 { 0.0 } else { 1.0 })
-            };
-            inside &= c >= 0 && c < n[a] as i64;
-            w *= wa;
-            idx = idx * n[a] + c.clamp(0, n[a] as i64 - 1) as usize;
-        }
-        *o = if inside && w > 0.0 {
-            (idx, w)
+        let [(ix, wx, vx), (iy, wy, vy), (iz, wz, vz), (it, wt, vt)] =
+            [0, 1, 2, 3].map(|a| ax[a][(k >> a) & 1]);
+        // wt·wz·wy·wx in that order, as the shader multiplies it.
+        let w = ((wt * wz) * wy) * wx;
+        *o = if vx && vy && vz && vt && w > 0.0 {
+            (it + iz + iy + ix, w)
         } else {
             (0, 0.0)
         };
     }
     out
+}
+
+/// `floor(p)` for `p` in [−2, 2³¹), exactly, without the libm call `floor` is on x86-64
+/// targets lacking SSE4.1 (a tenth of the splat's time): truncate, then step down where
+/// truncation went up (negative non-integers). NaN gives 0, as `floor(NaN) as i64` does.
+#[inline(always)]
+fn floor_small(p: f32) -> i64 {
+    let i = p as i32;
+    (if (i as f32) > p { i - 1 } else { i }) as i64
 }
 
 /// Where the source at cell `i` (coordinates `c`, t in the animation's time) lands.
@@ -156,8 +186,8 @@ fn landing(c: [usize; 4], u: &VecField4, i: usize, shift: f32) -> [f32; 4] {
 /// splat, so splatting every source frame whose material can reach an output block gives
 /// that block of the whole, bit for bit.
 pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
-    for_corners(s, psi, u, shift, f, |c, _w, v, _i| {
-        s.key[c].fetch_min(ordered(v), Relaxed);
+    for_corners(s, psi, u, shift, f, |c, _w, v, _i, excl| {
+        min_u32(&s.cells[c].key, ordered(v), excl);
     });
 }
 
@@ -172,25 +202,57 @@ pub fn splat_accumulate(
     accept: f32,
     f: Frames,
 ) {
-    for_corners(s, psi, u, shift, f, |c, w, v, i| {
-        if v <= unordered(s.key[c].load(Relaxed)) + accept {
+    for_corners(s, psi, u, shift, f, |c, w, v, i, excl| {
+        let cell = &s.cells[c];
+        if v <= unordered(cell.key.load(Relaxed)) + accept {
             for a in 0..4 {
-                s.acc[a][c].fetch_add(fix(w * (gain * u.comp(a)[i])), Relaxed);
+                add_i32(&cell.acc[a], fix(w * (gain * u.comp(a)[i])), excl);
             }
-            s.weight[c].fetch_add(fix(w), Relaxed);
+            add_i32(&cell.weight, fix(w), excl);
         }
     });
 }
 
-/// Calls `f(cell of the output block, weight, ψ, source index)` for every corner in the
-/// output block of every source of the source block.
+/// `a += v`: a plain load and store where the caller has the cell to itself (no other
+/// task writes it meanwhile), an atomic add otherwise. Both wrap, so both give the same
+/// integers.
+#[inline(always)]
+fn add_i32(a: &AtomicI32, v: i32, exclusive: bool) {
+    if exclusive {
+        a.store(a.load(Relaxed).wrapping_add(v), Relaxed);
+    } else {
+        a.fetch_add(v, Relaxed);
+    }
+}
+
+/// `a = min(a, v)`, as [`add_i32`].
+#[inline(always)]
+fn min_u32(a: &AtomicU32, v: u32, exclusive: bool) {
+    if exclusive {
+        a.store(a.load(Relaxed).min(v), Relaxed);
+    } else {
+        a.fetch_min(v, Relaxed);
+    }
+}
+
+/// Calls `visit(cell of the output block, weight, ψ, source index, exclusive)` for every
+/// corner in the output block of every source of the source block.
+///
+/// Why stripes: atomic read-modify-writes (96 a source) made the CPU splat most of the
+/// in-between's time at 64⁴. The corners of a source of frame `s` that moves at most `c`
+/// frames (`|shift·u_t| ≤ c`) lie in frames `s − c ..= s + c + 1`, so stripes of
+/// `2c + 1` source frames two apart write disjoint frames: the even stripes run in
+/// parallel, then the odd ones, each cell written by one task at a time with plain loads
+/// and stores (`exclusive`); then the sources that move farther, with atomics. The sums
+/// are integers, so the order changes nothing. Too few stripes (short animations): one
+/// parallel pass with atomics.
 fn for_corners(
     s: &SplatBuffers,
     psi: &Field4,
     u: &VecField4,
     shift: f32,
     f: Frames,
-    visit: impl Fn(usize, f32, f32, usize) + Sync,
+    visit: impl Fn(usize, f32, f32, usize, bool) + Sync,
 ) {
     let (ds, d) = (psi.dims(), s.dims);
     assert!(
@@ -205,7 +267,7 @@ fn for_corners(
     let n3 = d.frame_len();
     let (lo, hi) = (f.out * n3, (f.out + d.nt) * n3);
     let (first, last) = (f.out as f32, (f.out + d.nt) as f32 - 1.0);
-    (0..ds.len()).into_par_iter().for_each(|i| {
+    let source = |i: usize, exclusive: bool| {
         let [x, y, z, t] = ds.coords(i);
         let pos = landing([x, y, z, f.src + t], u, i, shift);
         // A source a frame or more outside the output block has no weighted corner in it
@@ -215,10 +277,40 @@ fn for_corners(
         }
         for (c, w) in corners(pos, whole) {
             if w > 0.0 && (lo..hi).contains(&c) {
-                visit(c - lo, w, psi.data()[i], i);
+                visit(c - lo, w, psi.data()[i], i, exclusive);
             }
         }
-    });
+    };
+    // Stripes of 2c + 1 frames, at least four a thread; the sources that move farther
+    // than c frames (a few fast cells) go after them, atomically.
+    let threads = rayon::current_num_threads().max(1);
+    let c = ((ds.nt / (4 * threads)).max(3) - 1) / 2;
+    let w = 2 * c + 1;
+    let stripes = ds.nt.div_ceil(w);
+    let near = |i: usize| (shift * u.comp(3)[i]).abs() <= c as f32;
+    let n_src = ds.frame_len();
+    if f.nt > 1 && stripes >= 4 {
+        for color in 0..2 {
+            (0..stripes)
+                .into_par_iter()
+                .filter(|j| j % 2 == color)
+                .for_each(|j| {
+                    let frames = j * w..((j + 1) * w).min(ds.nt);
+                    for i in frames.start * n_src..frames.end * n_src {
+                        if near(i) {
+                            source(i, true);
+                        }
+                    }
+                });
+        }
+        (0..ds.len()).into_par_iter().for_each(|i| {
+            if !near(i) {
+                source(i, false);
+            }
+        });
+        return;
+    }
+    (0..ds.len()).into_par_iter().for_each(|i| source(i, false));
 }
 
 /// The carried flow: each cell's weighted mean, NaN (in every component) where no source
@@ -232,10 +324,11 @@ pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {
         .zip(ot.par_iter_mut())
         .enumerate()
         .for_each(|(i, (((x, y), z), t))| {
-            let w = s.weight[i].load(Relaxed);
+            let cell = &s.cells[i];
+            let w = cell.weight.load(Relaxed);
             let v = |a: usize| {
                 if w > 0 {
-                    s.acc[a][i].load(Relaxed) as f32 / w as f32
+                    cell.acc[a].load(Relaxed) as f32 / w as f32
                 } else {
                     f32::NAN
                 }
@@ -311,6 +404,42 @@ mod tests {
             assert_eq!(unordered(ordered(v)).to_bits(), v.to_bits());
         }
         assert!(unordered(NO_KEY) > 1e30 || unordered(NO_KEY).is_nan());
+    }
+
+    #[test]
+    fn small_floors_are_floors() {
+        for p in [
+            -2.0f32,
+            -1.5,
+            -1.0,
+            -1e-10,
+            -0.0,
+            0.0,
+            1e-10,
+            0.5,
+            1.0,
+            3.999,
+            4.0,
+            1e6 + 0.5,
+        ] {
+            assert_eq!(floor_small(p), p.floor() as i64, "{p}");
+        }
+        assert_eq!(floor_small(f32::NAN), 0);
+        for x in [
+            -1e9f32,
+            -3.0,
+            -1.0 / 32768.0,
+            -1e-9,
+            0.0,
+            1e-9,
+            0.25,
+            1.0 / 32768.0,
+            7.5,
+            1e9,
+        ] {
+            assert_eq!(fix(x), (x * FIX + 0.5).floor() as i32, "fix({x})");
+        }
+        assert_eq!(fix(f32::NAN), 0);
     }
 
     #[test]
@@ -408,5 +537,58 @@ mod tests {
                 assert_eq!(g.to_bits(), w.to_bits(), "component {a}, cell {i}");
             }
         }
+    }
+
+    /// The striped passes (plain loads and stores in disjoint frames) give the integers
+    /// of a plain sequential splat, on an animation long enough for stripes.
+    #[test]
+    fn the_striped_splat_is_the_sequential_one() {
+        let d = Dims::new(5, 4, 3, 24);
+        let psi = Field4::from_fn(d, |[x, y, z, t]| {
+            (x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32
+        });
+        let u = VecField4::from_fn(d, |[x, y, z, t]| {
+            glam::Vec4::new(
+                (y as f32 + t as f32).sin() * 2.0,
+                (x as f32 * 0.7).cos(),
+                0.3 * z as f32,
+                (x as f32 + t as f32 * 0.5).sin() * 1.7,
+            )
+        });
+        let (shift, gain, accept) = (0.6, -1.0, 0.8);
+        let s = SplatBuffers::new(d);
+        splat_key(&s, &psi, &u, shift, Frames::whole(d.nt));
+        splat_accumulate(&s, &psi, &u, shift, gain, accept, Frames::whole(d.nt));
+        // c = ⌈0.6·1.7⌉ = 2: stripes of 5 frames, 5 of them.
+        let mut key = vec![NO_KEY; d.len()];
+        let mut acc = vec![[0i32; 5]; d.len()];
+        for pass in 0..2 {
+            for i in 0..d.len() {
+                let pos = landing(d.coords(i), &u, i, shift);
+                for (c, w) in corners(pos, d) {
+                    if w <= 0.0 {
+                        continue;
+                    }
+                    let v = psi.data()[i];
+                    if pass == 0 {
+                        key[c] = key[c].min(ordered(v));
+                    } else if v <= unordered(key[c]) + accept {
+                        for a in 0..4 {
+                            acc[c][a] = acc[c][a].wrapping_add(fix(w * (gain * u.comp(a)[i])));
+                        }
+                        acc[c][4] = acc[c][4].wrapping_add(fix(w));
+                    }
+                }
+            }
+        }
+        for c in 0..d.len() {
+            let cell = &s.cells[c];
+            assert_eq!(cell.key.load(Relaxed), key[c], "key, cell {c}");
+            for a in 0..4 {
+                assert_eq!(cell.acc[a].load(Relaxed), acc[c][a], "sum {a}, cell {c}");
+            }
+            assert_eq!(cell.weight.load(Relaxed), acc[c][4], "weight, cell {c}");
+        }
+        assert!(acc.iter().any(|a| a[4] > 0));
     }
 }
