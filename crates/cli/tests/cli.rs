@@ -938,3 +938,87 @@ fn interpolate_writes_openvdb_for_blender_and_houdini() {
     assert!(partial.is_empty(), "half-written files left: {partial:?}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn output_frames_are_the_bytes_of_a_whole_run() {
+    // `interpolate --output-frames` (a render farm's job) writes those frames of the whole
+    // in-between byte for byte: OpenVDB (its UUID is a hash of the contents) and .uni with
+    // SOURCE_DATE_EPOCH fixing the header's write time.
+    let d = tmpdir("output-frames");
+    let (a, b) = (
+        repo().join("data/droplets/A"),
+        repo().join("data/droplets/B"),
+    );
+    let (fab, fba) = (d.join("a2b.npz"), d.join("b2a.npz"));
+    for (src, dst, f) in [(&a, &b, &fab), (&b, &a, &fba)] {
+        let o = run(&[&"register", src, dst, &"--grid", &"16x16x16x16", &"-o", f]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let make = |format: &str, out: &Path, frames: Option<&str>| {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &"interpolate",
+            &a,
+            &b,
+            &"--flow-ab",
+            &fab,
+            &"--flow-ba",
+            &fba,
+            &"--alpha",
+            &"0.5",
+            &"--format",
+        ];
+        args.push(&format);
+        args.extend([&"-o" as &dyn AsRef<std::ffi::OsStr>, &out]);
+        let fr;
+        if let Some(r) = frames {
+            fr = r.to_string();
+            args.push(&"--output-frames");
+            args.push(&fr);
+        }
+        let o = bin()
+            .args(args.iter().map(|a| a.as_ref()))
+            .env("SOURCE_DATE_EPOCH", "1700000000")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    for (format, name) in [("vdb", "fluid_data"), ("uni", "phi")] {
+        let (whole, part) = (
+            d.join(format!("whole-{format}")),
+            d.join(format!("part-{format}")),
+        );
+        make(format, &whole, None);
+        make(format, &part, Some("7..13"));
+        let ext = if format == "vdb" { "vdb" } else { "uni" };
+        let dir = |o: &Path| o.join("alpha_0.50/data");
+        let written: Vec<_> = std::fs::read_dir(dir(&part))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(written.len(), 7, "{format}: {written:?}");
+        for n in 7..=13 {
+            let f = format!("{name}_{n:04}.{ext}");
+            let (x, y) = (
+                std::fs::read(dir(&part).join(&f)).unwrap(),
+                std::fs::read(dir(&whole).join(&f)).unwrap(),
+            );
+            assert!(x == y, "{format}: {f} differs from the whole run's");
+        }
+    }
+    // Frames outside the in-between, and npy, are refused.
+    let o = run(&[
+        &"interpolate",
+        &a,
+        &b,
+        &"--flow-ab",
+        &fab,
+        &"--alpha",
+        &"0.5",
+        &"--output-frames",
+        &"30..40",
+        &"-o",
+        &d.join("bad"),
+    ]);
+    assert_clean_failure(&o, "output-frames");
+    assert!(stderr(&o).contains("1..32"), "{}", stderr(&o));
+}

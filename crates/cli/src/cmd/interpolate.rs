@@ -102,6 +102,12 @@ pub struct InterpolateArgs {
     /// the flow file records, from the registration's projection settings; 0 disables).
     #[arg(long, value_name = "PASSES")]
     pub refine: Option<usize>,
+    /// Write only these output frames (numbered as written, like A's frames; inclusive),
+    /// byte-identical to the same frames of a whole run and reading only the input frames
+    /// they need: one in-between fanned out over many jobs. Frame by frame; per-frame
+    /// formats only. (`--frames` selects input frames.)
+    #[arg(long, value_name = "FIRST..LAST")]
+    pub output_frames: Option<anim::FrameRange>,
     #[command(flatten)]
     pub vdb: VdbOutArgs,
     #[command(flatten)]
@@ -241,6 +247,26 @@ fn stream_on<B: Backend>(
     } else {
         1
     };
+    // The output frames to make, 0-based.
+    let only = match a.output_frames {
+        None => 0..out.nt,
+        Some(r) => {
+            if a.format == Format::Npy {
+                anyhow::bail!(
+                    "--output-frames writes frames one file each: use --format uni, vdb, obj or ply, not npy"
+                );
+            }
+            let last = first as usize + out.nt - 1;
+            if (r.first as usize) < first as usize || r.last as usize > last {
+                anyhow::bail!(
+                    "--output-frames {}..{}: the in-between's frames are {first}..{last} (numbered like A's)",
+                    r.first,
+                    r.last
+                );
+            }
+            (r.first - first) as usize..(r.last - first) as usize + 1
+        }
+    };
     let vdb_opts = (a.format == Format::Vdb)
         .then(|| {
             a.vdb
@@ -250,7 +276,7 @@ fn stream_on<B: Backend>(
     for &al in &a.alpha {
         let want = volume::blended_volumes(&va, &vb, al);
         let u21 = fba.as_ref().map(|f| f.apply());
-        let bar = crate::output::frame_bar(out.nt as u64, &alpha_name(al), v);
+        let bar = crate::output::frame_bar(only.len() as u64, &alpha_name(al), v);
         // Each frame goes out as soon as it is made; an .npy is assembled first.
         let dir = match (a.format, &vdb_opts) {
             (Format::Uni, _) => a.output.join(alpha_name(al)).join("data"),
@@ -282,7 +308,7 @@ fn stream_on<B: Backend>(
                 (None, None) => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
             }
         };
-        resolution::interpolate_stream(
+        resolution::interpolate_stream_frames(
             be,
             &mut ra,
             &mut rb,
@@ -292,6 +318,7 @@ fn stream_on<B: Backend>(
             a.scheme,
             out,
             resolution::Blocks::default(),
+            only.clone(),
             emit,
         )?;
         let written = match whole {
@@ -451,7 +478,8 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     let fab = npy::read_flow_file(&a.flow_ab)?;
     let fba = a.flow_ba.as_deref().map(npy::read_flow_file).transpose()?;
     let coarse = |f: &npy::FlowFile| f.full != f.u.dims();
-    let mut stream = a.stream || coarse(&fab) || fba.as_ref().is_some_and(coarse);
+    let mut stream =
+        a.stream || a.output_frames.is_some() || coarse(&fab) || fba.as_ref().is_some_and(coarse);
     if !stream {
         // Takes of different sizes can only come from `register --grid`: the streaming
         // path checks the flows against them.

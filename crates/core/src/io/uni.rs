@@ -240,10 +240,19 @@ pub fn encode(dims_xyz: [usize; 3], data: &[f32]) -> Result<Vec<u8>> {
     info[..s.len()].copy_from_slice(s.as_bytes());
     raw.extend_from_slice(&info);
     raw.extend_from_slice(&0i32.to_le_bytes());
-    let ts = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0);
+    // The write time, as mantaflow records it; SOURCE_DATE_EPOCH (seconds, the
+    // reproducible-builds convention) fixes it, so that jobs writing runs of frames
+    // (`interpolate --output-frames`) give the bytes of a whole run.
+    let ts = std::env::var("SOURCE_DATE_EPOCH")
+        .ok()
+        .and_then(|s| s.trim().parse::<u64>().ok())
+        .map(|s| s.saturating_mul(1000))
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_millis() as u64)
+                .unwrap_or(0)
+        });
     raw.extend_from_slice(&ts.to_le_bytes());
     for v in data {
         raw.extend_from_slice(&v.to_le_bytes());

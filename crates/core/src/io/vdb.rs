@@ -753,19 +753,18 @@ fn blosc_lz4(src: &[u8], typesize: usize) -> Vec<u8> {
     out
 }
 
-/// A 36-character UUID for the header (OpenVDB writes a random one per file).
-fn uuid() -> String {
-    use std::hash::{BuildHasher, Hasher};
+/// A 36-character UUID for the header, from the file's contents. OpenVDB writes a random
+/// one per file (its readers only tell files apart by it); one from the contents tells
+/// different files apart as well and makes the same frame the same bytes, whichever job
+/// wrote it (`interpolate --output-frames`).
+fn uuid(contents: &[u8]) -> String {
+    use std::hash::Hasher;
     let mut hex = String::new();
     for i in 0..2u64 {
-        // RandomState is seeded randomly per process; the time and counter vary it per file.
-        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        // DefaultHasher::new() has fixed keys: the same contents give the same hash.
+        let mut h = std::collections::hash_map::DefaultHasher::new();
         h.write_u64(i);
-        h.write_u128(
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_nanos()),
-        );
+        h.write(contents);
         hex.push_str(&format!("{:016X}", h.finish()));
     }
     format!(
@@ -853,7 +852,9 @@ pub fn encode(dims: [usize; 3], data: &[f32], opts: &VdbWriteOptions) -> Result<
     out.u32(LIBRARY_VERSION.0);
     out.u32(LIBRARY_VERSION.1);
     out.u8(1); // grid offsets follow
-    out.buf.extend_from_slice(uuid().as_bytes());
+               // The UUID is patched in once the rest is written (it is a hash of it).
+    let uuid_at = out.buf.len();
+    out.buf.extend_from_slice(&[b'0'; 36]);
     out.u32(0); // file metadata: none, as Blender
     out.u32(1); // one grid
 
@@ -926,6 +927,8 @@ pub fn encode(dims: [usize; 3], data: &[f32], opts: &VdbWriteOptions) -> Result<
         out.buf[offsets_at + 8 * i..offsets_at + 8 * i + 8]
             .copy_from_slice(&(v as i64).to_le_bytes());
     }
+    let id = uuid(&out.buf[uuid_at + 36..]);
+    out.buf[uuid_at..uuid_at + 36].copy_from_slice(id.as_bytes());
     Ok(out.buf)
 }
 

@@ -33,7 +33,8 @@ pub use grid::{
 };
 pub use resample::{downsample, frame_on, resample_frames};
 pub use stream::{
-    error_stream, interpolate_stream, measure_stream, Apply, Blocks, Measures, Refine,
+    error_stream, interpolate_stream, interpolate_stream_frames, measure_stream, Apply, Blocks,
+    Measures, Refine,
 };
 
 #[cfg(test)]
@@ -363,6 +364,65 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_run_of_output_frames_is_those_frames_of_the_whole() {
+        let d = Dims::new(12, 8, 6, 10);
+        let a = blob(d, [4.0, 4.0, 3.0, 4.0], 2.5);
+        let b = blob(d, [7.0, 4.0, 3.0, 5.0], 2.5);
+        let u = VecField4::from_fn(d.halved(), |[x, ..]| {
+            Vec4::new(1.5, 0.0, 0.1 * x as f32, 0.5)
+        });
+        let ap = Apply {
+            u: &u,
+            refine: Some(Refine {
+                passes: 2,
+                max_step: 0.5,
+            }),
+        };
+        for scheme in [Scheme::Material, Scheme::Scaled] {
+            let (whole, _) = stream(&a, &b, ap, Some(ap), 0.4, scheme, d, Blocks::default());
+            let n = d.frame_len();
+            let mut got = Vec::new();
+            interpolate_stream_frames(
+                &crate::cpu::CpuBackend,
+                &mut FrameReader::from_field(&a, "a"),
+                &mut FrameReader::from_field(&b, "b"),
+                ap,
+                Some(ap),
+                0.4,
+                scheme,
+                d,
+                Blocks::Frames(2),
+                3..8,
+                |t, f| {
+                    got.push(t);
+                    assert_eq!(
+                        f[..],
+                        whole.data()[t * n..(t + 1) * n],
+                        "{scheme}: frame {t}"
+                    );
+                    Ok(())
+                },
+            )
+            .unwrap();
+            assert_eq!(got, (3..8).collect::<Vec<_>>());
+            let bad = interpolate_stream_frames(
+                &crate::cpu::CpuBackend,
+                &mut FrameReader::from_field(&a, "a"),
+                &mut FrameReader::from_field(&b, "b"),
+                ap,
+                None,
+                0.4,
+                scheme,
+                d,
+                Blocks::default(),
+                8..11,
+                |_, _| Ok(()),
+            );
+            assert!(bad.unwrap_err().to_string().contains("not within"));
         }
     }
 }

@@ -308,9 +308,38 @@ pub fn interpolate_stream<B: Backend>(
     scheme: Scheme,
     out: Dims,
     blocks: Blocks,
+    emit: impl FnMut(usize, Vec<f32>) -> Result<()>,
+) -> Result<()> {
+    let all = 0..out.nt;
+    interpolate_stream_frames(be, a, b, ab, ba, alpha, scheme, out, blocks, all, emit)
+}
+
+/// [`interpolate_stream`] for output frames `only` (0-based, within the animation): those
+/// frames of the whole in-between, bit for bit, reading only the input frames they reach —
+/// so that jobs on many machines can each make a run of frames.
+#[allow(clippy::too_many_arguments)]
+pub fn interpolate_stream_frames<B: Backend>(
+    be: &B,
+    a: &mut FrameReader,
+    b: &mut FrameReader,
+    ab: Apply<'_>,
+    ba: Option<Apply<'_>>,
+    alpha: f32,
+    scheme: Scheme,
+    out: Dims,
+    blocks: Blocks,
+    only: std::ops::Range<usize>,
     mut emit: impl FnMut(usize, Vec<f32>) -> Result<()>,
 ) -> Result<()> {
     check_alpha(alpha)?;
+    if only.start >= only.end || only.end > out.nt {
+        return Err(Error::invalid(format!(
+            "output frames {}..{} are not within the {} frames of the in-between",
+            only.start + 1,
+            only.end,
+            out.nt
+        )));
+    }
     let (mut sa, mut sb) = (Source::new(a, out), Source::new(b, out));
     // How far, in frames, the block's lookups and splatted material reach, and the
     // refinement's lookups from the block's first source frame.
@@ -323,11 +352,11 @@ pub fn interpolate_stream<B: Backend>(
     let (mut f12, mut f21) = (FlowCache::new(ab), ba.map(FlowCache::new));
     let material = scheme == Scheme::Material;
     let step = blocks.frames(out);
-    for t0 in (0..out.nt).step_by(step) {
+    for t0 in only.clone().step_by(step) {
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
         }
-        let t1 = (t0 + step).min(out.nt);
+        let t1 = (t0 + step).min(only.end);
         let (s0, s1) = (t0.saturating_sub(k), (t1 + k).min(out.nt));
         sa.drop_before(s0.saturating_sub(margin));
         sb.drop_before(s0.saturating_sub(margin));
