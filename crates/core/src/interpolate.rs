@@ -165,12 +165,13 @@ pub fn interpolate_block<B: Backend>(
 ) -> Result<B::Scalar> {
     check_alpha(alpha)?;
     let mut wa = be.scalar(out)?;
-    let mut wb = be.scalar(out)?;
-    match flows {
+    let wb = match flows {
         BlockFlows::Scaled(at_out) => {
             be.warp_frames(a, at_out.u12, alpha, f, &mut wa);
             let Some(u21) = at_out.u21 else { return Ok(wa) };
+            let mut wb = be.scalar(out)?;
             be.warp_frames(b, u21, 1.0 - alpha, f, &mut wb);
+            wb
         }
         BlockFlows::Material { at_src, fallback } => {
             let ua = carried_flow(be, a, b, at_src, fallback, alpha, f, out)?;
@@ -179,9 +180,11 @@ pub fn interpolate_block<B: Backend>(
                 return Ok(wa);
             }
             // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
+            let mut wb = be.scalar(out)?;
             be.warp_frames(b, &ua, alpha - 1.0, f, &mut wb);
+            wb
         }
-    }
+    };
     let mut blended = be.scalar(out)?;
     be.blend(&wa, &wb, alpha, &mut blended);
     Ok(blended)

@@ -93,8 +93,8 @@ pub struct InterpolateArgs {
     /// (1 − α)·V_A + α·V_B (at most 2 cells).
     #[arg(long)]
     pub keep_volume: bool,
-    /// Work frame by frame on the CPU, holding only the input frames each output frame
-    /// needs (automatic when a flow was solved on a coarser grid): for long sequences at
+    /// Work block by block of output frames (on the chosen backend), holding only the
+    /// input frames each block needs (automatic when a flow was solved on a coarser grid): for long sequences at
     /// full resolution.
     #[arg(long)]
     pub stream: bool,
@@ -225,22 +225,6 @@ fn stream_on<B: Backend>(
             rb.dims()
         );
     }
-    // Per-frame liquid volumes of A and B, for --keep-volume (one pass over each).
-    let volumes = |path: &Path| -> anyhow::Result<Vec<u64>> {
-        let mut r = a.load.reader(path)?;
-        (0..r.dims().nt)
-            .map(|t| {
-                let f = r.frame(t)?;
-                r.keep(t + 1, usize::MAX);
-                Ok(f.iter().filter(|&&v| v < 0.0).count() as u64)
-            })
-            .collect()
-    };
-    let (va, vb) = if a.keep_volume {
-        (volumes(&a.a)?, volumes(&a.b)?)
-    } else {
-        (Vec::new(), Vec::new())
-    };
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
@@ -266,6 +250,23 @@ fn stream_on<B: Backend>(
             }
             (r.first - first) as usize..(r.last - first) as usize + 1
         }
+    };
+    // Per-frame liquid volumes of A and B for --keep-volume: one pass over the output
+    // frames made (0 elsewhere), so that a run of frames reads only its own.
+    let volumes = |path: &Path| -> anyhow::Result<Vec<u64>> {
+        let mut r = a.load.reader(path)?;
+        let mut v = vec![0u64; r.dims().nt];
+        for t in only.clone() {
+            let f = r.frame(t)?;
+            r.keep(t + 1, usize::MAX);
+            v[t] = f.iter().filter(|&&x| x < 0.0).count() as u64;
+        }
+        Ok(v)
+    };
+    let (va, vb) = if a.keep_volume {
+        (volumes(&a.a)?, volumes(&a.b)?)
+    } else {
+        (Vec::new(), Vec::new())
     };
     let vdb_opts = (a.format == Format::Vdb)
         .then(|| {
