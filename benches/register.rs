@@ -3,6 +3,7 @@
 //!
 //! ```sh
 //! cargo bench --bench register                      # 32⁴, every backend present
+//! cargo bench --bench register -- --list            # the guard lines only (below)
 //! L0FLOW_BENCH_64=1 cargo bench --bench register    # also 64⁴ on shared/data (slow)
 //! ```
 //!
@@ -84,8 +85,59 @@ fn gpu() -> Option<(GpuBackend, &'static str)> {
     }
 }
 
+/// The regression guard (no timing assertion): the 32⁴ end-to-end time beside the copy
+/// bandwidth measured in the same minute, and their product — the time in units of
+/// "bytes this machine could copy meanwhile", which stays put when the machine is merely
+/// busier or slower and grows when the code does more work. BENCHMARKS.md records it per
+/// session.
+fn guard(a: &Field4, b: &Field4) {
+    let bw_before = l0flow::core::profile::copy_bandwidth(3);
+    let best = |f: &mut dyn FnMut()| {
+        (0..3)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let params = Params::default();
+    let mut flows = Vec::new();
+    let reg = best(&mut || {
+        flows = vec![
+            pipeline::register(&CpuBackend, a, b, &params, &mut |_| {})
+                .expect("registration")
+                .u,
+        ];
+    });
+    let u12 = flows.pop().expect("a flow");
+    let between = best(&mut || {
+        let mut f = l0flow::core::interpolate::interpolate(&CpuBackend, a, b, &u12, None, 0.5)
+            .expect("in-between");
+        l0flow::core::levelset::volume::keep_blended_volume(&mut f, a, b, 0.5);
+    });
+    let bw_after = l0flow::core::profile::copy_bandwidth(3);
+    let bw = 0.5 * (bw_before + bw_after);
+    println!(
+        "guard: copy bandwidth {:.1} GB/s (before {:.1}, after {:.1})",
+        bw / 1e9,
+        bw_before / 1e9,
+        bw_after / 1e9
+    );
+    for (what, secs) in [
+        ("register 32^4 L0 (defaults, A -> B)", reg),
+        ("in-between 32^4 (material, one-way, volume kept)", between),
+    ] {
+        println!(
+            "guard: {what}: {secs:.3} s = {:.1} GB of copy traffic",
+            secs * bw / 1e9
+        );
+    }
+}
+
 fn register(c: &mut Criterion) {
     let (a, b) = pair(&repo().join("data/droplets"));
+    guard(&a, &b);
     let gpu = gpu();
     bench_pair(c, "register droplets 32^4", "cpu", &CpuBackend, &a, &b);
     if let Some((g, name)) = &gpu {

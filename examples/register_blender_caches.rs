@@ -4,6 +4,7 @@
 //! cargo run --release --example register_blender_caches -- takeA/cache takeB/cache out/
 //! ```
 use l0flow::core::io::{self, anim, npy};
+use l0flow::core::levelset::volume;
 use l0flow::core::{cpu::CpuBackend, interpolate::interpolate, pipeline::register, Params};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -30,7 +31,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     npy::write_flow(&out.join("a2b.npz"), &ab.u)?;
     npy::write_flow(&out.join("b2a.npz"), &ba.u)?;
     // The half-way take, as a Blender cache: out/half/data/phi_####.uni
-    let half = interpolate(&CpuBackend, &a.field, &b.field, &ab.u, Some(&ba.u), 0.5)?;
+    // (with each frame's liquid volume kept, as `l0flow interpolate` does by default)
+    let mut half = interpolate(&CpuBackend, &a.field, &b.field, &ab.u, Some(&ba.u), 0.5)?;
+    volume::keep_blended_volume(&mut half, &a.field, &b.field, 0.5);
     anim::write_uni_sequence(&out.join("half/data"), &half, a.source.first_frame)?;
     println!("wrote {}", out.join("half/data").display());
     Ok(())

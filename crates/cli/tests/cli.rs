@@ -293,10 +293,19 @@ fn register_interpolate_roundtrip_small_synthetic() {
         rep["alphas"][1]["volume_cells"].as_array().unwrap().len(),
         n
     );
-    // --keep-volume holds each frame's liquid volume to (1 − α)·V_A + α·V_B; --scheme
-    // scaled is recorded; the frame-by-frame path gives the same frames.
+    // By default each frame's liquid volume is held to (1 − α)·V_A + α·V_B.
+    assert_eq!(rep["keep_volume"], true);
+    let al = &rep["alphas"][1];
+    let got = al["volume_cells"].as_array().unwrap();
+    let want = al["volume_target"].as_array().unwrap();
+    for (g, w) in got.iter().zip(want) {
+        let (g, w) = (g.as_f64().unwrap(), w.as_f64().unwrap());
+        assert!((g - w).abs() <= 0.01 * w + 1.0, "volume {g} against {w}");
+    }
+    // --no-keep-volume leaves it as made; --scheme scaled is recorded; the frame-by-frame
+    // path gives the same frames.
     for (dir, extra) in [
-        ("kv", &["--keep-volume"][..]),
+        ("free", &["--no-keep-volume"][..]),
         ("scaled", &["--scheme", "scaled"][..]),
         ("stream", &["--stream"][..]),
     ] {
@@ -332,14 +341,10 @@ fn register_interpolate_roundtrip_small_synthetic() {
             serde_json::from_slice(&std::fs::read(o_dir.join("interpolate.json")).unwrap())
                 .unwrap();
         let al = &rep["alphas"][0];
-        if dir == "kv" {
-            assert_eq!(rep["keep_volume"], true);
-            let got = al["volume_cells"].as_array().unwrap();
-            let want = al["volume_target"].as_array().unwrap();
-            for (g, w) in got.iter().zip(want) {
-                let (g, w) = (g.as_f64().unwrap(), w.as_f64().unwrap());
-                assert!((g - w).abs() <= 0.01 * w + 1.0, "volume {g} against {w}");
-            }
+        if dir == "free" {
+            assert_eq!(rep["keep_volume"], false);
+            assert_eq!(al["volume_cells"], al["volume_before_keep"]);
+            assert!(al["level_set_offsets"].is_null());
         } else {
             assert_eq!(rep["scheme"], "scaled");
         }

@@ -205,6 +205,55 @@ impl Job for BenchJob {
                 be.error(&ga, &gb);
             },
         );
+        row(&mut rows, "blend", traffic::BLEND as f64, &mut || {
+            be.blend(&ga, &gb, 0.5, &mut s)
+        });
+        row(
+            &mut rows,
+            "project step",
+            traffic::PROJECT_STEP as f64,
+            &mut || be.project_step(&ga, &gb, 1.5, 0.5, &mut v),
+        );
+        {
+            // The in-between's forward splat (SPEC §7), one direction at α = 0.5; the
+            // accumulators are reused across repetitions (the same work each time).
+            let whole = l0flow_core::Frames::whole(d.nt);
+            let mut sp = be.splat(d)?;
+            row(
+                &mut rows,
+                "splat key",
+                traffic::SPLAT_KEY as f64,
+                &mut || be.splat_key(&mut sp, &gb, &gu, 0.5, whole),
+            );
+            row(
+                &mut rows,
+                "splat accumulate",
+                traffic::SPLAT_ACCUMULATE as f64,
+                &mut || {
+                    be.splat_accumulate(
+                        &mut sp,
+                        &gb,
+                        &gu,
+                        0.5,
+                        1.0,
+                        l0flow_core::interpolate::ACCEPT,
+                        whole,
+                    )
+                },
+            );
+            row(
+                &mut rows,
+                "splat resolve",
+                traffic::SPLAT_RESOLVE as f64,
+                &mut || be.splat_resolve(&sp, &mut v),
+            );
+            row(
+                &mut rows,
+                "fill holes",
+                traffic::FILL_HOLES as f64,
+                &mut || be.fill_holes(&v, Some(&gu), &mut v2),
+            );
+        }
         let mut coarse = be.scalar(d.halved())?;
         row(&mut rows, "restrict", traffic::RESTRICT, &mut || {
             be.restrict(&ga, 0.5, &mut coarse)

@@ -63,7 +63,7 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
         written.push(rp);
         flows.push(reg.u);
     }
-    let half = interpolate::interpolate(
+    let mut half = interpolate::interpolate(
         &l0flow_core::cpu::CpuBackend,
         &fa.field,
         &fb.field,
@@ -71,6 +71,8 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
         Some(&flows[1]),
         0.5,
     )?;
+    // As `interpolate` does by default: the liquid volume of each frame kept.
+    l0flow_core::levelset::volume::keep_blended_volume(&mut half, &fa.field, &fb.field, 0.5);
     let dir = write_result(&a.output, Format::Uni, 0.5, &half, fa.source.first_frame)?;
     written.push(dir);
     let meshes = write_result(&a.output, Format::Obj, 0.5, &half, fa.source.first_frame)?;

@@ -368,8 +368,10 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 fm.dims()
             );
             let cpu = &l0flow_core::cpu::CpuBackend;
-            let half =
+            // The product's default: two-way, the volume kept.
+            let mut half =
                 interpolate::interpolate(cpu, &fa, &fb, &l0_flows[0], Some(&l0_flows[1]), 0.5)?;
+            levelset::volume::keep_blended_volume(&mut half, &fa, &fb, 0.5);
             let one_way = interpolate::interpolate(cpu, &fa, &fb, &l0_flows[0], None, 0.5)?;
             let scaled = interpolate::interpolate_with(
                 cpu,
@@ -418,7 +420,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             ..d
         });
         for (k, &al) in alphas.iter().enumerate() {
-            let f = interpolate::interpolate(
+            let mut f = interpolate::interpolate(
                 &l0flow_core::cpu::CpuBackend,
                 &fa,
                 &fb,
@@ -426,6 +428,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 Some(&l0_flows[1]),
                 al,
             )?;
+            levelset::volume::keep_blended_volume(&mut f, &fa, &fb, al);
             sweep.data_mut()[k * n..(k + 1) * n].copy_from_slice(f.frame(frame));
         }
         let p = a.output.join(format!("{name}_alpha_sweep.png"));
@@ -536,7 +539,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             "\n## α = 0.5 against the simulated in-between (variant M)\n"
         );
         let _ = writeln!(md, "Error (SPEC §6, %) of each animation against M, the simulation of the parameters halfway between A's and B's:\n");
-        let _ = writeln!(md, "| pair | A | B | cross-fade ½A + ½B | scaled warp, two-way | material, one-way | material, two-way (default) | M's pieces: cross-fade | scaled | material |\n|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "| pair | A | B | cross-fade ½A + ½B | scaled warp, two-way | material, one-way | material, two-way, volume kept (default) | M's pieces: cross-fade | scaled | material |\n|---|---|---|---|---|---|---|---|---|---|");
         for m in &mids {
             let _ = writeln!(
                 md,

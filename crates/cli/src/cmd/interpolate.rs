@@ -90,9 +90,15 @@ pub struct InterpolateArgs {
     #[arg(long, default_value_t = Scheme::Material)]
     pub scheme: Scheme,
     /// Shift each output frame's level set so that its liquid volume matches
-    /// (1 − α)·V_A + α·V_B (at most 2 cells).
-    #[arg(long)]
+    /// (1 − α)·V_A + α·V_B (at most 2 cells). The default; this flag makes it an error when
+    /// A and B differ in size (their volumes are counted in cells), where the default
+    /// leaves the volume as made.
+    #[arg(long, overrides_with = "no_keep_volume")]
     pub keep_volume: bool,
+    /// Leave each frame's volume as the scheme makes it (the in-between loses or gains
+    /// 1–7 % a frame).
+    #[arg(long)]
+    pub no_keep_volume: bool,
     /// Work block by block of output frames (on the chosen backend), holding only the
     /// input frames each block needs (automatic when a flow was solved on a coarser grid): for long sequences at
     /// full resolution.
@@ -112,6 +118,24 @@ pub struct InterpolateArgs {
     pub vdb: VdbOutArgs,
     #[command(flatten)]
     pub load: LoadArgs,
+}
+
+impl InterpolateArgs {
+    /// Whether the volume is kept for takes of these sizes: by default when they match;
+    /// `--keep-volume` insists (an error when they do not), `--no-keep-volume` declines.
+    fn keeps_volume(&self, a: Dims, b: Dims) -> anyhow::Result<bool> {
+        if self.no_keep_volume {
+            return Ok(false);
+        }
+        if a != b {
+            anyhow::ensure!(
+                !self.keep_volume,
+                "--keep-volume needs A and B of one size (A is {a}, B is {b}): their volumes are counted in cells"
+            );
+            return Ok(false);
+        }
+        Ok(true)
+    }
 }
 
 struct InterpJob<'a> {
@@ -219,12 +243,7 @@ fn stream_on<B: Backend>(
         _ => None,
     };
     let material = a.scheme == Scheme::Material;
-    if a.keep_volume && rb.dims() != out {
-        anyhow::bail!(
-            "--keep-volume needs A and B of one size (A is {out}, B is {}): their volumes are counted in cells",
-            rb.dims()
-        );
-    }
+    let keep_volume = a.keeps_volume(out, rb.dims())?;
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
@@ -263,7 +282,7 @@ fn stream_on<B: Backend>(
         }
         Ok(v)
     };
-    let (va, vb) = if a.keep_volume {
+    let (va, vb) = if keep_volume {
         (volumes(&a.a)?, volumes(&a.b)?)
     } else {
         (Vec::new(), Vec::new())
@@ -292,9 +311,9 @@ fn stream_on<B: Backend>(
         let d3 = Dims::new(out.nx, out.ny, out.nz, 1);
         let emit = |t: usize, mut f: Vec<f32>| -> l0flow_core::Result<()> {
             bar.inc(1);
-            if a.keep_volume {
+            if keep_volume {
                 let mut one = Field4::from_vec(d3, f)?;
-                volume::keep_volume(&mut one, &want[t..t + 1], 2.0);
+                volume::keep_volume(&mut one, &want[t..t + 1], volume::MAX_SHIFT);
                 f = one.into_vec();
             }
             let number = first as usize + t;
@@ -332,7 +351,7 @@ fn stream_on<B: Backend>(
                 "alpha {al:.2} ({}, {} scheme{}, {out}, flow solved on {}): {}",
                 if fba.is_some() { "two-way" } else { "one-way" },
                 if material { "material" } else { "scaled" },
-                if a.keep_volume { ", --keep-volume" } else { "" },
+                if keep_volume { ", volume kept" } else { "" },
                 fab.u.dims(),
                 written.display()
             );
@@ -492,6 +511,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     }
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let d = fa.field.dims();
+    let keep_volume = a.keeps_volume(d, fb.field.dims())?;
     let u12 = same_size(&a.flow_ab, fab.u, d)?;
     let u21 = match (fba, a.flow_ba.as_deref()) {
         (Some(f), Some(p)) => Some(same_size(p, f.u, d)?),
@@ -528,7 +548,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     for (al, f) in a.alpha.iter().zip(fields.iter_mut()) {
         let want = volume::blended_volumes(&va, &vb, *al);
         let before = volume::frame_volumes(f);
-        let offsets = a.keep_volume.then(|| volume::keep_volume(f, &want, 2.0));
+        let offsets = keep_volume.then(|| volume::keep_volume(f, &want, volume::MAX_SHIFT));
         let got = volume::frame_volumes(f);
         let p = match &vdb_opts {
             Some(o) => write_vdb_sequence(&a.output.join(alpha_name(*al)), f, first, o)?,
@@ -543,7 +563,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
                 p.display(),
                 100.0 * mean,
                 100.0 * worst,
-                if a.keep_volume { " (--keep-volume)" } else { "" }
+                if keep_volume { " (volume kept)" } else { "" }
             );
         }
         report.push(serde_json::json!({
@@ -559,7 +579,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         "l0flow_version": env!("CARGO_PKG_VERSION"),
         "scheme": a.scheme.to_string(),
         "two_way": u21.is_some(),
-        "keep_volume": a.keep_volume,
+        "keep_volume": keep_volume,
         "a": a.a, "b": a.b, "flow_ab": a.flow_ab, "flow_ba": a.flow_ba,
         "alphas": report,
     });

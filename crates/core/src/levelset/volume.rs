@@ -35,10 +35,34 @@ pub fn deviation(got: &[u64], want: &[f64]) -> (f64, f64) {
     (dev.iter().sum::<f64>() / dev.len().max(1) as f64, worst)
 }
 
+/// The largest level-set offset [`keep_blended_volume`] applies, in cells: enough for the
+/// 1–7 % a frame the in-betweens lose or gain (EXPERIMENTS.md), too little to grow liquid
+/// where a frame has none nearby.
+pub const MAX_SHIFT: f32 = 2.0;
+
+/// Keeps an in-between at `alpha` at the volume it should have,
+/// `(1 − α)·V_A + α·V_B` per frame ([`keep_volume`], at most [`MAX_SHIFT`] cells): what
+/// `l0flow interpolate`, the demo and the experiment do by default. Returns the offsets.
+///
+/// ```
+/// use l0flow_core::{levelset::volume, Dims, Field4};
+/// let d = Dims::new(16, 1, 1, 1);
+/// let a = Field4::from_fn(d, |[x, ..]| x as f32 - 4.5); // 5 liquid cells
+/// let b = Field4::from_fn(d, |[x, ..]| x as f32 - 8.5); // 9
+/// let mut half = Field4::from_fn(d, |[x, ..]| x as f32 - 5.5); // 6: lost a cell
+/// volume::keep_blended_volume(&mut half, &a, &b, 0.5);
+/// assert_eq!(volume::frame_volumes(&half), vec![7]);
+/// ```
+pub fn keep_blended_volume(psi: &mut Field4, a: &Field4, b: &Field4, alpha: f32) -> Vec<f32> {
+    let want = blended_volumes(&frame_volumes(a), &frame_volumes(b), alpha);
+    keep_volume(psi, &want, MAX_SHIFT)
+}
+
 /// Shifts each frame's level set by one offset (`ψ − c`, at most `max_shift` cells either
 /// way) so that its liquid volume comes as close as a cell to `target[t]`: the smallest
-/// change that restores a frame's volume, with the surface's shape kept. Returns the
-/// offsets. Bisection on the offset (volume is monotone in it).
+/// change that restores a frame's volume, with the surface's shape kept; a frame already
+/// within half a cell of its target is left as it is (offset 0). Returns the offsets.
+/// Bisection on the offset (volume is monotone in it).
 pub fn keep_volume(psi: &mut Field4, target: &[f64], max_shift: f32) -> Vec<f32> {
     let d = psi.dims();
     assert_eq!(target.len(), d.nt, "keep_volume: one target per frame");
@@ -48,6 +72,9 @@ pub fn keep_volume(psi: &mut Field4, target: &[f64], max_shift: f32) -> Vec<f32>
         .zip(target.par_iter())
         .map(|(frame, &want)| {
             let vol = |c: f32| frame.iter().filter(|&&v| v - c < 0.0).count() as f64;
+            if (vol(0.0) - want).abs() <= 0.5 {
+                return 0.0;
+            }
             // vol grows with c.
             let (mut lo, mut hi) = (-max_shift, max_shift);
             if vol(lo) >= want {
@@ -105,6 +132,11 @@ mod tests {
             (got[0] as f64 - target[0]).abs() <= 0.01 * target[0],
             "{got:?} vs {target:?}"
         );
+        // A frame already at its volume is left bit for bit (α = 0 gives A back).
+        let mut same = ball(5.0);
+        let own: Vec<f64> = frame_volumes(&same).iter().map(|&v| v as f64).collect();
+        assert_eq!(keep_volume(&mut same, &own, 3.0), vec![0.0, 0.0]);
+        assert_eq!(same, ball(5.0));
         assert_eq!(blended_volumes(&[10, 20], &[30, 40], 0.5), vec![20.0, 30.0]);
         let (mean, worst) = deviation(&[11, 18, 0], &[10.0, 20.0, 0.0]);
         assert!(
