@@ -1009,6 +1009,24 @@ fn output_frames_are_the_bytes_of_a_whole_run() {
             );
             assert!(x == y, "{format}: {f} differs from the whole run's");
         }
+        // Each run reports the volumes of the frames it made, under its own name.
+        let report = |p: PathBuf| -> serde_json::Value {
+            serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap()
+        };
+        let (rw, rp) = (
+            report(whole.join("interpolate.json")),
+            report(part.join("interpolate_0007-0013.json")),
+        );
+        let (aw, ap) = (&rw["alphas"][0], &rp["alphas"][0]);
+        assert_eq!(aw["frames"].as_array().unwrap().len(), 32);
+        assert_eq!(ap["frames"], serde_json::json!([7, 8, 9, 10, 11, 12, 13]));
+        for key in ["volume_cells", "volume_before_keep", "volume_target"] {
+            assert_eq!(
+                ap[key].as_array().unwrap()[..],
+                aw[key].as_array().unwrap()[6..13],
+                "{format}: {key}"
+            );
+        }
     }
     // Frames outside the in-between, and npy, are refused.
     let o = run(&[

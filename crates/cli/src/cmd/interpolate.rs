@@ -282,11 +282,15 @@ fn stream_on<B: Backend>(
         }
         Ok(v)
     };
-    let (va, vb) = if keep_volume {
+    // Counted whether or not the volume is kept: the report holds them either way. Takes
+    // of different sizes have no per-frame target (their volumes are counted in cells).
+    let same = rb.dims() == out;
+    let (va, vb) = if same {
         (volumes(&a.a)?, volumes(&a.b)?)
     } else {
         (Vec::new(), Vec::new())
     };
+    let mut report = Vec::new();
     let vdb_opts = (a.format == Format::Vdb)
         .then(|| {
             a.vdb
@@ -294,7 +298,7 @@ fn stream_on<B: Backend>(
         })
         .transpose()?;
     for &al in &a.alpha {
-        let want = volume::blended_volumes(&va, &vb, al);
+        let want = same.then(|| volume::blended_volumes(&va, &vb, al));
         let u21 = fba.as_ref().map(|f| f.apply());
         let bar = crate::output::frame_bar(only.len() as u64, &alpha_name(al), v);
         // Each frame goes out as soon as it is made; an .npy is assembled first.
@@ -309,13 +313,19 @@ fn stream_on<B: Backend>(
         let mut whole = (a.format == Format::Npy).then(|| Field4::zeros(out));
         let dims3 = [out.nx, out.ny, out.nz];
         let d3 = Dims::new(out.nx, out.ny, out.nz, 1);
+        // Per frame made: (index, liquid cells before and after keeping, offset).
+        let mut made: Vec<(usize, u64, u64, f32)> = Vec::with_capacity(only.len());
+        let liquid = |f: &[f32]| f.iter().filter(|&&x| x < 0.0).count() as u64;
         let emit = |t: usize, mut f: Vec<f32>| -> l0flow_core::Result<()> {
             bar.inc(1);
-            if keep_volume {
+            let before = liquid(&f);
+            let mut offset = 0.0;
+            if let (true, Some(w)) = (keep_volume, &want) {
                 let mut one = Field4::from_vec(d3, f)?;
-                volume::keep_volume(&mut one, &want[t..t + 1], volume::MAX_SHIFT);
+                offset = volume::keep_volume(&mut one, &w[t..t + 1], volume::MAX_SHIFT)[0];
                 f = one.into_vec();
             }
+            made.push((t, before, liquid(&f), offset));
             let number = first as usize + t;
             if let Some(field) = whole.as_mut() {
                 let n = out.frame_len();
@@ -346,17 +356,60 @@ fn stream_on<B: Backend>(
             None => dir,
         };
         bar.finish_and_clear();
+        let got: Vec<u64> = made.iter().map(|m| m.2).collect();
+        let want_made: Option<Vec<f64>> =
+            want.as_ref().map(|w| made.iter().map(|m| w[m.0]).collect());
         if v != Verbosity::Quiet {
+            let vol = match &want_made {
+                Some(w) => {
+                    let (mean, worst) = volume::deviation(&got, w);
+                    format!(
+                        "  volume vs (1 − α)·V_A + α·V_B: mean {:+.1} %, worst frame {:.1} %{}",
+                        100.0 * mean,
+                        100.0 * worst,
+                        if keep_volume { " (volume kept)" } else { "" }
+                    )
+                }
+                None => String::new(),
+            };
             println!(
-                "alpha {al:.2} ({}, {} scheme{}, {out}, flow solved on {}): {}",
+                "alpha {al:.2} ({}, {} scheme, {out}, flow solved on {}): {}{vol}",
                 if fba.is_some() { "two-way" } else { "one-way" },
                 if material { "material" } else { "scaled" },
-                if keep_volume { ", volume kept" } else { "" },
                 fab.u.dims(),
-                written.display()
+                written.display(),
             );
         }
+        report.push(serde_json::json!({
+            "alpha": al,
+            "written": written,
+            "frames": made.iter().map(|m| first as usize + m.0).collect::<Vec<_>>(),
+            "volume_cells": got,
+            "volume_before_keep": made.iter().map(|m| m.1).collect::<Vec<_>>(),
+            "volume_target": want_made,
+            "level_set_offsets": keep_volume.then(|| made.iter().map(|m| m.3).collect::<Vec<_>>()),
+        }));
     }
+    // One report a run; a run of --output-frames names its frames, so that the jobs of one
+    // in-between do not overwrite each other's.
+    let name = match a.output_frames {
+        None => "interpolate.json".to_string(),
+        Some(r) => format!("interpolate_{:04}-{:04}.json", r.first, r.last),
+    };
+    let json = serde_json::json!({
+        "l0flow_version": env!("CARGO_PKG_VERSION"),
+        "scheme": a.scheme.to_string(),
+        "two_way": fba.is_some(),
+        "keep_volume": keep_volume,
+        "frame_by_frame": true,
+        "flow_solved_on": fab.u.dims().to_string(),
+        "a": a.a, "b": a.b, "flow_ab": a.flow_ab, "flow_ba": a.flow_ba,
+        "alphas": report,
+    });
+    l0flow_core::io::atomic::write_bytes(
+        &a.output.join(name),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
     if v == Verbosity::Verbose {
         eprintln!(
             "frames held at once: A {}, B {}",
@@ -569,6 +622,7 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         report.push(serde_json::json!({
             "alpha": al,
             "written": p,
+            "frames": (0..d.nt).map(|t| first as usize + t).collect::<Vec<_>>(),
             "volume_cells": got,
             "volume_before_keep": before,
             "volume_target": want,
