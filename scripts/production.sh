@@ -1,24 +1,61 @@
 #!/usr/bin/env bash
-# Production resolution (issue 9), reproducible: a synthetic 128^3 x 128-frame pair made by
-# upsampling the shared 64^3 x 64 droplets pair, registered on a 32^4 grid, interpolated
-# (two-way, alpha 0.5) at full resolution frame by frame; peak RSS for 64 and 128 frames.
-# Usage: scripts/production.sh [WORKDIR]   (needs ../shared/data and a release build)
+# Production scale on real bakes (issue 20): the 128³ × 128-frame droplets takes A, B and
+# their simulated half-way take M (scripts/bake128.sh bakes what is missing), registered on
+# a coarse grid both ways and interpolated (two-way, α = 0.5, the defaults: material scheme,
+# volume kept) at full resolution frame by frame; wall time and peak RSS of every stage
+# (/usr/bin/time), then the in-between against M (SPEC §6 error, M's separate pieces) and
+# against a cross-fade, for --grid 64⁴ and 32⁴.
+# Usage: scripts/production.sh [WORKDIR] [CACHE]   (needs a release build; bakes need the
+# bpy venv of shared/datagen; the cross-fade needs python3 with numpy)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-bin=$root/target/release/l0flow
-data=$root/../shared/data/mantaflow/droplets
+bin=${L0FLOW:-$root/target/release/l0flow}
 work=${1:-/tmp/l0flow-production}
+cache=${2:-/tmp/bpygen/cache}
+"$root/scripts/bake128.sh" "$cache"
+A=$cache/droplets_A_uni128 B=$cache/droplets_B_uni128 M=$cache/droplets_M_uni128
 mkdir -p "$work" && cd "$work"
-for s in A B; do
-  [ -d $s/data ] || $bin resample $data/$s --grid 128x128x128x128 -o $s/data -q
+stage() { # name command...: one line "name: wall s, peak RSS MiB"
+  local name=$1; shift
+  /usr/bin/time -f "%e %M" -o "$name.time" "$@" > "$name.log" 2>&1
+  read -r wall kb < "$name.time"
+  printf "%-28s %8.1f s  %6.0f MiB\n" "$name" "$wall" "$(echo "$kb / 1024" | bc -l)"
+}
+for g in ${GRIDS:-64 32}; do
+  grid=${g}x${g}x${g}x${g}
+  stage "register A->B --grid $g" "$bin" -q register "$A" "$B" --grid $grid -o a2b_$g.npz
+  stage "register B->A --grid $g" "$bin" -q register "$B" "$A" --grid $grid -o b2a_$g.npz
+  rm -rf out_$g
+  stage "interpolate (grid $g)" "$bin" interpolate "$A" "$B" --flow-ab a2b_$g.npz \
+    --flow-ba b2a_$g.npz --alpha 0.5 -o out_$g
+  stage "error vs M (grid $g)" "$bin" -q error out_$g/alpha_0.50 "$M" --json
+  cp "error vs M (grid $g).log" err_$g.json
 done
-for frames in 64 128; do
-  r="--frames 1..$frames"
-  /usr/bin/time -f "register A->B $frames frames: %e s, peak RSS %M KB" \
-    $bin register A B $r --grid 32x32x32x32 -o a2b_$frames.npz -q > /dev/null
-  /usr/bin/time -f "register B->A $frames frames: %e s, peak RSS %M KB" \
-    $bin register B A $r --grid 32x32x32x32 -o b2a_$frames.npz -q > /dev/null
-  /usr/bin/time -f "interpolate 128^3 x $frames frames: %e s, peak RSS %M KB" \
-    $bin interpolate A B $r --flow-ab a2b_$frames.npz --flow-ba b2a_$frames.npz \
-      --alpha 0.5 -o out_$frames -v
-done
+if [ ! -f crossfade.npy ]; then
+  ${PY:-/tmp/bpyenv/bin/python} - "$A" "$B" "$root/../shared/datagen" <<'PY'
+import os, sys
+sys.path.insert(0, sys.argv[3])
+import numpy as np
+from uni_reader import stack_sequence
+a, _ = stack_sequence(os.path.join(sys.argv[1], "data"))
+b, _ = stack_sequence(os.path.join(sys.argv[2], "data"))
+a += b; a *= 0.5
+np.save("crossfade.npy", a.astype(np.float32))
+PY
+fi
+stage "error vs M (cross-fade)" "$bin" -q error crossfade.npy "$M" --json
+cp "error vs M (cross-fade).log" err_fade.json
+python3 - ${GRIDS:-64 32} <<'PY'
+import json, sys
+fade = json.load(open("err_fade.json"))
+def row(name, r):
+    c = {k["min_cells"]: k for k in r["pieces"]["classes"]}
+    pct = lambda v: "-" if v is None else "%.1f %%" % (100 * v)
+    print("%-22s error %.4f %% (%.2fx the cross-fade)  M's piece cells covered %s  "
+          "pieces >= 256 cells half covered %s of %d" % (name, r["error"],
+          r["error"] / fade["error"], pct(c[8]["recall"]), pct(c[256]["half_covered"]),
+          c[256]["pieces"]))
+row("cross-fade", fade)
+for g in sys.argv[1:]:
+    row("grid %s, full-res apply" % g, json.load(open("err_%s.json" % g)))
+PY

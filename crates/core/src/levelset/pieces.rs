@@ -6,8 +6,9 @@
 //! **separate liquid pieces** — per frame, the 3D connected components of ψ < 0 (face
 //! neighbours, as scipy.ndimage.label's default) other than the largest — and reports
 //! the share of their cells the result has as liquid (volume-weighted recall) and the share
-//! of pieces at least half covered, for pieces of at least 8 and of at least 32 cells
-//! (spray that the other take never had cannot be covered; the larger class is the drops).
+//! of pieces at least half covered, for pieces of at least 8, 32 and 256 cells
+//! (spray that the other take never had cannot be covered; the larger classes are the
+//! drops at 64³ and at 128³).
 //!
 //! Why hand-written: a 6-connected flood fill of one frame is twenty lines, and the Rust
 //! image crates that label components (imageproc) are 2D.
@@ -17,8 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::field::{Dims, Field4};
 
-/// The size classes reported, in cells of the grid measured on.
-pub const SIZE_CLASSES: [usize; 2] = [8, 32];
+/// The size classes reported, in cells of the grid measured on: spray and up, drops
+/// (32 cells ≈ a ball of radius 2), and at 128³ the same drops (256 cells: 32 at 64³).
+pub const SIZE_CLASSES: [usize; 3] = [8, 32, 256];
 
 /// One separate piece of a target frame: its size and how many of its cells the result
 /// has as liquid.
@@ -129,7 +131,7 @@ pub struct FramePieces {
 /// shows as a dip).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PieceMeasure {
-    /// Pieces of at least 8 cells, then of at least 32.
+    /// Pieces of at least 8 cells, then of at least 32, then 256.
     pub classes: Vec<PieceClass>,
     /// Per frame, pieces of at least 8 cells.
     pub per_frame: Vec<FramePieces>,
