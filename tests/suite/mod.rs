@@ -120,17 +120,45 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
         beta_max: p.beta_s(),
         ..p.clone()
     };
-    let (mut b, mut mask, mut du_l0) = (
+    let (mut b, mut mask, mut du, mut du_l0, mut warped) = (
         be.vector(d).unwrap(),
         be.mask(d).unwrap(),
         be.vector(d).unwrap(),
+        be.vector(d).unwrap(),
+        be.scalar(d).unwrap(),
     );
     let data = solve::l0::DataTerm {
         g: &g,
         source: &ga,
         target: &gb,
     };
-    let s = solve::l0::solve(be, &p0, &data, &mut b, &mut mask, &mut du_l0, &mut w).unwrap();
+    // The pipeline's schedule, measured from u = 0; any finite error improves on ∞, so
+    // the one step is kept as the best increment.
+    let u0 = be.vector(d).unwrap();
+    let guard = solve::l0::Guard {
+        source: &ga,
+        u: &u0,
+    };
+    let mut scratch = solve::l0::Scratch {
+        b: &mut b,
+        mask: &mut mask,
+        du: &mut du,
+        best: &mut du_l0,
+        warped: &mut warped,
+        lin: &mut w,
+    };
+    let s = solve::l0::increment(
+        be,
+        &p0,
+        &data,
+        &guard,
+        f64::INFINITY,
+        p0.l0_iters,
+        &mut scratch,
+    )
+    .unwrap();
+    assert_eq!(s.steps, 1);
+    assert!(s.error.is_finite());
     assert_eq!(s.kept, 0);
     // The step from du = 0 skips the v-step and Dᵀv; run them to show that they would keep
     // no cell and leave the right-hand side as it is.

@@ -439,13 +439,9 @@ fn residual_iteration<B: Backend>(
     })
 }
 
-/// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
-/// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
-/// go on only while the error falls ("increase β_A … after each iteration when error was
-/// reduced"). While no step has improved on the `current` error yet, with κ > 1 the
-/// increment restarts from zero at the next, stiffer weight (a fresh solve rather than one
-/// anchored, v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
-/// The best composed deformation is left in `u_new` when it improves on `current`. Returns (linear iterations, steps, kept cells, error).
+/// The L0 increment ([`solve::l0::increment`]) of one residual iteration, composed with
+/// `u` into `u_new` when it improves on the `current` error. Returns (linear iterations,
+/// steps, kept cells, error).
 fn l0_increment<B: Backend>(
     be: &B,
     params: &Params,
@@ -453,68 +449,31 @@ fn l0_increment<B: Backend>(
     current: f64,
     max_steps: usize,
 ) -> Result<(usize, usize, usize, f64)> {
-    let mut beta_a = params.beta_a0;
-    let (mut iters, mut steps, mut kept_best) = (0, 0, 0);
-    let mut best = f64::INFINITY;
-    // The first step starts from du = 0 (and sets it), as does a restart.
-    let mut from_zero = true;
-    while steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
-        let data = solve::l0::DataTerm {
-            g: &w.g,
-            source: &w.base,
-            target: &w.tgt,
-        };
-        let (kept, it) = solve::l0::step(
-            be,
-            params,
-            beta_a,
-            &data,
-            &mut w.b,
-            &mut w.mask,
-            &mut w.du,
-            from_zero,
-            &mut w.lin,
-        )?;
-        from_zero = false;
-        iters += it;
-        steps += 1;
-        if !be.all_finite(&w.du) {
-            return Err(Error::Numerical(format!(
-                "the L0 u-step produced non-finite values (β_A = {beta_a})"
-            )));
-        }
-        // Measure the step through the composition, and keep a copy of the best increment
-        // in `u_new` (a copy is a tenth of a composition's cost; the best one is composed
-        // once, below).
-        be.warp_composed(&w.src, &w.u, &w.du, &mut w.warped);
-        let e = be.error(&w.warped, &w.tgt);
-        if e < best {
-            best = e;
-            kept_best = kept;
-            be.copy_vector(&w.du, &mut w.u_new);
-        } else if best < current {
-            // The error rose after an improving step: no more steps.
-            break;
-        }
-        if best >= current {
-            if params.kappa <= 1.0 {
-                // Held β_A: a restart from du = 0 would solve this same system again.
-                break;
-            }
-            // Nothing improved yet: the increment overshot. Restart from du = 0 so that
-            // the next, stiffer step is a fresh (more conservative) solve rather than
-            // one anchored (v = D du) to the overshoot.
-            from_zero = true;
-        }
-        beta_a *= params.kappa;
-    }
-    if best < current {
+    let data = solve::l0::DataTerm {
+        g: &w.g,
+        source: &w.base,
+        target: &w.tgt,
+    };
+    let guard = solve::l0::Guard {
+        source: &w.src,
+        u: &w.u,
+    };
+    let mut scratch = solve::l0::Scratch {
+        b: &mut w.b,
+        mask: &mut w.mask,
+        du: &mut w.du,
+        best: &mut w.u_new,
+        warped: &mut w.warped,
+        lin: &mut w.lin,
+    };
+    let s = solve::l0::increment(be, params, &data, &guard, current, max_steps, &mut scratch)?;
+    if s.error < current {
         // `b` is free once the steps are done: it takes the best increment, and `u_new`
         // the deformation composed with it.
         std::mem::swap(&mut w.b, &mut w.u_new);
         be.compose(&w.u, &w.b, &mut w.u_new);
     }
-    Ok((iters, steps, kept_best, best))
+    Ok((s.linear_iters, s.steps, s.kept, s.error))
 }
 
 /// The band (in cells) of the projection's per-cell correction (SPEC §5), on the finest

@@ -7,6 +7,9 @@
 //!          β_A ← κ β_A
 //! until β_A > β_max or l0_iters steps   (κ = 1: β_A held, l0_iters steps)
 //! ```
+//!
+//! [`increment`] runs that schedule with the paper's error guard; it is the one the
+//! pipeline runs and the one the tests run.
 
 use super::{linear_solve, linear_solve_from_zero, LinearWork};
 use crate::backend::Backend;
@@ -14,15 +17,17 @@ use crate::error::{Error, Result};
 use crate::kernels::ustep::OpParams;
 use crate::params::Params;
 
-/// What one L0 increment solve did.
+/// What one L0 increment did.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct L0Stats {
     /// Half-quadratic (v/u) steps run.
     pub steps: usize,
     /// Linear-solver iterations, summed over the u-steps.
     pub linear_iters: usize,
-    /// Kept cells of the last v-step.
+    /// Kept cells of the v-step of the best step.
     pub kept: usize,
+    /// SPEC §6 error of the best step (∞ before any step).
+    pub error: f64,
 }
 
 /// The data term of a linearised problem: `g` and the residual `ψs − ψt`, whose normal
@@ -46,7 +51,7 @@ pub struct DataTerm<'a, B: Backend> {
 /// residual `b`. With no kept cell `Dᵀv = 0` is not added either. These shortcuts leave
 /// every value as the full step from `du = 0` would (`b + β_A·0 = b`, `b − A·0 = b`).
 #[allow(clippy::too_many_arguments)]
-pub fn step<B: Backend>(
+fn step<B: Backend>(
     be: &B,
     params: &Params,
     beta_a: f32,
@@ -78,35 +83,91 @@ pub fn step<B: Backend>(
     Ok((kept, s.iterations))
 }
 
-/// Solves for `du` given the data term, running the whole β_A schedule. `b` and `mask`
-/// are scratch. (The pipeline runs the same steps with an error check after each one;
-/// see `pipeline`.)
-pub fn solve<B: Backend>(
+/// Where each step is measured (the paper's error guard): `W(source, compose(u, du))`
+/// against the data term's target, `warped` the scratch for the warped field.
+pub struct Guard<'a, B: Backend> {
+    /// The level's source (band-clamped), not yet warped.
+    pub source: &'a B::Scalar,
+    /// The deformation the increment is composed with.
+    pub u: &'a B::Vector,
+}
+
+/// The buffers an increment works in: `b` and `mask` are scratch, `du` the current step,
+/// `best` the best increment so far and `warped` the guard's warped source.
+pub struct Scratch<'a, B: Backend> {
+    /// The right-hand side (scratch).
+    pub b: &'a mut B::Vector,
+    /// The v-step's kept cells (scratch).
+    pub mask: &'a mut B::Mask,
+    /// The increment of the current step.
+    pub du: &'a mut B::Vector,
+    /// The best increment, when [`L0Stats::error`] improves on the current error.
+    pub best: &'a mut B::Vector,
+    /// `W(source, compose(u, du))` of the last step.
+    pub warped: &'a mut B::Scalar,
+    /// The linear solver's scratch.
+    pub lin: &'a mut LinearWork<B::Vector>,
+}
+
+/// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
+/// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
+/// go on only while the error falls ("increase β_A … after each iteration when error was
+/// reduced"). While no step has improved on the `current` error yet, with κ > 1 the
+/// increment restarts from zero at the next, stiffer weight (a fresh solve rather than one
+/// anchored, v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
+/// When the returned error is below `current`, the best increment is in `s.best`.
+#[allow(clippy::too_many_arguments)]
+pub fn increment<B: Backend>(
     be: &B,
     params: &Params,
     data: &DataTerm<'_, B>,
-    b: &mut B::Vector,
-    mask: &mut B::Mask,
-    du: &mut B::Vector,
-    work: &mut LinearWork<B::Vector>,
+    guard: &Guard<'_, B>,
+    current: f64,
+    max_steps: usize,
+    s: &mut Scratch<'_, B>,
 ) -> Result<L0Stats> {
-    // The first step starts from du = 0 and sets it; this covers a schedule of no step.
-    be.zero_vector(du);
-    let mut stats = L0Stats::default();
     let mut beta_a = params.beta_a0;
-    while stats.steps < params.l0_iters && beta_a <= params.beta_max * (1.0 + 1e-6) {
-        let first = stats.steps == 0;
-        let (kept, iters) = step(be, params, beta_a, data, b, mask, du, first, work)?;
-        stats.kept = kept;
-        stats.linear_iters += iters;
+    let mut stats = L0Stats {
+        error: f64::INFINITY,
+        ..L0Stats::default()
+    };
+    // The first step starts from du = 0 (and sets it), as does a restart.
+    let mut from_zero = true;
+    while stats.steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
+        let (kept, it) = step(
+            be, params, beta_a, data, s.b, s.mask, s.du, from_zero, s.lin,
+        )?;
+        from_zero = false;
+        stats.linear_iters += it;
         stats.steps += 1;
+        if !be.all_finite(s.du) {
+            return Err(Error::Numerical(format!(
+                "the L0 u-step produced non-finite values (β_A = {beta_a})"
+            )));
+        }
+        // Measure the step through the composition, and keep a copy of the best increment
+        // (a copy is a tenth of a composition's cost; the caller composes the best once).
+        be.warp_composed(guard.source, guard.u, s.du, s.warped);
+        let e = be.error(s.warped, data.target);
+        if e < stats.error {
+            stats.error = e;
+            stats.kept = kept;
+            be.copy_vector(s.du, s.best);
+        } else if stats.error < current {
+            // The error rose after an improving step: no more steps.
+            break;
+        }
+        if stats.error >= current {
+            if params.kappa <= 1.0 {
+                // Held β_A: a restart from du = 0 would solve this same system again.
+                break;
+            }
+            // Nothing improved yet: the increment overshot. Restart from du = 0 so that
+            // the next, stiffer step is a fresh (more conservative) solve rather than
+            // one anchored (v = D du) to the overshoot.
+            from_zero = true;
+        }
         beta_a *= params.kappa;
-    }
-    if !be.all_finite(du) {
-        return Err(Error::Numerical(format!(
-            "the L0 solve produced non-finite values after {} half-quadratic steps",
-            stats.steps
-        )));
     }
     Ok(stats)
 }
