@@ -70,6 +70,14 @@ pub fn check_alpha(alpha: f32) -> Result<()> {
     }
 }
 
+/// The cross-fade `(1 − α) a + α b` on the host: the baseline an in-between is measured
+/// against (SPEC §7's blend without a flow).
+pub fn cross_fade(a: &Field4, b: &Field4, alpha: f32) -> Field4 {
+    let mut out = Field4::zeros(a.dims());
+    crate::kernels::blend::blend(a, b, alpha, &mut out);
+    out
+}
+
 /// The in-between animation at weight `alpha` ∈ [0, 1] with the default
 /// ([`Scheme::Material`]) scheme; two-way when `u21` is given.
 pub fn interpolate<B: Backend>(

@@ -53,6 +53,16 @@ pub struct Registration {
     pub report: Report,
 }
 
+impl Registration {
+    /// `W(source, u)` on the host: the source as the deformation carries it onto the
+    /// target (previews, figures).
+    pub fn warped(&self, source: &Field4) -> Field4 {
+        let mut w = Field4::zeros(source.dims());
+        crate::kernels::warp::warp(source, &self.u, 1.0, &mut w);
+        w
+    }
+}
+
 /// The automatic pyramid halves while the shortest axis stays at least this long. SPEC §5
 /// suggests "about 16"; measured on the real pairs, a coarsest level of 8 (32⁴ → 8⁴) gives
 /// the far-moving drops a capture range that 16 does not (docs/tuning.md §6).

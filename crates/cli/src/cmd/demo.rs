@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use l0flow_core::{interpolate, io::preview, Params};
 
-use super::interpolate::{write_result, Format};
 use super::register::{write_registration, RegisterJob};
+use super::results::{write_result, Format};
 use super::{ensure_dir, load_pair, LoadArgs};
 use crate::backend::{with_backend, BackendChoice};
 use crate::output::Verbosity;

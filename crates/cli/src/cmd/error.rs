@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use l0flow_core::resolution::Measures;
-use l0flow_core::{io::npy, kernels, levelset, resolution, Backend, Dims, VecField4};
+use l0flow_core::{io::npy, resolution, Backend, Dims, VecField4};
 
 use super::{load_pair, LoadArgs};
 use crate::backend::{with_backend, BackendChoice, Job};
@@ -69,7 +69,7 @@ fn run_streaming<B: Backend>(
     let initial = resolution::measure_stream(be, &mut ra, &mut rb, plain, blocks)?;
     let after = match (flow, &a.flow) {
         (Some(f), Some(p)) => {
-            let f = super::interpolate::for_source(f, p, ra.dims(), "A", a.refine)?;
+            let f = super::flows::for_source(f, p, ra.dims(), "A", a.refine)?;
             let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
             Some(resolution::measure_stream(
                 be,
@@ -105,11 +105,8 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
 /// The same-grid path: the whole animations at once.
 fn run_whole<B: Backend>(be: &B, a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<()> {
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
-    let initial = Measures {
-        error: kernels::metric::error(&fa.field, &fb.field),
-        pieces: levelset::pieces(&fa.field, &fb.field),
-    };
-    let warped = match (flow, &a.flow) {
+    let initial = Measures::of(&fa.field, &fb.field);
+    let after = match (flow, &a.flow) {
         (Some(f), Some(p)) => {
             let u = f.u;
             if u.dims() != fa.field.dims() {
@@ -120,17 +117,10 @@ fn run_whole<B: Backend>(be: &B, a: &ErrorArgs, flow: Option<npy::FlowFile>) -> 
                     fa.field.dims()
                 );
             }
-            let (ga, gu) = (be.upload_scalar(&fa.field)?, be.upload_vector(&u)?);
-            let mut w = be.scalar(u.dims())?;
-            be.warp(&ga, &gu, 1.0, &mut w);
-            Some(be.download_scalar(&w)?)
+            Some(resolution::measure_warped(be, &fa.field, &fb.field, &u)?)
         }
         _ => None,
     };
-    let after = warped.as_ref().map(|w| Measures {
-        error: kernels::metric::error(w, &fb.field),
-        pieces: levelset::pieces(w, &fb.field),
-    });
     print_errors(a, initial, after, fa.field.dims())
 }
 

@@ -10,7 +10,7 @@ use clap::Args;
 use l0flow_core::io::preview::{self, SheetOptions};
 use l0flow_core::pipeline::Registration;
 use l0flow_core::report::Report;
-use l0flow_core::{interpolate, kernels, levelset, resolution, Dims, Field4, Method, Params};
+use l0flow_core::{interpolate, levelset, resolution, Dims, Field4, Method, Params};
 use plotters::prelude::*;
 
 use super::register::RegisterJob;
@@ -339,10 +339,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             }
             if dir == "A→B" {
                 // Figures 4–8: source, W(source, u) for L2 and for L0, target (α = 1).
-                let mut w2 = Field4::zeros(d);
-                let mut w0 = Field4::zeros(d);
-                kernels::warp::warp(s, &r2.u, 1.0, &mut w2);
-                kernels::warp::warp(s, &r0.u, 1.0, &mut w0);
+                let (w2, w0) = (r2.warped(s), r0.warped(s));
                 let p = a.output.join(format!("{name}_l2_vs_l0.png"));
                 preview::contact_sheet(
                     &p,
@@ -380,9 +377,8 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
                 0.5,
                 interpolate::Scheme::Scaled,
             )?;
-            let mut fade = Field4::zeros(d);
-            kernels::blend::blend(&fa, &fb, 0.5, &mut fade);
-            let e = kernels::metric::error;
+            let fade = interpolate::cross_fade(&fa, &fb, 0.5);
+            let e = |a: &Field4, b: &Field4| resolution::Measures::of(a, b).error;
             mids.push(MidRow {
                 pair: name.clone(),
                 a: e(&fa, &fm),

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use clap::Args;
 use l0flow_core::io::mesh;
 
-use super::interpolate::{write_meshes, Format};
+use super::results::{write_meshes, Format};
 use super::{ensure_dir, LoadArgs};
 use crate::output::Verbosity;
 

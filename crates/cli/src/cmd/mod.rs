@@ -4,12 +4,14 @@ pub mod bench;
 pub mod demo;
 pub mod error;
 pub mod experiment;
+pub mod flows;
 pub mod info;
 pub mod interpolate;
 pub mod mesh;
 pub mod preview;
 pub mod register;
 pub mod resample;
+pub mod results;
 pub mod vdb_out;
 
 use std::path::{Path, PathBuf};

@@ -77,7 +77,7 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<()> {
     if let Some(dir) = &a.exr {
         super::ensure_dir(dir)?;
         let flow = match &a.flow {
-            Some(p) => Some(super::interpolate::load_flow(p, d)?),
+            Some(p) => Some(super::flows::load_flow(p, d)?),
             None => None,
         };
         let frames = preview::sheet_frames(d.nt, a.columns);

@@ -307,20 +307,10 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
 }
 
 /// Writes `u` (mapping a source of `full` cells) and its report next to each other. A
-/// flow solved on a coarser grid carries the projection settings, so that applying it at
-/// full resolution refines it there (see `resolution::Refine`).
+/// flow solved on a coarser grid carries the refinement to run when it is applied at full
+/// resolution ([`resolution::Refine::for_registration`]).
 pub fn write_registration(out: &Path, reg: &Registration, full: Dims) -> anyhow::Result<PathBuf> {
-    let p = &reg.report.params;
-    // The same physical correction is `ratio` times more full-resolution cells, each pass
-    // moving at most `max_step` cells: scale the passes with the resolution ratio
-    // (measured on the shared 64⁴ pairs from a 32⁴ solve: 3 passes 0.0449 %, 6 passes
-    // 0.0347 %, 12 passes 0.0331 % on the dam break A→B).
-    let ratio = 1.0 / resolution::sdf_scale(full, reg.u.dims());
-    let refine = (full != reg.u.dims() && p.project).then(|| resolution::Refine {
-        passes: ((p.project_iters as f32 * ratio).ceil() as usize)
-            .clamp(p.project_iters.min(16), 16),
-        max_step: p.project_max_step,
-    });
+    let refine = resolution::Refine::for_registration(&reg.report.params, full, reg.u.dims());
     npy::write_flow_for(out, &reg.u, full, refine)?;
     let rp = report_path(out);
     let json = serde_json::to_string_pretty(&reg.report)?;
@@ -360,8 +350,7 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
     }
     let rp = write_registration(&a.output, &reg, full)?;
     if let (Some(sheet), Some((src, tgt))) = (&a.preview, &keep) {
-        let mut warped = Field4::zeros(src.dims());
-        l0flow_core::kernels::warp::warp(src, &reg.u, 1.0, &mut warped);
+        let warped = reg.warped(src);
         l0flow_core::io::preview::contact_sheet(
             sheet,
             &[("source", src), ("warped source", &warped), ("target", tgt)],

@@ -33,8 +33,8 @@ pub use grid::{
 };
 pub use resample::{downsample, frame_on, resample_frames};
 pub use stream::{
-    error_stream, interpolate_stream, interpolate_stream_frames, measure_stream, Apply, Blocks,
-    Measures, Refine,
+    error_stream, interpolate_stream, interpolate_stream_frames, measure_stream, measure_warped,
+    Apply, Blocks, Measures, Refine,
 };
 
 #[cfg(test)]
@@ -45,6 +45,26 @@ mod tests {
     use super::*;
     use crate::field::{Dims, Field4, VecField4};
     use crate::io::FrameReader;
+
+    #[test]
+    fn refinement_scales_the_projection_passes_with_the_resolution_ratio() {
+        let p = crate::Params::default();
+        let (full, half) = (Dims::cube(64), Dims::cube(32));
+        assert_eq!(Refine::for_registration(&p, full, full), None);
+        let r = Refine::for_registration(&p, full, half).unwrap();
+        assert_eq!(
+            (r.passes, r.max_step),
+            (2 * p.project_iters, p.project_max_step)
+        );
+        // Capped at 16 passes however coarse the solve grid.
+        let r = Refine::for_registration(&p, Dims::cube(512), Dims::cube(8)).unwrap();
+        assert_eq!(r.passes, 16);
+        let off = crate::Params {
+            project: false,
+            ..p
+        };
+        assert_eq!(Refine::for_registration(&off, full, half), None);
+    }
     use crate::kernels::{metric, resample, warp};
     use glam::Vec4;
 

@@ -44,6 +44,24 @@ pub struct Refine {
     pub max_step: f32,
 }
 
+impl Refine {
+    /// The full-resolution refinement a registration solved on `solved` cells records for
+    /// its source of `full` cells: none on the source's own grid or without the
+    /// projection; else the registration's projection, its passes scaled with the
+    /// resolution ratio, since the same physical correction is `ratio` times more
+    /// full-resolution cells, each pass moving at most `max_step` cells (measured on the
+    /// shared 64⁴ pairs from a 32⁴ solve: 3 passes 0.0449 %, 6 passes 0.0347 %, 12 passes
+    /// 0.0331 % on the dam break A→B). At most 16 passes.
+    pub fn for_registration(params: &crate::Params, full: Dims, solved: Dims) -> Option<Self> {
+        let ratio = 1.0 / super::sdf_scale(full, solved);
+        (full != solved && params.project).then(|| Refine {
+            passes: ((params.project_iters as f32 * ratio).ceil() as usize)
+                .clamp(params.project_iters.min(16), 16),
+            max_step: params.project_max_step,
+        })
+    }
+}
+
 /// A deformation as applied at full resolution: `u` on its solve grid and, optionally,
 /// the per-frame projection against the animation it maps onto.
 #[derive(Clone, Copy, Debug)]
@@ -415,6 +433,30 @@ pub struct Measures {
     pub error: f64,
     /// `B`'s separate liquid pieces covered by `W(A, u)`.
     pub pieces: crate::levelset::PieceMeasure,
+}
+
+impl Measures {
+    /// The measures of `a` against `b` on one grid, on the host.
+    pub fn of(a: &Field4, b: &Field4) -> Self {
+        Measures {
+            error: metric::error(a, b),
+            pieces: crate::levelset::pieces(a, b),
+        }
+    }
+}
+
+/// [`Measures`] of `W(A, u)` against `B`, all three on one grid: the warp on `be`, the
+/// measures on the host (as [`Measures::of`]).
+pub fn measure_warped<B: Backend>(
+    be: &B,
+    a: &Field4,
+    b: &Field4,
+    u: &VecField4,
+) -> Result<Measures> {
+    let (ga, gu) = (be.upload_scalar(a)?, be.upload_vector(u)?);
+    let mut w = be.scalar(u.dims())?;
+    be.warp(&ga, &gu, 1.0, &mut w);
+    Ok(Measures::of(&be.download_scalar(&w)?, b))
 }
 
 /// SPEC §6's error of `W(A, u)` against `B` and how much of `B`'s separate liquid pieces
