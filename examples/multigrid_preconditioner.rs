@@ -15,10 +15,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use l0flow::core::backend::prelude::*;
 use l0flow::core::io::{load, LoadOptions};
 use l0flow::core::kernels::ustep::OpParams;
 use l0flow::core::solve::{linear_solve, linear_solve_from_zero, mg, LinearWork};
-use l0flow::core::{cpu::CpuBackend, Backend, Field4, LinearSolver, Params, VecField4};
+use l0flow::core::{cpu::CpuBackend, Field4, LinearSolver, Params, VecField4};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -3,10 +3,20 @@
 //! [`crate::cpu::CpuBackend`] is the reference implementation and `l0flow-gpu`'s
 //! `GpuBackend` the second one.
 //!
-//! Each operation is documented by its CPU twin in [`crate::kernels`]; on the GPU most are
-//! one WGSL entry point, a few several dispatches (`cg_update`'s three, `restrict_vector`
-//! once per component, a reduction's second pass). Reductions return f64 scalars; they are the only
-//! values read back during a solve.
+//! The operations come in families, one trait each over the shared buffer types of
+//! [`Buffers`]: [`MemoryOps`] (allocation, transfers, copies, the device's housekeeping),
+//! [`SamplingOps`] (gradient, warps, composition, the pyramid's resampling), [`LinearOps`]
+//! (the u-step's operator and CG's vector algebra), [`VStepOps`] (the L0 v-step) and
+//! [`LevelSetOps`] (band, error, blend, projection and the forward splat). [`Backend`] is
+//! all five, with a blanket impl, so generic code names one bound. No family method has a
+//! default: a wrapper backend (`profile::Profiled`) that forgot one would not compile,
+//! instead of running the default in place of the wrapped backend's own.
+//!
+//! Each operation is documented by its CPU twin in [`crate::kernels`]; on the GPU an
+//! operation is one or more WGSL entry points (`l0flow_gpu::registry` lists them: a
+//! reduction's second pass, `cg_update`'s three dispatches, `restrict_vector` once per
+//! component). Reductions return f64 scalars; they are the only values read back during a
+//! solve.
 
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
@@ -33,8 +43,8 @@ pub struct CgBatch {
     pub breakdown: Option<f64>,
 }
 
-/// A compute backend. Buffers are created once per level and reused across iterations.
-pub trait Backend {
+/// The buffer types of a backend, which every family of operations shares.
+pub trait Buffers {
     /// A scalar field on the backend.
     type Scalar;
     /// A 4-component field on the backend (one buffer per component).
@@ -43,7 +53,11 @@ pub trait Backend {
     type Mask;
     /// The forward splat's integer accumulators ([`crate::kernels::splat`]).
     type Splat;
+}
 
+/// Memory: buffers made once per level and reused across iterations, transfers, copies,
+/// and the device's housekeeping.
+pub trait MemoryOps: Buffers {
     /// A short description, e.g. `cpu (rayon, 2 threads)`.
     fn describe(&self) -> String;
 
@@ -61,11 +75,9 @@ pub trait Backend {
 
     /// Copies a host field to the backend.
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar>;
-    /// Moves a host field to the backend. The default copies it and drops the host copy;
-    /// the CPU backend keeps it as it is (no copy: at 64⁴ that is 67 MB per input).
-    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> {
-        self.upload_scalar(&f)
-    }
+    /// Moves a host field to the backend: a device backend copies it and drops the host
+    /// copy; the CPU backend keeps it as it is (no copy: at 64⁴ that is 67 MB per input).
+    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar>;
     /// Copies a host vector field to the backend.
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector>;
     /// Copies a scalar field back to the host.
@@ -78,12 +90,27 @@ pub trait Backend {
     /// `dst = 0`.
     fn zero_vector(&self, dst: &mut Self::Vector);
 
-    /// `out = clamp(ψ, −b, b)` ([`crate::kernels::band`]).
-    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar);
+    /// Called by the drivers when a pyramid level's buffers are about to be dropped
+    /// (the GPU backend drops its cached bind groups).
+    fn end_level(&self);
+    /// Refuses, with a message naming the need and the limit, a run that would need
+    /// `bytes` of backend memory.
+    fn check_memory(&self, bytes: u64) -> Result<()>;
+    /// Bytes one mask cell takes on this backend.
+    fn mask_bytes(&self) -> u64;
+    /// Waits until every operation submitted so far has finished (a device backend queues
+    /// kernels without waiting for them). Only timing needs it: reductions and downloads
+    /// wait for the work they depend on anyway.
+    fn finish(&self);
+    /// Fails with the first asynchronous backend error (GPU validation, lost device).
+    fn check(&self) -> Result<()>;
+}
+
+/// Sampling: the gradient, the warps and compositions of deformations, and the pyramid's
+/// resampling.
+pub trait SamplingOps: Buffers {
     /// `out = ∇ψ` ([`crate::kernels::grad`]).
     fn gradient(&self, psi: &Self::Scalar, out: &mut Self::Vector);
-    /// `out = (a + b) / 2` (the mean gradient).
-    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector);
     /// `out(p) = ψ(p − α u(p))` ([`crate::kernels::warp`]).
     fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar);
     /// The warp between blocks of one animation: `psi` holds frames `f.src..`, `u` and
@@ -114,55 +141,13 @@ pub trait Backend {
         du: &Self::Vector,
         out: &mut Self::Scalar,
     );
-    /// SPEC §6 error in percent ([`crate::kernels::metric`]).
-    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
-    /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).
-    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
-    /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
-    fn splat(&self, dims: Dims) -> Result<Self::Splat>;
-    /// The key pass ([`crate::kernels::splat::splat_key`]): sources `psi`, `u` hold frames
-    /// `f.src..`, the splat frames `f.out..`.
-    fn splat_key(
-        &self,
-        s: &mut Self::Splat,
-        psi: &Self::Scalar,
-        u: &Self::Vector,
-        shift: f32,
-        f: Frames,
-    );
-    /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]), blocks as in
-    /// [`Backend::splat_key`].
-    #[allow(clippy::too_many_arguments)]
-    fn splat_accumulate(
-        &self,
-        s: &mut Self::Splat,
-        psi: &Self::Scalar,
-        u: &Self::Vector,
-        shift: f32,
-        gain: f32,
-        accept: f32,
-        f: Frames,
-    );
-    /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
-    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);
-    /// One hole-filling pass ([`crate::kernels::splat::fill_holes`]).
-    fn fill_holes(
-        &self,
-        src: &Self::Vector,
-        fallback: Option<&Self::Vector>,
-        out: &mut Self::Vector,
-    );
-    /// The projection correction ([`crate::kernels::project`]).
-    fn project_step(
-        &self,
-        warped: &Self::Scalar,
-        target: &Self::Scalar,
-        band: f32,
-        max_step: f32,
-        out: &mut Self::Vector,
-    );
+}
 
-    /// `b = g (ψs − ψt)` ([`crate::kernels::ustep::data_rhs`]).
+/// Linear algebra: the u-step's matrix-free operator, its preconditioner and smoother,
+/// and the vector operations of CG ([`crate::kernels::ustep`], [`crate::kernels::vecops`],
+/// [`crate::kernels::dot`]).
+pub trait LinearOps: Buffers {
+    /// `b = g (ψs − ψt)` ([`crate::kernels::rhs::data_rhs`]).
     fn data_rhs(
         &self,
         g: &Self::Vector,
@@ -207,10 +192,10 @@ pub trait Backend {
     /// iteration that brings `r·r` to `target` or below, or at a breakdown
     /// (`d·Ad ≤ 0` or not finite, which leaves `x` as it was before that iteration).
     ///
-    /// The default runs [`apply`](Self::apply), [`cg_update`](Self::cg_update) and
-    /// [`xpay`](Self::xpay) with the scalars on the host. A device backend overrides it
-    /// to keep α and β on the device and read the scalars back once per batch, not twice
-    /// per iteration; both stop after exactly the same iteration.
+    /// [`crate::solve::pcg::cg_iterations_on_host`] runs them with the scalars on the
+    /// host (the CPU backend's); a device backend keeps α and β on the device and reads
+    /// the scalars back once per batch, not twice per iteration; both stop after exactly
+    /// the same iteration.
     #[allow(clippy::too_many_arguments)]
     fn cg_iterations(
         &self,
@@ -223,44 +208,13 @@ pub trait Backend {
         w: &mut LinearWork<Self::Vector>,
     ) -> CgBatch
     where
-        Self: Sized,
-    {
-        let mut s = s;
-        for k in 0..n {
-            let dq = self.apply(g, p, &w.d, &mut w.q);
-            if dq.is_nan() || dq <= 0.0 {
-                return CgBatch {
-                    iterations: k,
-                    state: s,
-                    breakdown: Some(dq),
-                };
-            }
-            let alpha = (s.rz / dq) as f32;
-            let [rz_new, rr_new] = self.cg_update(g, p, alpha, &w.d, &w.q, x, &mut w.r, &mut w.z);
-            let beta = (rz_new / s.rz) as f32;
-            s = CgState {
-                rz: rz_new,
-                rr: rr_new,
-            };
-            self.xpay(&w.z, beta, &mut w.d);
-            if s.rr <= target {
-                return CgBatch {
-                    iterations: k + 1,
-                    state: s,
-                    breakdown: None,
-                };
-            }
-        }
-        CgBatch {
-            iterations: n,
-            state: s,
-            breakdown: None,
-        }
-    }
+        Self: Sized;
     /// `d = z + β d`.
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector);
     /// `Σ a·b`.
     fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64;
+    /// `out = (a + b) / 2` (the mean gradient).
+    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector);
     /// One damped block-Jacobi sweep `out = (1 − ω) x + ω M⁻¹ (b + β Σ_n x_n)`.
     fn jacobi_sweep(
         &self,
@@ -271,36 +225,80 @@ pub trait Backend {
         x: &Self::Vector,
         out: &mut Self::Vector,
     );
+    /// True when every value of `v` is finite (a divergence guard).
+    fn all_finite(&self, v: &Self::Vector) -> bool;
+}
+
+/// The L0 v-step (SPEC §4.2, [`crate::kernels::vstep`]).
+pub trait VStepOps: Buffers {
     /// The v-step mask for `threshold = β_S/β_A`; returns the number of kept cells.
     fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize;
     /// `b += β_A Dᵀv`.
     fn add_dtv(&self, u: &Self::Vector, mask: &Self::Mask, beta_a: f32, b: &mut Self::Vector);
-    /// True when every value of `v` is finite (a divergence guard).
-    fn all_finite(&self, v: &Self::Vector) -> bool;
+}
 
-    /// Called by the drivers when a pyramid level's buffers are about to be dropped
-    /// (the GPU backend drops its cached bind groups).
-    fn end_level(&self) {}
+/// Level sets: the narrow band, the error metric, the blend of an in-between, the
+/// projection step, and the forward splat that carries a flow to time α.
+pub trait LevelSetOps: Buffers {
+    /// `out = clamp(ψ, −b, b)` ([`crate::kernels::band`]).
+    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar);
+    /// SPEC §6 error in percent ([`crate::kernels::metric`]).
+    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
+    /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).
+    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);
+    /// The projection correction ([`crate::kernels::project`]).
+    fn project_step(
+        &self,
+        warped: &Self::Scalar,
+        target: &Self::Scalar,
+        band: f32,
+        max_step: f32,
+        out: &mut Self::Vector,
+    );
+    /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
+    fn splat(&self, dims: Dims) -> Result<Self::Splat>;
+    /// The key pass ([`crate::kernels::splat::splat_key`]): sources `psi`, `u` hold frames
+    /// `f.src..`, the splat frames `f.out..`.
+    fn splat_key(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames,
+    );
+    /// The accumulation pass ([`crate::kernels::splat::splat_accumulate`]), blocks as in
+    /// [`LevelSetOps::splat_key`].
+    #[allow(clippy::too_many_arguments)]
+    fn splat_accumulate(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    );
+    /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
+    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);
+    /// One hole-filling pass ([`crate::kernels::splat::fill_holes`]).
+    fn fill_holes(
+        &self,
+        src: &Self::Vector,
+        fallback: Option<&Self::Vector>,
+        out: &mut Self::Vector,
+    );
+}
 
-    /// Refuses, with a message naming the need and the limit, a run that would need
-    /// `bytes` of backend memory. The default accepts everything.
-    fn check_memory(&self, bytes: u64) -> Result<()> {
-        let _ = bytes;
-        Ok(())
-    }
+/// A compute backend: every family of operations. Implement the families; this trait
+/// comes with them.
+pub trait Backend: MemoryOps + SamplingOps + LinearOps + VStepOps + LevelSetOps {}
 
-    /// Bytes one mask cell takes on this backend.
-    fn mask_bytes(&self) -> u64 {
-        1
-    }
+impl<T: MemoryOps + SamplingOps + LinearOps + VStepOps + LevelSetOps> Backend for T {}
 
-    /// Waits until every operation submitted so far has finished (a device backend queues
-    /// kernels without waiting for them). Only timing needs it: reductions and downloads
-    /// wait for the work they depend on anyway. The default returns at once.
-    fn finish(&self) {}
-
-    /// Fails with the first asynchronous backend error (GPU validation, lost device).
-    fn check(&self) -> Result<()> {
-        Ok(())
-    }
+/// The traits to bring into scope to call backend operations on a concrete backend
+/// (generic code bound by [`Backend`] needs none of them).
+pub mod prelude {
+    pub use super::{Backend, Buffers, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps};
 }

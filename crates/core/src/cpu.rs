@@ -1,22 +1,28 @@
-//! [`CpuBackend`]: the [`Backend`] trait over the rayon kernels of [`crate::kernels`].
+//! [`CpuBackend`]: the [`Backend`](crate::Backend) families over the rayon kernels of
+//! [`crate::kernels`], one impl per family.
 
 use rayon::prelude::*;
 
-use crate::backend::Backend;
+use crate::backend::{
+    Buffers, CgBatch, CgState, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
+};
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
-use crate::kernels::{self, ustep::OpParams};
+use crate::kernels::{self, splat::SplatBuffers, ustep::OpParams};
+use crate::solve::LinearWork;
 
 /// The reference backend: host memory, rayon threads.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct CpuBackend;
 
-impl Backend for CpuBackend {
+impl Buffers for CpuBackend {
     type Scalar = Field4;
     type Vector = VecField4;
     type Mask = Vec<u8>;
-    type Splat = kernels::splat::SplatBuffers;
+    type Splat = SplatBuffers;
+}
 
+impl MemoryOps for CpuBackend {
     fn describe(&self) -> String {
         format!("cpu (rayon, {} threads)", rayon::current_num_threads())
     }
@@ -65,19 +71,23 @@ impl Backend for CpuBackend {
                 .for_each(|d| d.fill(0.0));
         }
     }
-    fn clamp_band(&self, psi: &Field4, band: f32, out: &mut Field4) {
-        kernels::band::clamp_band(psi, band, out)
+    fn end_level(&self) {}
+    fn check_memory(&self, bytes: u64) -> Result<()> {
+        check_host_memory(bytes, "the CPU backend")
     }
+    fn mask_bytes(&self) -> u64 {
+        1
+    }
+    /// Every kernel has finished when it returns.
+    fn finish(&self) {}
+    fn check(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl SamplingOps for CpuBackend {
     fn gradient(&self, psi: &Field4, out: &mut VecField4) {
         kernels::grad::gradient(psi, out)
-    }
-    fn mean_vector(&self, a: &VecField4, b: &VecField4, out: &mut VecField4) {
-        for c in 0..4 {
-            out.comp_mut(c)
-                .par_iter_mut()
-                .zip(a.comp(c).par_iter().zip(b.comp(c).par_iter()))
-                .for_each(|(o, (x, y))| *o = 0.5 * (x + y));
-        }
     }
     fn warp(&self, psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
         kernels::warp::warp(psi, u, alpha, out)
@@ -100,48 +110,11 @@ impl Backend for CpuBackend {
     fn warp_composed(&self, psi: &Field4, u1: &VecField4, du: &VecField4, out: &mut Field4) {
         kernels::compose::warp_composed(psi, u1, du, out)
     }
-    fn error(&self, a: &Field4, b: &Field4) -> f64 {
-        kernels::metric::error(a, b)
-    }
-    fn blend(&self, a: &Field4, b: &Field4, alpha: f32, out: &mut Field4) {
-        kernels::blend::blend(a, b, alpha, out)
-    }
-    fn splat(&self, dims: Dims) -> Result<kernels::splat::SplatBuffers> {
-        Ok(kernels::splat::SplatBuffers::new(dims))
-    }
-    fn splat_key(
-        &self,
-        s: &mut kernels::splat::SplatBuffers,
-        psi: &Field4,
-        u: &VecField4,
-        shift: f32,
-        f: Frames,
-    ) {
-        kernels::splat::splat_key(s, psi, u, shift, f)
-    }
-    fn splat_accumulate(
-        &self,
-        s: &mut kernels::splat::SplatBuffers,
-        psi: &Field4,
-        u: &VecField4,
-        shift: f32,
-        gain: f32,
-        accept: f32,
-        f: Frames,
-    ) {
-        kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept, f)
-    }
-    fn splat_resolve(&self, s: &kernels::splat::SplatBuffers, out: &mut VecField4) {
-        kernels::splat::splat_resolve(s, out)
-    }
-    fn fill_holes(&self, src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
-        kernels::splat::fill_holes(src, fallback, out)
-    }
-    fn project_step(&self, w: &Field4, t: &Field4, band: f32, max_step: f32, out: &mut VecField4) {
-        kernels::project::project_step(w, t, band, max_step, out)
-    }
+}
+
+impl LinearOps for CpuBackend {
     fn data_rhs(&self, g: &VecField4, s: &Field4, t: &Field4, b: &mut VecField4) {
-        kernels::ustep::data_rhs(g, s, t, b)
+        kernels::rhs::data_rhs(g, s, t, b)
     }
     fn apply(&self, g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
         kernels::ustep::apply(g, p, x, out)
@@ -178,11 +151,26 @@ impl Backend for CpuBackend {
     ) -> [f64; 2] {
         kernels::ustep::cg_update(g, p, alpha, d, q, x, r, z)
     }
+    fn cg_iterations(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        s: CgState,
+        target: f64,
+        n: usize,
+        x: &mut VecField4,
+        w: &mut LinearWork<VecField4>,
+    ) -> CgBatch {
+        crate::solve::pcg::cg_iterations_on_host(self, g, p, s, target, n, x, w)
+    }
     fn xpay(&self, z: &VecField4, beta: f32, d: &mut VecField4) {
-        kernels::ustep::xpay(z, beta, d)
+        kernels::vecops::xpay(z, beta, d)
     }
     fn dot(&self, a: &VecField4, b: &VecField4) -> f64 {
-        kernels::ustep::dot(a, b)
+        kernels::dot::dot(a, b)
+    }
+    fn mean_vector(&self, a: &VecField4, b: &VecField4, out: &mut VecField4) {
+        kernels::vecops::mean_vector(a, b, out)
     }
     fn jacobi_sweep(
         &self,
@@ -195,17 +183,56 @@ impl Backend for CpuBackend {
     ) {
         kernels::ustep::jacobi_sweep(g, p, omega, b, x, out)
     }
+    fn all_finite(&self, v: &VecField4) -> bool {
+        kernels::vecops::all_finite(v)
+    }
+}
+
+impl VStepOps for CpuBackend {
     fn vstep_mask(&self, u: &VecField4, threshold: f32, mask: &mut Vec<u8>) -> usize {
         kernels::vstep::vstep_mask(u, threshold, mask)
     }
     fn add_dtv(&self, u: &VecField4, mask: &Vec<u8>, beta_a: f32, b: &mut VecField4) {
         kernels::vstep::add_dtv(u, mask, beta_a, b)
     }
-    fn check_memory(&self, bytes: u64) -> Result<()> {
-        check_host_memory(bytes, "the CPU backend")
+}
+
+impl LevelSetOps for CpuBackend {
+    fn clamp_band(&self, psi: &Field4, band: f32, out: &mut Field4) {
+        kernels::band::clamp_band(psi, band, out)
     }
-    fn all_finite(&self, v: &VecField4) -> bool {
-        (0..4).all(|c| v.comp(c).par_iter().all(|x| x.is_finite()))
+    fn error(&self, a: &Field4, b: &Field4) -> f64 {
+        kernels::metric::error(a, b)
+    }
+    fn blend(&self, a: &Field4, b: &Field4, alpha: f32, out: &mut Field4) {
+        kernels::blend::blend(a, b, alpha, out)
+    }
+    fn project_step(&self, w: &Field4, t: &Field4, band: f32, max_step: f32, out: &mut VecField4) {
+        kernels::project::project_step(w, t, band, max_step, out)
+    }
+    fn splat(&self, dims: Dims) -> Result<SplatBuffers> {
+        Ok(SplatBuffers::new(dims))
+    }
+    fn splat_key(&self, s: &mut SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
+        kernels::splat::splat_key(s, psi, u, shift, f)
+    }
+    fn splat_accumulate(
+        &self,
+        s: &mut SplatBuffers,
+        psi: &Field4,
+        u: &VecField4,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    ) {
+        kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept, f)
+    }
+    fn splat_resolve(&self, s: &SplatBuffers, out: &mut VecField4) {
+        kernels::splat::splat_resolve(s, out)
+    }
+    fn fill_holes(&self, src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
+        kernels::splat::fill_holes(src, fallback, out)
     }
 }
 

@@ -1,6 +1,12 @@
 //! Per-kernel time and memory traffic of a real run: [`Profiled`] wraps any [`Backend`],
 //! forwards every operation to it, waits for each one to finish
-//! ([`Backend::finish`]), and adds up calls, seconds and bytes per kernel.
+//! ([`MemoryOps::finish`]), and adds up calls, seconds and bytes per kernel.
+//!
+//! The forwarding is generated (`forward!`): each family's methods are listed once,
+//! with the bytes a timed one moves, and the same list makes [`OPERATIONS`], the name of
+//! every backend operation by family. The families have no default methods, so a method
+//! missing from a list fails to compile rather than running a default in place of the
+//! wrapped backend's.
 //!
 //! Bytes are each kernel's minimum traffic per cell ([`traffic`]): every input read once,
 //! every output written once, neighbours and gathers assumed to hit the cache. Achieved
@@ -14,14 +20,16 @@ use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use crate::backend::{Backend, CgBatch, CgState};
+use crate::backend::{
+    Backend, Buffers, CgBatch, CgState, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
+};
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::ustep::OpParams;
 use crate::solve::LinearWork;
 
 /// Minimum bytes moved per cell by each kernel, f32 data, with a 1-byte mask (the CPU's;
-/// the GPU's mask is 4 bytes, see [`Backend::mask_bytes`]). A scalar field is 4 bytes a
+/// the GPU's mask is 4 bytes, see [`MemoryOps::mask_bytes`]). A scalar field is 4 bytes a
 /// cell, a vector field 16.
 pub mod traffic {
     /// `dst = src` (vector): read 16, write 16.
@@ -140,259 +148,18 @@ impl<'a, B: Backend> Profiled<'a, B> {
         out
     }
 
-    fn cells_v(&self, v: &B::Vector) -> f64 {
-        self.inner.vector_dims(v).len() as f64
-    }
-
-    fn cells_s(&self, s: &B::Scalar) -> f64 {
-        self.inner.scalar_dims(s).len() as f64
-    }
-}
-
-impl<B: Backend> Backend for Profiled<'_, B> {
-    type Scalar = B::Scalar;
-    type Vector = B::Vector;
-    type Mask = B::Mask;
-    type Splat = B::Splat;
-
-    fn describe(&self) -> String {
-        self.inner.describe()
-    }
-    fn scalar(&self, dims: Dims) -> Result<Self::Scalar> {
-        self.inner.scalar(dims)
-    }
-    fn vector(&self, dims: Dims) -> Result<Self::Vector> {
-        self.inner.vector(dims)
-    }
-    fn mask(&self, dims: Dims) -> Result<Self::Mask> {
-        self.inner.mask(dims)
-    }
-    fn scalar_dims(&self, s: &Self::Scalar) -> Dims {
-        self.inner.scalar_dims(s)
-    }
-    fn vector_dims(&self, v: &Self::Vector) -> Dims {
-        self.inner.vector_dims(v)
-    }
-    fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> {
-        self.inner.upload_scalar(f)
-    }
-    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> {
-        self.inner.upload_scalar_owned(f)
-    }
-    fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> {
-        self.inner.upload_vector(f)
-    }
-    fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> {
-        self.inner.download_scalar(s)
-    }
-    fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> {
-        self.inner.download_vector(v)
-    }
-    fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector) {
-        let b = self.cells_v(src) * traffic::COPY_VECTOR as f64;
-        self.time("copy_vector", 1, b, || self.inner.copy_vector(src, dst))
-    }
-    fn zero_vector(&self, dst: &mut Self::Vector) {
-        let b = self.cells_v(dst) * traffic::ZERO_VECTOR as f64;
-        self.time("zero_vector", 1, b, || self.inner.zero_vector(dst))
-    }
-    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar) {
-        let b = self.cells_s(psi) * traffic::CLAMP_BAND as f64;
-        self.time("clamp_band", 1, b, || self.inner.clamp_band(psi, band, out))
-    }
-    fn gradient(&self, psi: &Self::Scalar, out: &mut Self::Vector) {
-        let b = self.cells_s(psi) * traffic::GRADIENT as f64;
-        self.time("gradient", 1, b, || self.inner.gradient(psi, out))
-    }
-    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector) {
-        let n = self.cells_v(a) * traffic::MEAN_VECTOR as f64;
-        self.time("mean_vector", 1, n, || self.inner.mean_vector(a, b, out))
-    }
-    fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar) {
-        let b = self.cells_s(psi) * traffic::WARP as f64;
-        self.time("warp", 1, b, || self.inner.warp(psi, u, alpha, out))
-    }
-    fn warp_frames(
+    /// The batched CG, forwarded whole so that a device backend keeps its batched path;
+    /// timed as `cg iteration`, one call per iteration.
+    #[allow(clippy::too_many_arguments)]
+    fn cg_batch(
         &self,
-        psi: &Self::Scalar,
-        u: &Self::Vector,
-        alpha: f32,
-        f: Frames,
-        out: &mut Self::Scalar,
-    ) {
-        let b = self.cells_s(out) * traffic::WARP as f64;
-        self.time("warp_frames", 1, b, || {
-            self.inner.warp_frames(psi, u, alpha, f, out)
-        })
-    }
-    fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar) {
-        let b = self.cells_s(fine) * traffic::RESTRICT;
-        self.time("restrict", 1, b, || {
-            self.inner.restrict(fine, scale, coarse)
-        })
-    }
-    fn restrict_vector(&self, fine: &Self::Vector, scale: f32, coarse: &mut Self::Vector) {
-        let b = self.cells_v(fine) * 4.0 * traffic::RESTRICT;
-        self.time("restrict_vector", 1, b, || {
-            self.inner.restrict_vector(fine, scale, coarse)
-        })
-    }
-    fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector) {
-        let b = self.cells_v(fine) * traffic::PROLONG as f64;
-        self.time("prolong", 1, b, || self.inner.prolong(coarse, fine))
-    }
-    fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector) {
-        let b = self.cells_v(u1) * traffic::COMPOSE as f64;
-        self.time("compose", 1, b, || self.inner.compose(u1, du, out))
-    }
-    fn warp_composed(
-        &self,
-        psi: &Self::Scalar,
-        u1: &Self::Vector,
-        du: &Self::Vector,
-        out: &mut Self::Scalar,
-    ) {
-        let b = self.cells_s(psi) * traffic::WARP_COMPOSED as f64;
-        self.time("warp_composed", 1, b, || {
-            self.inner.warp_composed(psi, u1, du, out)
-        })
-    }
-    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64 {
-        let n = self.cells_s(a) * traffic::ERROR as f64;
-        self.time("error", 1, n, || self.inner.error(a, b))
-    }
-    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar) {
-        let n = self.cells_s(a) * traffic::BLEND as f64;
-        self.time("blend", 1, n, || self.inner.blend(a, b, alpha, out))
-    }
-    fn splat(&self, dims: Dims) -> Result<Self::Splat> {
-        self.inner.splat(dims)
-    }
-    fn splat_key(
-        &self,
-        s: &mut Self::Splat,
-        psi: &Self::Scalar,
-        u: &Self::Vector,
-        shift: f32,
-        f: Frames,
-    ) {
-        let n = self.cells_s(psi) * traffic::SPLAT_KEY as f64;
-        self.time("splat_key", 1, n, || {
-            self.inner.splat_key(s, psi, u, shift, f)
-        })
-    }
-    fn splat_accumulate(
-        &self,
-        s: &mut Self::Splat,
-        psi: &Self::Scalar,
-        u: &Self::Vector,
-        shift: f32,
-        gain: f32,
-        accept: f32,
-        f: Frames,
-    ) {
-        let n = self.cells_s(psi) * traffic::SPLAT_ACCUMULATE as f64;
-        self.time("splat_accumulate", 1, n, || {
-            self.inner
-                .splat_accumulate(s, psi, u, shift, gain, accept, f)
-        })
-    }
-    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector) {
-        let n = self.cells_v(out) * traffic::SPLAT_RESOLVE as f64;
-        self.time("splat_resolve", 1, n, || self.inner.splat_resolve(s, out))
-    }
-    fn fill_holes(
-        &self,
-        src: &Self::Vector,
-        fallback: Option<&Self::Vector>,
-        out: &mut Self::Vector,
-    ) {
-        let n = self.cells_v(src) * traffic::FILL_HOLES as f64;
-        self.time("fill_holes", 1, n, || {
-            self.inner.fill_holes(src, fallback, out)
-        })
-    }
-    fn project_step(
-        &self,
-        warped: &Self::Scalar,
-        target: &Self::Scalar,
-        band: f32,
-        max_step: f32,
-        out: &mut Self::Vector,
-    ) {
-        let b = self.cells_s(warped) * traffic::PROJECT_STEP as f64;
-        self.time("project_step", 1, b, || {
-            self.inner.project_step(warped, target, band, max_step, out)
-        })
-    }
-    fn data_rhs(
-        &self,
-        g: &Self::Vector,
-        psi_s: &Self::Scalar,
-        psi_t: &Self::Scalar,
-        b: &mut Self::Vector,
-    ) {
-        let n = self.cells_v(g) * traffic::DATA_RHS as f64;
-        self.time("data_rhs", 1, n, || self.inner.data_rhs(g, psi_s, psi_t, b))
-    }
-    fn apply(
-        &self,
-        g: &Self::Vector,
-        p: OpParams,
-        x: &Self::Vector,
-        out: &mut Self::Vector,
-    ) -> f64 {
-        let b = self.cells_v(g) * traffic::APPLY as f64;
-        self.time("apply", 1, b, || self.inner.apply(g, p, x, out))
-    }
-    fn residual(
-        &self,
-        g: &Self::Vector,
-        p: OpParams,
-        b: &Self::Vector,
-        x: &Self::Vector,
-        r: &mut Self::Vector,
-    ) -> f64 {
-        let n = self.cells_v(g) * traffic::RESIDUAL as f64;
-        self.time("residual", 1, n, || self.inner.residual(g, p, b, x, r))
-    }
-    fn precondition(
-        &self,
-        g: &Self::Vector,
-        p: OpParams,
-        r: &Self::Vector,
-        z: &mut Self::Vector,
-    ) -> [f64; 2] {
-        let b = self.cells_v(g) * traffic::PRECONDITION as f64;
-        self.time("precondition", 1, b, || self.inner.precondition(g, p, r, z))
-    }
-    fn cg_update(
-        &self,
-        g: &Self::Vector,
-        p: OpParams,
-        alpha: f32,
-        d: &Self::Vector,
-        q: &Self::Vector,
-        x: &mut Self::Vector,
-        r: &mut Self::Vector,
-        z: &mut Self::Vector,
-    ) -> [f64; 2] {
-        let b = self.cells_v(g) * traffic::CG_UPDATE as f64;
-        self.time("cg_update", 1, b, || {
-            self.inner.cg_update(g, p, alpha, d, q, x, r, z)
-        })
-    }
-    /// Forwarded whole, so a device backend keeps its batched path; timed as
-    /// `cg iteration`, one call per iteration.
-    fn cg_iterations(
-        &self,
-        g: &Self::Vector,
+        g: &B::Vector,
         p: OpParams,
         s: CgState,
         target: f64,
         n: usize,
-        x: &mut Self::Vector,
-        w: &mut LinearWork<Self::Vector>,
+        x: &mut B::Vector,
+        w: &mut LinearWork<B::Vector>,
     ) -> CgBatch {
         let cells = self.cells_v(g);
         let t0 = Instant::now();
@@ -406,14 +173,161 @@ impl<B: Backend> Backend for Profiled<'_, B> {
         e.bytes += out.iterations as f64 * cells * traffic::CG_ITERATION as f64;
         out
     }
-    fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector) {
-        let b = self.cells_v(z) * traffic::XPAY as f64;
-        self.time("xpay", 1, b, || self.inner.xpay(z, beta, d))
+
+    fn cells_v(&self, v: &B::Vector) -> f64 {
+        self.inner.vector_dims(v).len() as f64
     }
-    fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64 {
-        let n = self.cells_v(a) * traffic::DOT as f64;
-        self.time("dot", 1, n, || self.inner.dot(a, b))
+
+    fn cells_s(&self, s: &B::Scalar) -> f64 {
+        self.inner.scalar_dims(s).len() as f64
     }
+}
+
+/// One forwarded method of [`Profiled`]: `[untimed]` passes the call through, `[bytes E]`
+/// times it as one call of the kernel named after the method that moved `E` bytes, and
+/// `[via helper]` hands it to an inherent method of [`Profiled`] (the batched CG).
+macro_rules! forward_method {
+    (fn $name:ident(&$s:ident $(, $arg:ident: $ty:ty)*) $(-> $ret:ty)?; [untimed]) => {
+        fn $name(&$s $(, $arg: $ty)*) $(-> $ret)? {
+            $s.inner.$name($($arg),*)
+        }
+    };
+    (fn $name:ident(&$s:ident $(, $arg:ident: $ty:ty)*) $(-> $ret:ty)?; [via $helper:ident]) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name(&$s $(, $arg: $ty)*) $(-> $ret)? {
+            $s.$helper($($arg),*)
+        }
+    };
+    (fn $name:ident(&$s:ident $(, $arg:ident: $ty:ty)*) $(-> $ret:ty)?; [bytes $bytes:expr]) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name(&$s $(, $arg: $ty)*) $(-> $ret)? {
+            let bytes: f64 = $bytes;
+            $s.time(stringify!($name), 1, bytes, || $s.inner.$name($($arg),*))
+        }
+    };
+}
+
+/// `impl $family for Profiled` from a list of the family's methods (see
+/// [`forward_method!`]), and `pub const $list`, the methods' names.
+macro_rules! forward {
+    ($list:ident: $family:ident {
+        $( fn $name:ident $args:tt $(-> $ret:ty)? => $how:tt; )*
+    }) => {
+        impl<B: Backend> $family for Profiled<'_, B> {
+            $( forward_method!(fn $name $args $(-> $ret)?; $how); )*
+        }
+        #[doc = concat!("The operations of [`", stringify!($family), "`], in their order there.")]
+        pub const $list: &[&str] = &[$(stringify!($name)),*];
+    };
+}
+
+impl<B: Backend> Buffers for Profiled<'_, B> {
+    type Scalar = B::Scalar;
+    type Vector = B::Vector;
+    type Mask = B::Mask;
+    type Splat = B::Splat;
+}
+
+forward!(MEMORY_OPS: MemoryOps {
+    fn describe(&self) -> String => [untimed];
+    fn scalar(&self, dims: Dims) -> Result<Self::Scalar> => [untimed];
+    fn vector(&self, dims: Dims) -> Result<Self::Vector> => [untimed];
+    fn mask(&self, dims: Dims) -> Result<Self::Mask> => [untimed];
+    fn scalar_dims(&self, s: &Self::Scalar) -> Dims => [untimed];
+    fn vector_dims(&self, v: &Self::Vector) -> Dims => [untimed];
+    fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> => [untimed];
+    fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> => [untimed];
+    fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> => [untimed];
+    fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> => [untimed];
+    fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> => [untimed];
+    fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector)
+        => [bytes self.cells_v(src) * traffic::COPY_VECTOR as f64];
+    fn zero_vector(&self, dst: &mut Self::Vector)
+        => [bytes self.cells_v(dst) * traffic::ZERO_VECTOR as f64];
+    fn end_level(&self) => [untimed];
+    fn check_memory(&self, bytes: u64) -> Result<()> => [untimed];
+    fn mask_bytes(&self) -> u64 => [untimed];
+    fn finish(&self) => [untimed];
+    fn check(&self) -> Result<()> => [untimed];
+});
+
+forward!(SAMPLING_OPS: SamplingOps {
+    fn gradient(&self, psi: &Self::Scalar, out: &mut Self::Vector)
+        => [bytes self.cells_s(psi) * traffic::GRADIENT as f64];
+    fn warp(&self, psi: &Self::Scalar, u: &Self::Vector, alpha: f32, out: &mut Self::Scalar)
+        => [bytes self.cells_s(psi) * traffic::WARP as f64];
+    fn warp_frames(
+        &self,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        alpha: f32,
+        f: Frames,
+        out: &mut Self::Scalar
+    ) => [bytes self.cells_s(out) * traffic::WARP as f64];
+    fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar)
+        => [bytes self.cells_s(fine) * traffic::RESTRICT];
+    fn restrict_vector(&self, fine: &Self::Vector, scale: f32, coarse: &mut Self::Vector)
+        => [bytes self.cells_v(fine) * 4.0 * traffic::RESTRICT];
+    fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector)
+        => [bytes self.cells_v(fine) * traffic::PROLONG as f64];
+    fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector)
+        => [bytes self.cells_v(u1) * traffic::COMPOSE as f64];
+    fn warp_composed(
+        &self,
+        psi: &Self::Scalar,
+        u1: &Self::Vector,
+        du: &Self::Vector,
+        out: &mut Self::Scalar
+    ) => [bytes self.cells_s(psi) * traffic::WARP_COMPOSED as f64];
+});
+
+forward!(LINEAR_OPS: LinearOps {
+    fn data_rhs(
+        &self,
+        g: &Self::Vector,
+        psi_s: &Self::Scalar,
+        psi_t: &Self::Scalar,
+        b: &mut Self::Vector
+    ) => [bytes self.cells_v(g) * traffic::DATA_RHS as f64];
+    fn apply(&self, g: &Self::Vector, p: OpParams, x: &Self::Vector, out: &mut Self::Vector)
+        -> f64 => [bytes self.cells_v(g) * traffic::APPLY as f64];
+    fn residual(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        r: &mut Self::Vector
+    ) -> f64 => [bytes self.cells_v(g) * traffic::RESIDUAL as f64];
+    fn precondition(&self, g: &Self::Vector, p: OpParams, r: &Self::Vector, z: &mut Self::Vector)
+        -> [f64; 2] => [bytes self.cells_v(g) * traffic::PRECONDITION as f64];
+    fn cg_update(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        alpha: f32,
+        d: &Self::Vector,
+        q: &Self::Vector,
+        x: &mut Self::Vector,
+        r: &mut Self::Vector,
+        z: &mut Self::Vector
+    ) -> [f64; 2] => [bytes self.cells_v(g) * traffic::CG_UPDATE as f64];
+    fn cg_iterations(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        s: CgState,
+        target: f64,
+        n: usize,
+        x: &mut Self::Vector,
+        w: &mut LinearWork<Self::Vector>
+    ) -> CgBatch => [via cg_batch];
+    fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector)
+        => [bytes self.cells_v(z) * traffic::XPAY as f64];
+    fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64
+        => [bytes self.cells_v(a) * traffic::DOT as f64];
+    fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector)
+        => [bytes self.cells_v(a) * traffic::MEAN_VECTOR as f64];
     fn jacobi_sweep(
         &self,
         g: &Self::Vector,
@@ -421,43 +335,71 @@ impl<B: Backend> Backend for Profiled<'_, B> {
         omega: f32,
         b: &Self::Vector,
         x: &Self::Vector,
-        out: &mut Self::Vector,
-    ) {
-        let n = self.cells_v(g) * traffic::JACOBI_SWEEP as f64;
-        self.time("jacobi_sweep", 1, n, || {
-            self.inner.jacobi_sweep(g, p, omega, b, x, out)
-        })
-    }
-    fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize {
-        let b = self.cells_v(u) * traffic::VSTEP_MASK as f64;
-        self.time("vstep_mask", 1, b, || {
-            self.inner.vstep_mask(u, threshold, mask)
-        })
-    }
-    fn add_dtv(&self, u: &Self::Vector, mask: &Self::Mask, beta_a: f32, b: &mut Self::Vector) {
-        let n = self.cells_v(u) * traffic::ADD_DTV as f64;
-        self.time("add_dtv", 1, n, || self.inner.add_dtv(u, mask, beta_a, b))
-    }
-    fn all_finite(&self, v: &Self::Vector) -> bool {
-        let b = self.cells_v(v) * traffic::ALL_FINITE as f64;
-        self.time("all_finite", 1, b, || self.inner.all_finite(v))
-    }
-    fn end_level(&self) {
-        self.inner.end_level()
-    }
-    fn check_memory(&self, bytes: u64) -> Result<()> {
-        self.inner.check_memory(bytes)
-    }
-    fn mask_bytes(&self) -> u64 {
-        self.inner.mask_bytes()
-    }
-    fn finish(&self) {
-        self.inner.finish()
-    }
-    fn check(&self) -> Result<()> {
-        self.inner.check()
-    }
-}
+        out: &mut Self::Vector
+    ) => [bytes self.cells_v(g) * traffic::JACOBI_SWEEP as f64];
+    fn all_finite(&self, v: &Self::Vector) -> bool
+        => [bytes self.cells_v(v) * traffic::ALL_FINITE as f64];
+});
+
+forward!(VSTEP_OPS: VStepOps {
+    fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize
+        => [bytes self.cells_v(u) * traffic::VSTEP_MASK as f64];
+    fn add_dtv(&self, u: &Self::Vector, mask: &Self::Mask, beta_a: f32, b: &mut Self::Vector)
+        => [bytes self.cells_v(u) * traffic::ADD_DTV as f64];
+});
+
+forward!(LEVEL_SET_OPS: LevelSetOps {
+    fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar)
+        => [bytes self.cells_s(psi) * traffic::CLAMP_BAND as f64];
+    fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64
+        => [bytes self.cells_s(a) * traffic::ERROR as f64];
+    fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar)
+        => [bytes self.cells_s(a) * traffic::BLEND as f64];
+    fn project_step(
+        &self,
+        warped: &Self::Scalar,
+        target: &Self::Scalar,
+        band: f32,
+        max_step: f32,
+        out: &mut Self::Vector
+    ) => [bytes self.cells_s(warped) * traffic::PROJECT_STEP as f64];
+    fn splat(&self, dims: Dims) -> Result<Self::Splat> => [untimed];
+    fn splat_key(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames
+    ) => [bytes self.cells_s(psi) * traffic::SPLAT_KEY as f64];
+    fn splat_accumulate(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames
+    ) => [bytes self.cells_s(psi) * traffic::SPLAT_ACCUMULATE as f64];
+    fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector)
+        => [bytes self.cells_v(out) * traffic::SPLAT_RESOLVE as f64];
+    fn fill_holes(
+        &self,
+        src: &Self::Vector,
+        fallback: Option<&Self::Vector>,
+        out: &mut Self::Vector
+    ) => [bytes self.cells_v(src) * traffic::FILL_HOLES as f64];
+});
+
+/// Every backend operation by family: (trait, its methods).
+pub const OPERATIONS: &[(&str, &[&str])] = &[
+    ("MemoryOps", MEMORY_OPS),
+    ("SamplingOps", SAMPLING_OPS),
+    ("LinearOps", LINEAR_OPS),
+    ("VStepOps", VSTEP_OPS),
+    ("LevelSetOps", LEVEL_SET_OPS),
+];
 
 /// The machine's memory bandwidth as this process sees it: the best of `repeats` parallel
 /// copies (rayon, all threads) of a 256 MiB buffer, in bytes per second counted as bytes

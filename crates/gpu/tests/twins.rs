@@ -13,8 +13,9 @@
 //! (CI sets it) makes that a failure.
 
 use glam::Vec4;
+use l0flow_core::backend::prelude::*;
 use l0flow_core::kernels::ustep::OpParams;
-use l0flow_core::{cpu::CpuBackend, io, Backend, Dims, Field4, Frames, VecField4};
+use l0flow_core::{cpu::CpuBackend, io, Dims, Field4, Frames, VecField4};
 use l0flow_gpu::{AdapterPreference, GpuBackend};
 
 fn gpu() -> Option<GpuBackend> {

@@ -1,5 +1,7 @@
 //! Forward differences `D_a`, their adjoint `D_aᵀ` and the graph Laplacian
-//! `L = Σ_a D_aᵀ D_a` with Neumann borders (SPEC §3). Twin of `shaders/diff.wgsl`.
+//! `L = Σ_a D_aᵀ D_a` with Neumann borders (SPEC §3), cell by cell: the formulas the
+//! u-step's and v-step's row kernels ([`super::ustep`], [`super::vstep`]) are tested
+//! against. No kernel of its own: `ustep.wgsl` and `vstep.wgsl` inline them per cell.
 //!
 //! - `(D_a u)_p = u_{p+e_a} − u_p`, and 0 in the last cell along `a`.
 //! - `(D_aᵀ w)_p = [p_a > 0]·w_{p−e_a} − [p_a < n_a − 1]·w_p`.

@@ -1,5 +1,11 @@
-//! The CPU reference kernels (rayon), one file per kernel family. Each is the twin of a
-//! `shaders/*.wgsl` file of the same name, and each docstring states its formula.
+//! The CPU reference kernels (rayon), one file per kernel family, each the twin of the
+//! `shaders/*.wgsl` file of the same name; each docstring states its formula. The
+//! exceptions: this file is the twin of `common.wgsl` ([`Stencil`], [`taps`]) and of
+//! `reduce.wgsl` (reductions sum plane by plane, below); `cg.wgsl`'s twin is the host
+//! loop [`crate::solve::pcg::cg_iterations_on_host`]; `diff` holds the per-cell formulas
+//! the row kernels are tested against, `gather` and `rows` the row-at-a-time traversals.
+//! `l0flow_gpu::registry` pairs every WGSL entry point with its twin, and its tests check
+//! the pairs.
 //!
 //! Parallelism: every kernel splits its output into (t, z) planes of `nx·ny` cells and
 //! hands planes to rayon; no kernel allocates per cell. Reductions sum each plane in f64
@@ -10,14 +16,17 @@ pub mod band;
 pub mod blend;
 pub mod compose;
 pub mod diff;
+pub mod dot;
 mod gather;
 pub mod grad;
 pub mod metric;
 pub mod project;
 pub mod resample;
+pub mod rhs;
 mod rows;
 pub mod splat;
 pub mod ustep;
+pub mod vecops;
 pub mod vstep;
 pub mod warp;
 

@@ -1,18 +1,16 @@
 //! The u-step: the matrix-free operator `A u = (g gᵀ + β_T I) u + β L u` (SPEC §4.3), its
-//! block-Jacobi (Sherman–Morrison) preconditioner, a damped Jacobi sweep, the data
-//! right-hand side, and the fused vector operations of preconditioned CG. Twin of
-//! `shaders/ustep.wgsl`.
+//! block-Jacobi (Sherman–Morrison) preconditioner, the residual, a damped Jacobi sweep,
+//! and CG's fused update. Twin of `shaders/ustep.wgsl`; the update's `x += α d`,
+//! `r −= α q` are `axpy` in `shaders/vecops.wgsl` on the GPU.
 //!
 //! The same operator serves both methods: L2 uses `β = β_S`, the L0 u-step `β = β_A`.
 
 use glam::Vec4;
 
-use super::par_plane_sum;
 use super::rows::{
-    add_row_sums, neighbour_sum_run, par_rows, par_runs, rows4, rows_per_run, run_degrees,
-    x_degrees, Run,
+    add_row_sums, neighbour_sum_run, par_runs, rows4, rows_per_run, run_degrees, x_degrees, Run,
 };
-use crate::field::{Dims, Field4, VecField4};
+use crate::field::{Dims, VecField4};
 
 /// The scalars of one linear system.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -186,26 +184,6 @@ pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> 
     })
 }
 
-/// `Σ_p a_p·b_p` over all four components, in f64, plane order.
-pub fn dot(a: &VecField4, b: &VecField4) -> f64 {
-    let d = a.dims();
-    let n = d.nx * d.ny;
-    par_plane_sum(d, |pl| {
-        let (ar, br) = (
-            rows4(a, pl * n..(pl + 1) * n),
-            rows4(b, pl * n..(pl + 1) * n),
-        );
-        let mut s = 0.0;
-        for j in 0..n {
-            s += (ar[0][j] * br[0][j]
-                + ar[1][j] * br[1][j]
-                + ar[2][j] * br[2][j]
-                + ar[3][j] * br[3][j]) as f64;
-        }
-        [s]
-    })[0]
-}
-
 /// Scratch of the preconditioner kernels: each cell's `r·z` and `r·r` on a run, and the
 /// run's degrees.
 fn precondition_scratch(d: Dims) -> impl Fn() -> Vec<f32> + Sync + Send {
@@ -317,17 +295,6 @@ pub fn cg_update(
     )
 }
 
-/// `p = z + β p` (the CG direction update).
-pub fn xpay(z: &VecField4, beta: f32, p: &mut VecField4) {
-    use rayon::prelude::*;
-    for c in 0..4 {
-        p.comp_mut(c)
-            .par_chunks_mut(1 << 14)
-            .zip(z.comp(c).par_chunks(1 << 14))
-            .for_each(|(p, z)| p.iter_mut().zip(z).for_each(|(p, z)| *p = z + beta * *p));
-    }
-}
-
 /// `r = b − A x`; returns `r·r`.
 pub fn residual(
     g: &VecField4,
@@ -382,31 +349,11 @@ pub fn jacobi_sweep(
     });
 }
 
-/// The data right-hand side `b = g (ψs − ψt)` (the normal equation of `(r − g·u)²`).
-pub fn data_rhs(g: &VecField4, psi_s: &Field4, psi_t: &Field4, b: &mut VecField4) {
-    let d = g.dims();
-    let nx = d.nx;
-    par_rows(
-        d,
-        [b],
-        || (),
-        |row, [o], _| {
-            let gr = rows4(g, row.range(nx));
-            let (s, t) = (&psi_s.data()[row.range(nx)], &psi_t.data()[row.range(nx)]);
-            for c in 0..4 {
-                for j in 0..nx {
-                    o[c][j] = gr[c][j] * (s[j] - t[j]);
-                }
-            }
-            []
-        },
-    );
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::field::Dims;
+    use crate::kernels::dot::dot;
 
     /// The per-cell formulas of the docstrings, one cell at a time: the reference the
     /// row kernels are checked against.

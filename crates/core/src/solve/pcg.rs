@@ -1,11 +1,11 @@
 //! Preconditioned conjugate gradients with the block-Jacobi (Sherman–Morrison)
 //! preconditioner (SPEC §4.3), over [`Backend`]. Three kernel passes per iteration:
 //! `q = A d` (+ `d·q`), the fused update (`x`, `r`, `z = M⁻¹ r`, + `r·z`, `r·r`), and
-//! `d = z + β d`. The iterations run in batches ([`Backend::cg_iterations`]) so that a
+//! `d = z + β d`. The iterations run in batches ([`LinearOps::cg_iterations`]) so that a
 //! device backend reads its scalars back once per batch.
 
 use super::{LinearWork, SolveStats};
-use crate::backend::{Backend, CgState};
+use crate::backend::{Backend, CgBatch, CgState, LinearOps};
 use crate::error::{Error, Result};
 use crate::kernels::ustep::OpParams;
 
@@ -88,4 +88,51 @@ pub fn pcg<B: Backend>(
         rel_residual: rel,
         converged: rr <= target,
     })
+}
+
+/// [`LinearOps::cg_iterations`] with the scalars on the host: [`LinearOps::apply`],
+/// [`LinearOps::cg_update`] and [`LinearOps::xpay`] per iteration (the CPU backend's, and
+/// the CPU twin of `shaders/cg.wgsl`, which stops after the same iteration).
+#[allow(clippy::too_many_arguments)]
+pub fn cg_iterations_on_host<B: LinearOps>(
+    be: &B,
+    g: &B::Vector,
+    p: OpParams,
+    s: CgState,
+    target: f64,
+    n: usize,
+    x: &mut B::Vector,
+    w: &mut LinearWork<B::Vector>,
+) -> CgBatch {
+    let mut s = s;
+    for k in 0..n {
+        let dq = be.apply(g, p, &w.d, &mut w.q);
+        if dq.is_nan() || dq <= 0.0 {
+            return CgBatch {
+                iterations: k,
+                state: s,
+                breakdown: Some(dq),
+            };
+        }
+        let alpha = (s.rz / dq) as f32;
+        let [rz_new, rr_new] = be.cg_update(g, p, alpha, &w.d, &w.q, x, &mut w.r, &mut w.z);
+        let beta = (rz_new / s.rz) as f32;
+        s = CgState {
+            rz: rz_new,
+            rr: rr_new,
+        };
+        be.xpay(&w.z, beta, &mut w.d);
+        if s.rr <= target {
+            return CgBatch {
+                iterations: k + 1,
+                state: s,
+                breakdown: None,
+            };
+        }
+    }
+    CgBatch {
+        iterations: n,
+        state: s,
+        breakdown: None,
+    }
 }

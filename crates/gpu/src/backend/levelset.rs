@@ -1,0 +1,105 @@
+//! Level sets: `band.wgsl`, `metric.wgsl`, `blend.wgsl`, `project.wgsl`, `splat.wgsl`.
+
+use super::*;
+
+impl LevelSetOps for GpuBackend {
+    fn clamp_band(&self, psi: &GpuScalar, band: f32, out: &mut GpuScalar) {
+        self.run(
+            "clamp_band",
+            Params::grid(psi.dims).with(band, 0.0, 0.0),
+            &[&psi.buf, &out.buf],
+        );
+    }
+
+    fn error(&self, a: &GpuScalar, b: &GpuScalar) -> f64 {
+        let s = self.run_reduce("error_partials", Params::grid(a.dims), &[&a.buf, &b.buf]);
+        100.0 * s[0] / a.dims.len() as f64
+    }
+
+    fn blend(&self, a: &GpuScalar, b: &GpuScalar, alpha: f32, out: &mut GpuScalar) {
+        self.run(
+            "blend",
+            Params::grid(a.dims).with(alpha, 0.0, 0.0),
+            &[&a.buf, &b.buf, &out.buf],
+        );
+    }
+
+    fn project_step(
+        &self,
+        warped: &GpuScalar,
+        target: &GpuScalar,
+        band: f32,
+        max_step: f32,
+        out: &mut GpuVector,
+    ) {
+        let mut b = vec![&warped.buf, &target.buf];
+        b.extend(out.refs());
+        self.run(
+            "project_step",
+            Params::grid(warped.dims).with(band, max_step, 0.0),
+            &b,
+        );
+    }
+
+    fn splat(&self, dims: Dims) -> Result<GpuSplat> {
+        Self::check_cells(dims)?;
+        let bytes = 4 * dims.len() as u64;
+        let b = |label| self.alloc(label, bytes, None);
+        let s = GpuSplat {
+            key: b("splat key")?,
+            acc: [
+                b("splat sum x")?,
+                b("splat sum y")?,
+                b("splat sum z")?,
+                b("splat sum t")?,
+            ],
+            weight: b("splat weight")?,
+            dims,
+        };
+        // New buffers are zeroed; the key starts at "no source", not 0.
+        self.run("splat_clear", Params::grid(dims), &s.all());
+        Ok(s)
+    }
+
+    fn splat_key(&self, s: &mut GpuSplat, psi: &GpuScalar, u: &GpuVector, shift: f32, f: Frames) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.push(&s.key);
+        let p = Self::splat_params(s, psi, u, f).with(shift, 0.0, 0.0);
+        self.run("splat_key", p, &b);
+    }
+
+    fn splat_accumulate(
+        &self,
+        s: &mut GpuSplat,
+        psi: &GpuScalar,
+        u: &GpuVector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    ) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.extend(s.all());
+        let p = Self::splat_params(s, psi, u, f).with(shift, gain, accept);
+        self.run("splat_accumulate", p, &b);
+    }
+
+    fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {
+        let mut b: Vec<&wgpu::Buffer> = s.all()[1..].to_vec();
+        b.extend(out.refs());
+        self.run("splat_resolve", Params::grid(s.dims), &b);
+    }
+
+    fn fill_holes(&self, src: &GpuVector, fallback: Option<&GpuVector>, out: &mut GpuVector) {
+        let mut b = src.refs().to_vec();
+        // Without a fallback the shader never reads it (P.d = 0): bind the source there.
+        b.extend(fallback.unwrap_or(src).refs());
+        b.extend(out.refs());
+        let last = if fallback.is_some() { 1.0 } else { 0.0 };
+        let mut p = Params::grid(src.dims);
+        p.d = last;
+        self.run("fill_holes", p, &b);
+    }
+}
