@@ -1,5 +1,5 @@
 // PCG with its scalars on the device, so that a batch of iterations needs one read-back
-// (SPEC §4.3). CPU twin: the default Backend::cg_iterations (the host loop over apply,
+// (SPEC §4.3). CPU twin: solve::pcg::cg_iterations_on_host (the host loop over apply,
 // cg_update and xpay), which stops after the same iteration.
 //
 // st[0] = (r·z, r·r, α, β); st[1] = (stop, iterations, target r·r, d·Ad at breakdown).

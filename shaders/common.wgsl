@@ -17,7 +17,9 @@ struct Params {
     // Blocks of one animation (warp.wgsl, splat.wgsl; CPU twin: field::Frames): the
     // animation frames of the source block's and the output block's first frames.
     t_src: u32, t_out: u32,
-    // Kernel scalars (alpha, beta_t, beta, ...), see each kernel.
+    // Kernel scalars. Kernels read them by name, through accessors each kernel file
+    // declares (`fn alpha() -> f32 { return P.a; }`), never as P.a..P.d; the registry
+    // (crates/gpu/src/registry.rs) names them for the Rust side, and its tests check both.
     a: f32, b: f32, c: f32, d: f32,
     // Frames of the whole animation (the blocks' kernels), 0 elsewhere.
     t_all: u32,

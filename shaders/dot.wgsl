@@ -1,5 +1,5 @@
 // Dot product of two vector fields: per-workgroup partial sums (reduce.wgsl finishes).
-// CPU twin: kernels::ustep::dot.
+// CPU twin: kernels::dot::dot.
 
 @group(0) @binding(1) var<storage, read> ax: array<f32>;
 @group(0) @binding(2) var<storage, read> ay: array<f32>;

@@ -1,6 +1,9 @@
 // The projection step (SPEC §5): a bounded, per-cell correction δ that moves the warped
 // source's surface onto the target's. CPU twin: kernels::project::project_step.
-// P.a = band, P.b = max_step.
+
+// The kernel scalars, by name (common.wgsl's Params slots a–d).
+fn band() -> f32 { return P.a; }
+fn max_step() -> f32 { return P.b; }
 
 @group(0) @binding(1) var<storage, read> w: array<f32>;
 @group(0) @binding(2) var<storage, read> tg: array<f32>;
@@ -27,11 +30,11 @@ fn project_step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     let ti = tg[i];
     let g = vec3<f32>(diff1(i, c.x, d.x, s.x), diff1(i, c.y, d.y, s.y), diff1(i, c.z, d.z, s.z));
     let g2 = g.x * g.x + g.y * g.y + g.z * g.z;
-    let near = min(abs(wi), abs(ti)) < P.a;
+    let near = min(abs(wi), abs(ti)) < band();
     var k = 0.0;
     if (near && g2 > 0.04) { k = (wi - ti) / g2; }
-    ox[i] = clamp(k * g.x, -P.b, P.b);
-    oy[i] = clamp(k * g.y, -P.b, P.b);
-    oz[i] = clamp(k * g.z, -P.b, P.b);
+    ox[i] = clamp(k * g.x, -max_step(), max_step());
+    oy[i] = clamp(k * g.y, -max_step(), max_step());
+    oz[i] = clamp(k * g.z, -max_step(), max_step());
     ot[i] = 0.0;
 }

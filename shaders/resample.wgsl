@@ -1,6 +1,9 @@
 // Pyramid resampling. CPU twins: kernels::resample::{restrict, prolong}.
 // Coarse cell c covers fine cells 2c and 2c + 1 on every axis of more than one cell.
 
+// The kernel scalars, by name (common.wgsl's Params slots a–d).
+fn scale() -> f32 { return P.a; }
+
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 
@@ -9,7 +12,7 @@ fn kids(c: u32, n: u32) -> vec2<u32> {
     return vec2<u32>(0u, 0u);
 }
 
-// Output: the coarse grid (P.n*); P.m*: the fine grid; P.a: scale (0.5 for an SDF).
+// Output: the coarse grid (P.n*); P.m*: the fine grid; scale: 0.5 for an SDF.
 // coarse(c) = scale * mean of the children of c.
 @compute @workgroup_size(256)
 fn restrict_level(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
@@ -32,7 +35,7 @@ fn restrict_level(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
             }
         }
     }
-    dst[i] = P.a * acc / f32(count);
+    dst[i] = scale() * acc / f32(count);
 }
 
 @group(0) @binding(3) var<storage, read> cx: array<f32>;

@@ -1,4 +1,4 @@
-// The data right-hand side b = g (ψs − ψt). CPU twin: kernels::ustep::data_rhs.
+// The data right-hand side b = g (ψs − ψt). CPU twin: kernels::rhs::data_rhs.
 
 @group(0) @binding(1) var<storage, read> g0: array<f32>;
 @group(0) @binding(2) var<storage, read> g1: array<f32>;

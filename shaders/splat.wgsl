@@ -8,7 +8,13 @@
 // splat_key and splat_accumulate run over the source block (the grid P.n*, frames
 // P.t_src..) into the accumulators of the output block (frames P.t_out.., P.mt of them), of
 // P.t_all frames in all; splat_clear, splat_resolve and fill_holes over the output block.
-// P.a = shift, P.b = gain, P.c = accept (splat_*); P.d = 1 on the last fill_holes pass.
+// last_pass() is 1 on the last fill_holes pass.
+
+// The kernel scalars, by name (common.wgsl's Params slots a–d).
+fn shift() -> f32 { return P.a; }
+fn gain() -> f32 { return P.b; }
+fn accept() -> f32 { return P.c; }
+fn last_pass() -> f32 { return P.d; }
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
 @group(0) @binding(2) var<storage, read> ux: array<f32>;
@@ -98,7 +104,7 @@ fn corner(pos: vec4<f32>, k: u32) -> Corner {
 fn landing(i: u32) -> vec4<f32> {
     let q = coords(i);
     let c = vec4<f32>(vec3<f32>(q.xyz), f32(q.w + P.t_src));
-    return c - P.a * flow(i);
+    return c - shift() * flow(i);
 }
 
 // A source a frame or more outside the output block has no weighted corner in it (most
@@ -143,10 +149,10 @@ fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     let pos = landing(i);
     if (misses_block(pos)) { return; }
     let v = psi[i];
-    let g = vec4<f32>(P.b * ux[i], P.b * uy[i], P.b * uz[i], P.b * ut[i]);
+    let g = vec4<f32>(gain() * ux[i], gain() * uy[i], gain() * uz[i], gain() * ut[i]);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
-        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + P.c) {
+        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + accept()) {
             atomicAdd(&acc_x[q.idx], fixp(q.w * g.x));
             atomicAdd(&acc_y[q.idx], fixp(q.w * g.y));
             atomicAdd(&acc_z[q.idx], fixp(q.w * g.z));
@@ -205,7 +211,7 @@ fn fill_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
         }
         if (count > 0u) {
             v = sum / f32(count);
-        } else if (P.d > 0.5) {
+        } else if (last_pass() > 0.5) {
             v = vec4<f32>(fb_x[i], fb_y[i], fb_z[i], fb_t[i]);
         }
     }

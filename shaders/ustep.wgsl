@@ -1,7 +1,13 @@
 // The u-step (SPEC §4.3): A u = (g gᵀ + β_T I) u + β L u, its block-Jacobi inverse
-// (Sherman–Morrison), the residual, a damped Jacobi sweep, and the data right-hand side.
-// CPU twins: kernels::ustep::{apply, residual, precondition, jacobi_sweep, data_rhs}.
-// P.a = β_T, P.b = β, P.c = ω (Jacobi).
+// (Sherman–Morrison), the residual and a damped Jacobi sweep (the data right-hand side is
+// rhs.wgsl).
+// CPU twins: kernels::ustep::{apply, residual, precondition, jacobi_sweep}.
+// beta_t = β_T, beta = β, omega = ω (Jacobi).
+
+// The kernel scalars, by name (common.wgsl's Params slots a–d).
+fn beta_t() -> f32 { return P.a; }
+fn beta() -> f32 { return P.b; }
+fn omega() -> f32 { return P.c; }
 
 @group(0) @binding(1) var<storage, read> g0: array<f32>;
 @group(0) @binding(2) var<storage, read> g1: array<f32>;
@@ -63,7 +69,7 @@ fn apply_at(i: u32) -> vec4<f32> {
     let nb = neighbours(i);
     let gi = gat(i);
     let xi = xat(i);
-    return gi * dot(gi, xi) + P.a * xi + P.b * (nb.deg * xi - nb.sum);
+    return gi * dot(gi, xi) + beta_t() * xi + beta() * (nb.deg * xi - nb.sum);
 }
 
 // o = A x; partials: x·o
@@ -100,7 +106,7 @@ fn precondition(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     let i = cell_id(wid, nwg, lid);
     var v = vec4<f32>(0.0);
     if (i < P.n) {
-        let a = P.a + P.b * degree(i);
+        let a = beta_t() + beta() * degree(i);
         let r = bat(i);
         let z = block_inverse(gat(i), a, r);
         store(i, z);
@@ -116,7 +122,7 @@ fn jacobi_sweep(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
     let nb = neighbours(i);
-    let a = P.a + P.b * nb.deg;
-    let xn = block_inverse(gat(i), a, bat(i) + P.b * nb.sum);
-    store(i, (1.0 - P.c) * xat(i) + P.c * xn);
+    let a = beta_t() + beta() * nb.deg;
+    let xn = block_inverse(gat(i), a, bat(i) + beta() * nb.sum);
+    store(i, (1.0 - omega()) * xat(i) + omega() * xn);
 }

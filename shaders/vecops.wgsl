@@ -1,5 +1,10 @@
 // Element-wise vector-field operations of the drivers and of CG.
-// CPU twins: CpuBackend::mean_vector, kernels::ustep::{xpay, cg_update (its x/r part)}.
+// CPU twins: kernels::vecops::{mean_vector, xpay}; axpy is the x/r part of
+// kernels::ustep::cg_update.
+
+// The kernel scalars, by name: beta for xpay, alpha for axpy (common.wgsl's Params slots a–d).
+fn beta() -> f32 { return P.a; }
+fn alpha() -> f32 { return P.a; }
 
 @group(0) @binding(1) var<storage, read> ax: array<f32>;
 @group(0) @binding(2) var<storage, read> ay: array<f32>;
@@ -21,24 +26,24 @@ fn mean_vector(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     bt[i] = 0.5 * (at[i] + bt[i]);
 }
 
-// b = a + P.a * b  (CG direction update d = z + beta d: a = z, b = d)
+// b = a + beta * b  (CG direction update d = z + beta d: a = z, b = d)
 @compute @workgroup_size(256)
 fn xpay(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
-    bx[i] = ax[i] + P.a * bx[i];
-    by[i] = ay[i] + P.a * by[i];
-    bz[i] = az[i] + P.a * bz[i];
-    bt[i] = at[i] + P.a * bt[i];
+    bx[i] = ax[i] + beta() * bx[i];
+    by[i] = ay[i] + beta() * by[i];
+    bz[i] = az[i] + beta() * bz[i];
+    bt[i] = at[i] + beta() * bt[i];
 }
 
-// b = b + P.a * a  (x += alpha d, or r += (-alpha) q)
+// b = b + alpha * a  (x += alpha d, or r += (-alpha) q)
 @compute @workgroup_size(256)
 fn axpy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
-    bx[i] = bx[i] + P.a * ax[i];
-    by[i] = by[i] + P.a * ay[i];
-    bz[i] = bz[i] + P.a * az[i];
-    bt[i] = bt[i] + P.a * at[i];
+    bx[i] = bx[i] + alpha() * ax[i];
+    by[i] = by[i] + alpha() * ay[i];
+    bz[i] = bz[i] + alpha() * az[i];
+    bt[i] = bt[i] + alpha() * at[i];
 }

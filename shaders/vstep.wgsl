@@ -1,6 +1,10 @@
 // The L0 v-step (SPEC §4.2): the kept-cell mask of the hard threshold, and b += β_A Dᵀv
 // with v = mask · D u. CPU twins: kernels::vstep::{vstep_mask, add_dtv}.
-// P.a = threshold β_S/β_A (vstep_mask), P.a = β_A (add_dtv).
+// threshold = β_S/β_A (vstep_mask), beta_a = β_A (add_dtv).
+
+// The kernel scalars, by name: threshold for vstep_mask, beta_a for add_dtv (common.wgsl's Params slots a–d).
+fn threshold() -> f32 { return P.a; }
+fn beta_a() -> f32 { return P.a; }
 
 @group(0) @binding(1) var<storage, read> u0: array<f32>;
 @group(0) @binding(2) var<storage, read> u1: array<f32>;
@@ -33,7 +37,7 @@ fn vstep_mask(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
                 e += dot(j, j);
             }
         }
-        let m = select(0u, 1u, e > P.a);
+        let m = select(0u, 1u, e > threshold());
         mask_out[i] = m;
         kept = f32(m);
     }
@@ -59,7 +63,7 @@ fn add_dtv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
             acc -= uat(i + s[a]) - here;
         }
     }
-    let v = P.a * acc;
+    let v = beta_a() * acc;
     b0[i] += v.x;
     b1[i] += v.y;
     b2[i] += v.z;

@@ -2,7 +2,10 @@
 // (SPEC §2), between blocks of one animation: u and dst hold frames P.t_out.. (the grid
 // P.n*), psi frames P.t_src.. (P.mt of them), of P.t_all in all; the whole animation is
 // t_src = t_out = 0, mt = t_all = nt. CPU twins: kernels::warp::warp_frames (and warp, its
-// whole-animation case). P.a = alpha.
+// whole-animation case).
+
+// The kernel scalars, by name (common.wgsl's Params slots a–d).
+fn alpha() -> f32 { return P.a; }
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
 @group(0) @binding(2) var<storage, read> ux: array<f32>;
@@ -17,7 +20,7 @@ fn warp(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (i >= P.n) { return; }
     let q = coords(i);
     let c = vec4<f32>(vec3<f32>(q.xyz), f32(q.w + P.t_out));
-    let pos = c - P.a * vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
+    let pos = c - alpha() * vec4<f32>(ux[i], uy[i], uz[i], ut[i]);
     let s = stencil_in_frames(pos, vec4<u32>(P.nx, P.ny, P.nz, P.mt), P.t_src, P.t_all);
     var acc = 0.0;
     for (var k = 0u; k < 8u; k++) {

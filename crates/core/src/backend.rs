@@ -32,7 +32,7 @@ pub struct CgState {
     pub rr: f64,
 }
 
-/// What one batch of [`Backend::cg_iterations`] did.
+/// What one batch of [`LinearOps::cg_iterations`] did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CgBatch {
     /// Iterations completed (a breakdown's iteration is not counted).

@@ -58,7 +58,7 @@ pub struct Report {
     pub l0flow_version: String,
     /// The regulariser: `l0` or `l2`.
     pub method: String,
-    /// The backend, as [`Backend::describe`](crate::Backend::describe) gives it.
+    /// The backend, as [`Backend::describe`](crate::backend::MemoryOps::describe) gives it.
     pub backend: String,
     /// The parameters used, method-dependent defaults made explicit.
     pub params: Params,

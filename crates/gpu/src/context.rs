@@ -14,9 +14,6 @@ pub enum AdapterPreference {
     HardwareOnly,
 }
 
-/// Storage buffers the largest kernel binds at once (ustep.wgsl's `residual`).
-pub const STORAGE_BUFFERS_NEEDED: u32 = 17;
-
 /// The device, its queue, and what we know about it.
 pub struct GpuContext {
     /// The logical device all buffers and pipelines live on.
@@ -72,10 +69,12 @@ impl GpuContext {
         })?;
         let info = adapter.get_info();
         let limits = adapter.limits();
-        if limits.max_storage_buffers_per_shader_stage < STORAGE_BUFFERS_NEEDED {
+        // The largest kernel's storage buffers, as the shaders declare them.
+        let needed = crate::registry::storage_buffers_needed();
+        if limits.max_storage_buffers_per_shader_stage < needed {
             return Err(Error::Backend(format!(
-                "GPU adapter {} allows {} storage buffers per shader stage; l0flow needs {}",
-                info.name, limits.max_storage_buffers_per_shader_stage, STORAGE_BUFFERS_NEEDED
+                "GPU adapter {} allows {} storage buffers per shader stage; l0flow needs {needed}",
+                info.name, limits.max_storage_buffers_per_shader_stage
             )));
         }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {

@@ -18,6 +18,7 @@
 
 pub mod backend;
 pub mod context;
+pub mod registry;
 pub mod shaders;
 
 pub use backend::{GpuBackend, GpuMask, GpuScalar, GpuSplat, GpuVector};

@@ -9,6 +9,10 @@
 //! - reductions (dot, error, kept count): 1e-4 relative — the GPU sums partials in f32 in
 //!   a tree, the CPU in f64 in plane order.
 //!
+//! Each kernel of `l0flow_gpu::registry` names the tests here that compare it; the
+//! registry's own tests (no GPU needed) check that those tests exist and call every
+//! backend operation the kernel implements, so a kernel cannot be added without one.
+//!
 //! Without an adapter the tests pass with a loud message, unless `L0FLOW_REQUIRE_GPU=1`
 //! (CI sets it) makes that a failure.
 
@@ -138,6 +142,15 @@ fn elementwise_and_gradient_kernels() {
         close_f("error", c.error(&a, &b), g.error(&ga, &gb), REDUCE);
         // dot
         close_f("dot", c.dot(&cv, &cb), g.dot(&gv, &gbv), REDUCE);
+        // all_finite (the GPU's is a dot product), on finite data and with one NaN
+        assert!(c.all_finite(&cv) && g.all_finite(&gv), "all_finite");
+        let mut nan = cv.clone();
+        nan.comp_mut(2)[d.len() / 2] = f32::NAN;
+        let gnan = g.upload_vector(&nan).unwrap();
+        assert!(
+            !c.all_finite(&nan) && !g.all_finite(&gnan),
+            "all_finite of a NaN"
+        );
         // restriction (odd sizes round up)
         let (mut cr, mut gr) = (Field4::zeros(d.halved()), g.scalar(d.halved()).unwrap());
         c.restrict(&a, 0.5, &mut cr);

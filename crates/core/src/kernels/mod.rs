@@ -1,6 +1,6 @@
 //! The CPU reference kernels (rayon), one file per kernel family, each the twin of the
 //! `shaders/*.wgsl` file of the same name; each docstring states its formula. The
-//! exceptions: this file is the twin of `common.wgsl` ([`Stencil`], [`taps`]) and of
+//! exceptions: this file is the twin of `common.wgsl` ([`Stencil`], `taps`) and of
 //! `reduce.wgsl` (reductions sum plane by plane, below); `cg.wgsl`'s twin is the host
 //! loop [`crate::solve::pcg::cg_iterations_on_host`]; `diff` holds the per-cell formulas
 //! the row kernels are tested against, `gather` and `rows` the row-at-a-time traversals.

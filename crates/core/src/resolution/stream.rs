@@ -6,7 +6,7 @@
 //! the interpolation taps — and the flows of those frames, sampled from the solve grid at
 //! full resolution and refined there ([`Refine`]). Each block is uploaded, made by the
 //! same kernels as the whole-animation path ([`crate::interpolate::interpolate_block`],
-//! [`Backend::warp_frames`]: they work in the animation's time, so a block's frames are
+//! [`SamplingOps::warp_frames`](crate::backend::SamplingOps::warp_frames): they work in the animation's time, so a block's frames are
 //! those frames of the whole), downloaded and emitted; the frames no later block needs
 //! are dropped. Memory: a block and its reach, whatever the length of the animation;
 //! with one block for the whole animation this is the in-memory path.

@@ -14,7 +14,7 @@ use crate::kernels::ustep::OpParams;
 use crate::params::{LinearSolver, Params};
 
 /// Scratch vectors of a linear solve, allocated once per level. `V` is a backend's vector
-/// type ([`Backend::Vector`]).
+/// type ([`Buffers::Vector`](crate::backend::Buffers::Vector)).
 pub struct LinearWork<V> {
     /// The residual `b − A x`.
     pub r: V,

@@ -33,7 +33,7 @@ fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations, starting from `x`.
 /// `x_is_zero` says the caller knows `x = 0`: the first residual is then `b` itself, and
 /// the operator pass that would compute `b − A·0` is skipped (the same values, up to the
-/// sign of zeros, which no iterate inherits; the first `r·r` is `b·b` as [`Backend::dot`]
+/// sign of zeros, which no iterate inherits; the first `r·r` is `b·b` as [`LinearOps::dot`]
 /// sums it, which only schedules the first convergence check).
 #[allow(clippy::too_many_arguments)]
 pub fn pcg<B: Backend>(

@@ -6,20 +6,27 @@ impl LevelSetOps for GpuBackend {
     fn clamp_band(&self, psi: &GpuScalar, band: f32, out: &mut GpuScalar) {
         self.run(
             "clamp_band",
-            Params::grid(psi.dims).with(band, 0.0, 0.0),
+            Params::grid(psi.dims),
+            &[("band", band)],
             &[&psi.buf, &out.buf],
         );
     }
 
     fn error(&self, a: &GpuScalar, b: &GpuScalar) -> f64 {
-        let s = self.run_reduce("error_partials", Params::grid(a.dims), &[&a.buf, &b.buf]);
+        let s = self.run_reduce(
+            "error_partials",
+            Params::grid(a.dims),
+            &[],
+            &[&a.buf, &b.buf],
+        );
         100.0 * s[0] / a.dims.len() as f64
     }
 
     fn blend(&self, a: &GpuScalar, b: &GpuScalar, alpha: f32, out: &mut GpuScalar) {
         self.run(
             "blend",
-            Params::grid(a.dims).with(alpha, 0.0, 0.0),
+            Params::grid(a.dims),
+            &[("alpha", alpha)],
             &[&a.buf, &b.buf, &out.buf],
         );
     }
@@ -36,7 +43,8 @@ impl LevelSetOps for GpuBackend {
         b.extend(out.refs());
         self.run(
             "project_step",
-            Params::grid(warped.dims).with(band, max_step, 0.0),
+            Params::grid(warped.dims),
+            &[("band", band), ("max_step", max_step)],
             &b,
         );
     }
@@ -57,7 +65,7 @@ impl LevelSetOps for GpuBackend {
             dims,
         };
         // New buffers are zeroed; the key starts at "no source", not 0.
-        self.run("splat_clear", Params::grid(dims), &s.all());
+        self.run("splat_clear", Params::grid(dims), &[], &s.all());
         Ok(s)
     }
 
@@ -65,8 +73,8 @@ impl LevelSetOps for GpuBackend {
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.push(&s.key);
-        let p = Self::splat_params(s, psi, u, f).with(shift, 0.0, 0.0);
-        self.run("splat_key", p, &b);
+        let p = Self::splat_params(s, psi, u, f);
+        self.run("splat_key", p, &[("shift", shift)], &b);
     }
 
     fn splat_accumulate(
@@ -82,24 +90,30 @@ impl LevelSetOps for GpuBackend {
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.extend(s.all());
-        let p = Self::splat_params(s, psi, u, f).with(shift, gain, accept);
-        self.run("splat_accumulate", p, &b);
+        let p = Self::splat_params(s, psi, u, f);
+        let scalars = [("shift", shift), ("gain", gain), ("accept", accept)];
+        self.run("splat_accumulate", p, &scalars, &b);
     }
 
     fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {
         let mut b: Vec<&wgpu::Buffer> = s.all()[1..].to_vec();
         b.extend(out.refs());
-        self.run("splat_resolve", Params::grid(s.dims), &b);
+        self.run("splat_resolve", Params::grid(s.dims), &[], &b);
     }
 
     fn fill_holes(&self, src: &GpuVector, fallback: Option<&GpuVector>, out: &mut GpuVector) {
-        let mut b = src.refs().to_vec();
-        // Without a fallback the shader never reads it (P.d = 0): bind the source there.
+        // Binding order: out, src, fallback.
+        let mut b = out.refs().to_vec();
+        b.extend(src.refs());
+        // Without a fallback the shader never reads it (last_pass = 0): bind the source
+        // there.
         b.extend(fallback.unwrap_or(src).refs());
-        b.extend(out.refs());
         let last = if fallback.is_some() { 1.0 } else { 0.0 };
-        let mut p = Params::grid(src.dims);
-        p.d = last;
-        self.run("fill_holes", p, &b);
+        self.run(
+            "fill_holes",
+            Params::grid(src.dims),
+            &[("last_pass", last)],
+            &b,
+        );
     }
 }

@@ -8,12 +8,12 @@ impl LinearOps for GpuBackend {
         bufs.push(&psi_s.buf);
         bufs.push(&psi_t.buf);
         bufs.extend(b.refs());
-        self.run("data_rhs", Params::grid(g.dims), &bufs);
+        self.run("data_rhs", Params::grid(g.dims), &[], &bufs);
     }
 
     fn apply(&self, g: &GpuVector, p: OpParams, x: &GpuVector, out: &mut GpuVector) -> f64 {
-        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
-        self.run_reduce("apply", pr, &vec_bufs(&[g, x, out]))[0]
+        let pr = Params::grid(g.dims);
+        self.run_reduce("apply", pr, &op_scalars(p), &vec_bufs(&[g, x, out]))[0]
     }
 
     fn residual(
@@ -24,8 +24,8 @@ impl LinearOps for GpuBackend {
         x: &GpuVector,
         r: &mut GpuVector,
     ) -> f64 {
-        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
-        self.run_reduce("residual", pr, &vec_bufs(&[g, x, b, r]))[0]
+        let pr = Params::grid(g.dims);
+        self.run_reduce("residual", pr, &op_scalars(p), &vec_bufs(&[g, x, b, r]))[0]
     }
 
     fn precondition(
@@ -35,8 +35,8 @@ impl LinearOps for GpuBackend {
         r: &GpuVector,
         z: &mut GpuVector,
     ) -> [f64; 2] {
-        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, 0.0);
-        let s = self.run_reduce("precondition", pr, &vec_bufs(&[g, r, z]));
+        let pr = Params::grid(g.dims);
+        let s = self.run_reduce("precondition", pr, &op_scalars(p), &vec_bufs(&[g, r, z]));
         [s[0], s[1]]
     }
 
@@ -52,8 +52,8 @@ impl LinearOps for GpuBackend {
         z: &mut GpuVector,
     ) -> [f64; 2] {
         let grid = Params::grid(g.dims);
-        self.run("axpy", grid.with(alpha, 0.0, 0.0), &vec_bufs(&[d, x]));
-        self.run("axpy", grid.with(-alpha, 0.0, 0.0), &vec_bufs(&[q, r]));
+        self.run("axpy", grid, &[("alpha", alpha)], &vec_bufs(&[d, x]));
+        self.run("axpy", grid, &[("alpha", -alpha)], &vec_bufs(&[q, r]));
         self.precondition(g, p, r, z)
     }
 
@@ -80,7 +80,7 @@ impl LinearOps for GpuBackend {
             .queue
             .write_buffer(&self.cg_state, 0, bytemuck::cast_slice(&init));
         let grid = Params::grid(g.dims);
-        let op = grid.with(p.beta_t, p.beta, 0.0);
+        let op = op_scalars(p);
         let cells = g.dims.len();
         let st = &self.cg_state;
         let mut enc = self.encoder();
@@ -88,15 +88,17 @@ impl LinearOps for GpuBackend {
             self.encode_reduce(
                 &mut enc,
                 "apply",
-                op,
+                grid,
+                &op,
                 &vec_bufs(&[g, &w.d, &w.q]),
                 &self.dq_sum,
             );
-            self.encode(&mut enc, "cg_alpha", grid, &[&self.dq_sum, st], 1);
+            self.encode(&mut enc, "cg_alpha", grid, &[], &[&self.dq_sum, st], 1);
             self.encode(
                 &mut enc,
                 "cg_step_x",
                 grid,
+                &[],
                 &with_state(&[&w.d, x], st),
                 cells,
             );
@@ -104,21 +106,24 @@ impl LinearOps for GpuBackend {
                 &mut enc,
                 "cg_step_r",
                 grid,
+                &[],
                 &with_state(&[&w.q, &w.r], st),
                 cells,
             );
             self.encode_reduce(
                 &mut enc,
                 "precondition",
-                op,
+                grid,
+                &op,
                 &vec_bufs(&[g, &w.r, &w.z]),
                 &self.rz_sum,
             );
-            self.encode(&mut enc, "cg_beta", grid, &[&self.rz_sum, st], 1);
+            self.encode(&mut enc, "cg_beta", grid, &[], &[&self.rz_sum, st], 1);
             self.encode(
                 &mut enc,
                 "cg_direction",
                 grid,
+                &[],
                 &with_state(&[&w.z, &w.d], st),
                 cells,
             );
@@ -140,19 +145,30 @@ impl LinearOps for GpuBackend {
     fn xpay(&self, z: &GpuVector, beta: f32, d: &mut GpuVector) {
         self.run(
             "xpay",
-            Params::grid(z.dims).with(beta, 0.0, 0.0),
+            Params::grid(z.dims),
+            &[("beta", beta)],
             &vec_bufs(&[z, d]),
         );
     }
 
     fn dot(&self, a: &GpuVector, b: &GpuVector) -> f64 {
-        self.run_reduce("dot_partials", Params::grid(a.dims), &vec_bufs(&[a, b]))[0]
+        self.run_reduce(
+            "dot_partials",
+            Params::grid(a.dims),
+            &[],
+            &vec_bufs(&[a, b]),
+        )[0]
     }
 
     fn mean_vector(&self, a: &GpuVector, b: &GpuVector, out: &mut GpuVector) {
         // out = b, then out = (a + out) / 2.
         self.copy_vector(b, out);
-        self.run("mean_vector", Params::grid(a.dims), &vec_bufs(&[a, out]));
+        self.run(
+            "mean_vector",
+            Params::grid(a.dims),
+            &[],
+            &vec_bufs(&[a, out]),
+        );
     }
 
     fn jacobi_sweep(
@@ -164,12 +180,22 @@ impl LinearOps for GpuBackend {
         x: &GpuVector,
         out: &mut GpuVector,
     ) {
-        let pr = Params::grid(g.dims).with(p.beta_t, p.beta, omega);
-        self.run("jacobi_sweep", pr, &vec_bufs(&[g, x, b, out]));
+        let [beta_t, beta] = op_scalars(p);
+        self.run(
+            "jacobi_sweep",
+            Params::grid(g.dims),
+            &[beta_t, beta, ("omega", omega)],
+            &vec_bufs(&[g, x, b, out]),
+        );
     }
 
     fn all_finite(&self, v: &GpuVector) -> bool {
         // |v|² is finite exactly when every component is.
         self.dot(v, v).is_finite()
     }
+}
+
+/// The u-step operator's scalars, by the names its kernels give them.
+fn op_scalars(p: OpParams) -> [(&'static str, f32); 2] {
+    [("beta_t", p.beta_t), ("beta", p.beta)]
 }

@@ -1,16 +1,21 @@
-//! [`GpuBackend`]: the [`Backend`] trait over the WGSL kernels of `shaders/`.
+//! [`GpuBackend`]: the [`Backend`] families over the WGSL kernels
+//! of `shaders/`, one file per family (`memory`, `sampling`, `linear`, `vstep`,
+//! `levelset`) as in `l0flow_core::backend`.
 //!
 //! - Every field lives in device memory for the whole run; a vector field is four
 //!   storage buffers, one per component (lavapipe binds at most 128 MiB per buffer).
-//! - One compute pipeline per kernel entry point, built once; bind groups are cached by
-//!   the buffers they bind and dropped at the end of each pyramid level
-//!   ([`MemoryOps::end_level`]).
+//! - One compute pipeline per [`registry`] entry, built once, with the bind-group layout
+//!   naga reflects from its entry point ([`shaders::reflect`]): callers pass buffers in
+//!   binding order and name the kernel's scalars; no binding is numbered by hand. Bind
+//!   groups are cached by the buffers they bind and dropped at the end of each pyramid
+//!   level ([`MemoryOps::end_level`]).
 //! - Each kernel call writes its own uniform block and is one queue submission;
 //!   reductions end with a second, single-workgroup pass (`reduce.wgsl`) and a 16-byte
 //!   read-back. PCG runs its iterations in batches with α, β and the stop test on the
 //!   device (`cg.wgsl`): one submission and one 32-byte read-back per batch — the only
 //!   data that comes back during a solve.
-//! - Workgroups are 256 invocations; past 65 535 workgroups the grid of workgroups is 2D.
+//! - Workgroups are the reflected `@workgroup_size` (256 invocations for the kernels
+//!   over cells); past 65 535 workgroups the grid of workgroups is 2D.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -24,7 +29,8 @@ use l0flow_core::{Dims, Error, Field4, Frames, Result, VecField4};
 use wgpu::util::DeviceExt;
 
 use crate::context::{AdapterPreference, GpuContext};
-use crate::shaders;
+use crate::registry;
+use crate::shaders::{self, BindingKind};
 
 mod levelset;
 mod linear;
@@ -35,7 +41,7 @@ mod vstep;
 /// The uniform block of `common.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct Params {
+pub(crate) struct Params {
     nx: u32,
     ny: u32,
     nz: u32,
@@ -48,10 +54,8 @@ struct Params {
     count: u32,
     t_src: u32,
     t_out: u32,
-    a: f32,
-    b: f32,
-    c: f32,
-    d: f32,
+    /// The kernel's scalars (`Params.a` … `d`), set by name ([`registry::Kernel::scalars`]).
+    scalars: [f32; 4],
     t_all: u32,
     pad0: u32,
     pad1: u32,
@@ -69,10 +73,23 @@ impl Params {
             ..Default::default()
         }
     }
-    fn with(mut self, a: f32, b: f32, c: f32) -> Self {
-        self.a = a;
-        self.b = b;
-        self.c = c;
+    /// The uniform block of `kernel` with its scalars set by name; every scalar the
+    /// registry names must be given, and no other.
+    fn named(mut self, kernel: &registry::Kernel, scalars: &[(&str, f32)]) -> Self {
+        assert_eq!(
+            scalars.len(),
+            kernel.scalars.len(),
+            "kernel {}: scalars {:?}, the registry names {:?}",
+            kernel.entry,
+            scalars,
+            kernel.scalars
+        );
+        for &(name, v) in scalars {
+            let slot = kernel
+                .slot(name)
+                .unwrap_or_else(|| panic!("kernel {}: no scalar {name}", kernel.entry));
+            self.scalars[slot.index()] = v;
+        }
         self
     }
     /// The blocks of one animation a windowed kernel reads and writes (`field::Frames`).
@@ -91,82 +108,17 @@ impl Params {
     }
 }
 
-/// (file, entry point, binding numbers in the order callers pass buffers).
-const KERNELS: &[(&str, &str, &[u32])] = &[
-    ("band.wgsl", "clamp_band", &[1, 2]),
-    ("grad.wgsl", "gradient", &[1, 2, 3, 4, 5]),
-    ("warp.wgsl", "warp", &[1, 2, 3, 4, 5, 6]),
-    (
-        "compose.wgsl",
-        "compose",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
-    ),
-    (
-        "compose.wgsl",
-        "warp_composed",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 13, 14],
-    ),
-    ("metric.wgsl", "error_partials", &[1, 2, 3]),
-    ("reduce.wgsl", "reduce", &[1, 2]),
-    ("resample.wgsl", "restrict_level", &[1, 2]),
-    ("resample.wgsl", "prolong_level", &[3, 4, 5, 6, 7, 8, 9, 10]),
-    ("blend.wgsl", "blend", &[1, 2, 3]),
-    ("splat.wgsl", "splat_clear", &[6, 7, 8, 9, 10, 11]),
-    ("splat.wgsl", "splat_key", &[1, 2, 3, 4, 5, 6]),
-    (
-        "splat.wgsl",
-        "splat_accumulate",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
-    ),
-    (
-        "splat.wgsl",
-        "splat_resolve",
-        &[7, 8, 9, 10, 11, 12, 13, 14, 15],
-    ),
-    (
-        "splat.wgsl",
-        "fill_holes",
-        &[16, 17, 18, 19, 20, 21, 22, 23, 12, 13, 14, 15],
-    ),
-    ("vecops.wgsl", "mean_vector", &[1, 2, 3, 4, 5, 6, 7, 8]),
-    ("vecops.wgsl", "xpay", &[1, 2, 3, 4, 5, 6, 7, 8]),
-    ("vecops.wgsl", "axpy", &[1, 2, 3, 4, 5, 6, 7, 8]),
-    ("dot.wgsl", "dot_partials", &[1, 2, 3, 4, 5, 6, 7, 8, 9]),
-    (
-        "ustep.wgsl",
-        "apply",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 13, 14, 15, 16, 17],
-    ),
-    (
-        "ustep.wgsl",
-        "residual",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17],
-    ),
-    (
-        "ustep.wgsl",
-        "precondition",
-        &[1, 2, 3, 4, 9, 10, 11, 12, 13, 14, 15, 16, 17],
-    ),
-    (
-        "ustep.wgsl",
-        "jacobi_sweep",
-        &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16],
-    ),
-    ("rhs.wgsl", "data_rhs", &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10]),
-    ("vstep.wgsl", "vstep_mask", &[1, 2, 3, 4, 5, 6]),
-    ("vstep.wgsl", "add_dtv", &[1, 2, 3, 4, 7, 8, 9, 10, 11]),
-    ("project.wgsl", "project_step", &[1, 2, 3, 4, 5, 6]),
-    ("cg.wgsl", "cg_alpha", &[1, 11]),
-    ("cg.wgsl", "cg_beta", &[2, 11]),
-    ("cg.wgsl", "cg_step_x", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
-    ("cg.wgsl", "cg_step_r", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
-    ("cg.wgsl", "cg_direction", &[3, 4, 5, 6, 7, 8, 9, 10, 11]),
-];
-
+/// One kernel's pipeline, built from its registry entry and its reflection.
 struct Kernel {
+    spec: &'static registry::Kernel,
     pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
-    bindings: &'static [u32],
+    /// The uniform block's binding, if the entry point reads it.
+    uniform_binding: Option<u32>,
+    /// The storage bindings, in the order callers pass buffers (binding order).
+    storage: Vec<u32>,
+    /// Invocations per workgroup.
+    workgroup: u32,
     uniform: wgpu::Buffer,
 }
 
@@ -246,22 +198,56 @@ impl GpuBackend {
         let dev = &ctx.device;
         let mut modules = HashMap::new();
         let mut kernels = HashMap::new();
-        for &(file, entry, bindings) in KERNELS {
+        for spec in registry::KERNELS {
+            let (file, entry) = (spec.file, spec.entry);
+            let refl = spec
+                .reflection()
+                .unwrap_or_else(|| panic!("kernel {entry}: no entry point in {file}"));
             let module = modules.entry(file).or_insert_with(|| {
                 dev.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(file),
                     source: wgpu::ShaderSource::Wgsl(shaders::source(file).into()),
                 })
             });
+            let entries: Vec<wgpu::BindGroupLayoutEntry> = refl
+                .bindings
+                .iter()
+                .map(|b| wgpu::BindGroupLayoutEntry {
+                    binding: b.binding,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: match b.kind {
+                            BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                            BindingKind::Read => {
+                                wgpu::BufferBindingType::Storage { read_only: true }
+                            }
+                            BindingKind::ReadWrite => {
+                                wgpu::BufferBindingType::Storage { read_only: false }
+                            }
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                })
+                .collect();
+            let layout = dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(entry),
+                entries: &entries,
+            });
+            let pipeline_layout = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(entry),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
             let pipeline = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
-                layout: None,
+                layout: Some(&pipeline_layout),
                 module,
                 entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
             });
-            let layout = pipeline.get_bind_group_layout(0);
             let uniform = dev.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(entry),
                 size: std::mem::size_of::<Params>() as u64,
@@ -271,9 +257,16 @@ impl GpuBackend {
             kernels.insert(
                 entry,
                 Kernel {
+                    spec,
                     pipeline,
                     layout,
-                    bindings,
+                    uniform_binding: refl
+                        .bindings
+                        .iter()
+                        .find(|b| b.kind == BindingKind::Uniform)
+                        .map(|b| b.binding),
+                    storage: refl.storage().map(|b| b.binding).collect(),
+                    workgroup: refl.workgroup_size[0],
                     uniform,
                 },
             );
@@ -326,9 +319,10 @@ impl GpuBackend {
         &self.ctx.limits
     }
 
-    /// Workgroup grid for `cells` invocations: 1D up to the per-dimension limit, then 2D.
-    fn groups(&self, cells: usize) -> (u32, u32) {
-        let g = cells.div_ceil(256).max(1) as u64;
+    /// Workgroup grid for `cells` invocations in workgroups of `size`: 1D up to the
+    /// per-dimension limit, then 2D.
+    fn groups(&self, cells: usize, size: u32) -> (u32, u32) {
+        let g = cells.div_ceil(size as usize).max(1) as u64;
         let max = self.ctx.limits.max_compute_workgroups_per_dimension as u64;
         if g <= max {
             (g as u32, 1)
@@ -343,12 +337,21 @@ impl GpuBackend {
             return bg.clone();
         }
         let k = &self.kernels[name];
-        assert_eq!(k.bindings.len(), bufs.len(), "kernel {name}: buffer count");
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: k.uniform.as_entire_binding(),
-        }];
-        for (b, buf) in k.bindings.iter().zip(bufs) {
+        assert_eq!(
+            k.storage.len(),
+            bufs.len(),
+            "kernel {name}: buffer count (the shader uses bindings {:?})",
+            k.storage
+        );
+        let mut entries: Vec<wgpu::BindGroupEntry> = k
+            .uniform_binding
+            .map(|binding| wgpu::BindGroupEntry {
+                binding,
+                resource: k.uniform.as_entire_binding(),
+            })
+            .into_iter()
+            .collect();
+        for (b, buf) in k.storage.iter().zip(bufs) {
             entries.push(wgpu::BindGroupEntry {
                 binding: *b,
                 resource: buf.as_entire_binding(),
@@ -366,21 +369,24 @@ impl GpuBackend {
         bg
     }
 
-    /// Encodes one dispatch of `name` over `cells` invocations into `enc`.
+    /// Encodes one dispatch of `name` over `cells` invocations into `enc`, with the
+    /// uniform block `p` and the kernel's scalars by name.
     fn encode(
         &self,
         enc: &mut wgpu::CommandEncoder,
         name: &'static str,
         p: Params,
+        scalars: &[(&str, f32)],
         bufs: &[&wgpu::Buffer],
         cells: usize,
     ) -> u32 {
         let k = &self.kernels[name];
+        let p = p.named(k.spec, scalars);
         self.ctx
             .queue
             .write_buffer(&k.uniform, 0, bytemuck::bytes_of(&p));
         let bg = self.bind_group(name, bufs);
-        let (gx, gy) = self.groups(cells);
+        let (gx, gy) = self.groups(cells, k.workgroup);
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(name),
             timestamp_writes: None,
@@ -398,9 +404,9 @@ impl GpuBackend {
     }
 
     /// Runs one kernel (one submission).
-    fn run(&self, name: &'static str, p: Params, bufs: &[&wgpu::Buffer]) {
+    fn run(&self, name: &'static str, p: Params, scalars: &[(&str, f32)], bufs: &[&wgpu::Buffer]) {
         let mut enc = self.encoder();
-        self.encode(&mut enc, name, p, bufs, p.n as usize);
+        self.encode(&mut enc, name, p, scalars, bufs, p.n as usize);
         self.ctx.queue.submit([enc.finish()]);
     }
 
@@ -423,9 +429,15 @@ impl GpuBackend {
 
     /// Runs a kernel whose last binding is a partials buffer, sums the partials in a
     /// second pass and reads the four sums back.
-    fn run_reduce(&self, name: &'static str, p: Params, bufs: &[&wgpu::Buffer]) -> [f64; 4] {
+    fn run_reduce(
+        &self,
+        name: &'static str,
+        p: Params,
+        scalars: &[(&str, f32)],
+        bufs: &[&wgpu::Buffer],
+    ) -> [f64; 4] {
         let mut enc = self.encoder();
-        self.encode_reduce(&mut enc, name, p, bufs, &self.result);
+        self.encode_reduce(&mut enc, name, p, scalars, bufs, &self.result);
         enc.copy_buffer_to_buffer(&self.result, 0, &self.readback, 0, 16);
         self.ctx.queue.submit([enc.finish()]);
         let bytes = self.read_buffer(&self.readback, 16);
@@ -440,20 +452,22 @@ impl GpuBackend {
         enc: &mut wgpu::CommandEncoder,
         name: &'static str,
         p: Params,
+        scalars: &[(&str, f32)],
         bufs: &[&wgpu::Buffer],
         dest: &wgpu::Buffer,
     ) {
-        let (gx, gy) = self.groups(p.n as usize);
+        let (gx, gy) = self.groups(p.n as usize, self.kernels[name].workgroup);
         let partials = self.partials(gx * gy);
         let mut all: Vec<&wgpu::Buffer> = bufs.to_vec();
         all.push(&partials);
-        let groups = self.encode(enc, name, p, &all, p.n as usize);
+        let groups = self.encode(enc, name, p, scalars, &all, p.n as usize);
+        // One workgroup of the reduction, which sums `count` partials.
         let rp = Params {
             count: groups,
-            n: 256,
+            n: self.kernels["reduce"].workgroup,
             ..Default::default()
         };
-        self.encode(enc, "reduce", rp, &[&partials, dest], 1);
+        self.encode(enc, "reduce", rp, &[], &[&partials, dest], 1);
     }
 
     /// Maps a MAP_READ buffer and copies its first `len` bytes out.

@@ -6,7 +6,7 @@ impl SamplingOps for GpuBackend {
     fn gradient(&self, psi: &GpuScalar, out: &mut GpuVector) {
         let mut b = vec![&psi.buf];
         b.extend(out.refs());
-        self.run("gradient", Params::grid(psi.dims), &b);
+        self.run("gradient", Params::grid(psi.dims), &[], &b);
     }
 
     fn warp(&self, psi: &GpuScalar, u: &GpuVector, alpha: f32, out: &mut GpuScalar) {
@@ -29,43 +29,54 @@ impl SamplingOps for GpuBackend {
         let mut b = vec![&psi.buf];
         b.extend(u.refs());
         b.push(&out.buf);
-        let p = Params::grid(d).second(ds).frames(f).with(alpha, 0.0, 0.0);
-        self.run("warp", p, &b);
+        let p = Params::grid(d).second(ds).frames(f);
+        self.run("warp", p, &[("alpha", alpha)], &b);
     }
 
     fn restrict(&self, fine: &GpuScalar, scale: f32, coarse: &mut GpuScalar) {
         assert_eq!(fine.dims.halved(), coarse.dims, "restrict: dims");
-        let p = Params::grid(coarse.dims)
-            .second(fine.dims)
-            .with(scale, 0.0, 0.0);
-        self.run("restrict_level", p, &[&fine.buf, &coarse.buf]);
+        let p = Params::grid(coarse.dims).second(fine.dims);
+        self.run(
+            "restrict_level",
+            p,
+            &[("scale", scale)],
+            &[&fine.buf, &coarse.buf],
+        );
     }
 
     fn restrict_vector(&self, fine: &GpuVector, scale: f32, coarse: &mut GpuVector) {
         assert_eq!(fine.dims.halved(), coarse.dims, "restrict_vector: dims");
-        let p = Params::grid(coarse.dims)
-            .second(fine.dims)
-            .with(scale, 0.0, 0.0);
+        let p = Params::grid(coarse.dims).second(fine.dims);
         // The scalar restriction once per component buffer (restrict_level).
         for c in 0..4 {
-            self.run("restrict_level", p, &[&fine.comps[c], &coarse.comps[c]]);
+            self.run(
+                "restrict_level",
+                p,
+                &[("scale", scale)],
+                &[&fine.comps[c], &coarse.comps[c]],
+            );
         }
     }
 
     fn prolong(&self, coarse: &GpuVector, fine: &mut GpuVector) {
         assert_eq!(fine.dims.halved(), coarse.dims, "prolong: dims");
         let p = Params::grid(fine.dims).second(coarse.dims);
-        self.run("prolong_level", p, &vec_bufs(&[coarse, fine]));
+        self.run("prolong_level", p, &[], &vec_bufs(&[coarse, fine]));
     }
 
     fn compose(&self, u1: &GpuVector, du: &GpuVector, out: &mut GpuVector) {
-        self.run("compose", Params::grid(u1.dims), &vec_bufs(&[u1, du, out]));
+        self.run(
+            "compose",
+            Params::grid(u1.dims),
+            &[],
+            &vec_bufs(&[u1, du, out]),
+        );
     }
 
     fn warp_composed(&self, psi: &GpuScalar, u1: &GpuVector, du: &GpuVector, out: &mut GpuScalar) {
         let mut b = vec_bufs(&[u1, du]);
         b.push(&psi.buf);
         b.push(&out.buf);
-        self.run("warp_composed", Params::grid(psi.dims), &b);
+        self.run("warp_composed", Params::grid(psi.dims), &[], &b);
     }
 }

@@ -8,7 +8,8 @@ impl VStepOps for GpuBackend {
         b.push(&mask.buf);
         let s = self.run_reduce(
             "vstep_mask",
-            Params::grid(u.dims).with(threshold, 0.0, 0.0),
+            Params::grid(u.dims),
+            &[("threshold", threshold)],
             &b,
         );
         s[0].round() as usize
@@ -20,7 +21,8 @@ impl VStepOps for GpuBackend {
         bufs.extend(b.refs());
         self.run(
             "add_dtv",
-            Params::grid(u.dims).with(beta_a, 0.0, 0.0),
+            Params::grid(u.dims),
+            &[("beta_a", beta_a)],
             &bufs,
         );
     }
