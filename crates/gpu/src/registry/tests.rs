@@ -293,3 +293,104 @@ fn the_checks_catch_a_drifted_entry() {
     assert!(!tests.contains_key("no_such_twin_test"));
     assert!(tests["elementwise_and_gradient_kernels"].contains(".blend("));
 }
+
+/// Whether `path` (`kernels::band::clamp_band`, `kernels::splat`, `field::Frames`) names a
+/// module, or a function or type of a module, of `l0flow-core`.
+fn resolves_in_core(path: &str) -> bool {
+    let segs: Vec<&str> = path.split("::").collect();
+    if core_module(&segs).is_some() {
+        return true;
+    }
+    let name = segs.last().unwrap();
+    (1..segs.len()).rev().any(|n| {
+        core_module(&segs[..n]).is_some_and(|src| {
+            [
+                format!("fn {name}("),
+                format!("fn {name}<"),
+                format!("struct {name} "),
+                format!("struct {name}<"),
+            ]
+            .iter()
+            .any(|p| src.contains(p.as_str()))
+        })
+    })
+}
+
+/// The `kernels::…` / `solve::…` / `field::…` paths a comment names, braces expanded
+/// (`kernels::ustep::{apply, residual}` → two paths).
+fn core_paths(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for root in ["kernels::", "solve::", "field::"] {
+        for (i, _) in text.match_indices(root) {
+            let before = text[..i].chars().next_back();
+            if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':') {
+                continue;
+            }
+            let rest = &text[i..];
+            let end = rest
+                .find(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':'))
+                .unwrap_or(rest.len());
+            let head = rest[..end].trim_end_matches(':');
+            if rest[end..].starts_with('{') && rest[..end].ends_with("::") {
+                let list = &rest[end + 1..rest[end..].find('}').map_or(rest.len(), |j| end + j)];
+                for item in list.split(',') {
+                    let item = item.split_whitespace().next().unwrap_or("");
+                    if !item.is_empty() {
+                        out.push(format!("{head}::{item}"));
+                    }
+                }
+            } else {
+                out.push(head.to_string());
+            }
+        }
+    }
+    out
+}
+
+/// The twins the comments claim are real: each shader's `CPU twin` paths name functions
+/// (or modules, types) of `l0flow-core`, and each CPU kernel file that names a shader
+/// names one that exists, of its own name (`kernels/band.rs` ↔ `shaders/band.wgsl`).
+#[test]
+fn the_twins_the_comments_name_exist() {
+    for (file, body) in shaders::FILES
+        .iter()
+        .chain([("common.wgsl", shaders::COMMON)].iter())
+    {
+        for line in body.lines().filter(|l| l.trim_start().starts_with("//")) {
+            for p in core_paths(line) {
+                assert!(resolves_in_core(&p), "{file}: `{p}` is not in l0flow-core");
+            }
+        }
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../core/src/kernels");
+    let mut named = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let stem = path.file_stem().unwrap().to_str().unwrap().to_string();
+        let src = std::fs::read_to_string(&path).unwrap();
+        for (i, _) in src.match_indices("shaders/") {
+            let rest = &src[i + "shaders/".len()..];
+            let Some(end) = rest.find(".wgsl") else {
+                continue;
+            };
+            let shader = format!("{}.wgsl", &rest[..end]);
+            if shader == "*.wgsl" {
+                continue;
+            }
+            assert!(
+                shader == "common.wgsl" || shaders::FILES.iter().any(|(f, _)| *f == shader),
+                "kernels/{stem}.rs names shaders/{shader}, which does not exist"
+            );
+        }
+        if let Some(i) = src.find("Twin of `shaders/") {
+            let rest = &src[i + "Twin of `shaders/".len()..];
+            let shader = &rest[..rest.find(".wgsl").unwrap()];
+            assert_eq!(
+                shader, stem,
+                "kernels/{stem}.rs claims to be the twin of {shader}.wgsl"
+            );
+            named += 1;
+        }
+    }
+    assert!(named >= 10, "only {named} kernel files name their shader");
+}
