@@ -32,11 +32,6 @@ impl Slot {
     pub fn index(self) -> usize {
         self as usize
     }
-
-    /// The slot's field name in `common.wgsl`.
-    pub fn field(self) -> char {
-        ['a', 'b', 'c', 'd'][self.index()]
-    }
 }
 
 /// One kernel: a WGSL entry point and what pairs it with the rest of l0flow.
@@ -419,17 +414,6 @@ pub const KERNELS: &[Kernel] = &[
         twin_tests: &[CG],
     },
 ];
-
-/// The registry entry of `entry`.
-///
-/// # Panics
-/// When no kernel has that entry point (a backend call naming an unregistered kernel).
-pub fn kernel(entry: &str) -> &'static Kernel {
-    KERNELS
-        .iter()
-        .find(|k| k.entry == entry)
-        .unwrap_or_else(|| panic!("no kernel {entry} in the registry"))
-}
 
 /// The most storage buffers one kernel binds, from the shaders' reflection: the adapter
 /// limit the backend needs.

@@ -4,8 +4,20 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-use super::{Kernel, KERNELS};
+use super::{Kernel, Slot, KERNELS};
 use crate::shaders::{self, BindingKind};
+
+impl Slot {
+    /// The slot's field name in `common.wgsl`.
+    fn field(self) -> char {
+        ['a', 'b', 'c', 'd'][self.index()]
+    }
+}
+
+/// The registry entry of `entry`.
+fn kernel(entry: &str) -> &'static Kernel {
+    KERNELS.iter().find(|k| k.entry == entry).unwrap()
+}
 
 /// The backend operations that run kernels: every family but memory, whose operations are
 /// allocations and buffer commands (copies, clears, transfers).
@@ -272,7 +284,7 @@ fn every_kernel_has_twin_tests_that_call_its_operations() {
 /// wrong binding, a missing accessor or a missing twin test is caught.
 #[test]
 fn the_checks_catch_a_drifted_entry() {
-    let good = *super::kernel("blend");
+    let good = *kernel("blend");
     let e = good.reflection().unwrap();
     let kinds: Vec<BindingKind> = e.storage().map(|b| b.kind).collect();
     assert_eq!(kinds, good.bind_kinds());
