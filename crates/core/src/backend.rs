@@ -80,6 +80,10 @@ pub trait MemoryOps: Buffers {
     fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar>;
     /// Copies a host vector field to the backend.
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector>;
+    /// Moves a host vector field to the backend, as [`MemoryOps::upload_scalar_owned`]
+    /// (the frame-by-frame apply hands over a block of flows each block: 1.7 GB at 128³
+    /// with the droplets' reach in time).
+    fn upload_vector_owned(&self, f: VecField4) -> Result<Self::Vector>;
     /// Copies a scalar field back to the host.
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4>;
     /// Copies a vector field back to the host.

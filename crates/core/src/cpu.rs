@@ -50,6 +50,9 @@ impl MemoryOps for CpuBackend {
     fn upload_vector(&self, f: &VecField4) -> Result<VecField4> {
         Ok(f.clone())
     }
+    fn upload_vector_owned(&self, f: VecField4) -> Result<VecField4> {
+        Ok(f)
+    }
     fn download_scalar(&self, s: &Field4) -> Result<Field4> {
         Ok(s.clone())
     }

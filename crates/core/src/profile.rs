@@ -238,6 +238,7 @@ forward!(MEMORY_OPS: MemoryOps {
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> => [untimed];
     fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> => [untimed];
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> => [untimed];
+    fn upload_vector_owned(&self, f: VecField4) -> Result<Self::Vector> => [untimed];
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> => [untimed];
     fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> => [untimed];
     fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector)

@@ -231,7 +231,7 @@ fn applied_flow<B: Backend>(
     let d = flow.dims();
     let slab = be.upload_scalar_owned(src.block(range)?)?;
     let tgt = be.upload_scalar_owned(Field4::from_vec(d, target.frame(t)?.to_vec())?)?;
-    let mut u = be.upload_vector(&flow)?;
+    let mut u = be.upload_vector_owned(flow)?;
     let (mut w, mut w_next) = (be.scalar(d)?, be.scalar(d)?);
     let (mut delta, mut next) = (be.vector(d)?, be.vector(d)?);
     be.warp_frames(&slab, &u, 1.0, f, &mut w);
@@ -307,7 +307,7 @@ impl<'a> FlowCache<'a> {
             v
         };
         let u = VecField4::from_components(d, [comp(0), comp(1), comp(2), comp(3)])?;
-        be.upload_vector(&u)
+        be.upload_vector_owned(u)
     }
 }
 

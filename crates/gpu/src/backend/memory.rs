@@ -57,6 +57,10 @@ impl MemoryOps for GpuBackend {
         self.upload_scalar(&f)
     }
 
+    fn upload_vector_owned(&self, f: VecField4) -> Result<GpuVector> {
+        self.upload_vector(&f)
+    }
+
     fn upload_vector(&self, f: &VecField4) -> Result<GpuVector> {
         Self::check_cells(f.dims())?;
         let up = |c: usize| {
