@@ -3,7 +3,7 @@
 //!
 //! ```sh
 //! cargo bench --bench register                      # 32⁴, every backend present
-//! cargo bench --bench register -- --list            # the guard lines only (below)
+//! cargo bench --bench register -- NONE              # the guard lines only (below)
 //! L0FLOW_BENCH_64=1 cargo bench --bench register    # also 64⁴ on shared/data (slow)
 //! ```
 //!

@@ -45,6 +45,9 @@ PY
 fi
 stage "error vs M (cross-fade)" "$bin" -q error crossfade.npy "$M" --json
 cp "error vs M (cross-fade).log" err_fade.json
+# The contact sheet: A, the cross-fade, the in-between (first grid), M, B.
+g0=$(echo ${GRIDS:-64 32} | cut -d' ' -f1)
+"$bin" -q preview "$A" crossfade.npy out_$g0/alpha_0.50 "$M" "$B" -o sheet.png --columns 8
 python3 - ${GRIDS:-64 32} <<'PY'
 import json, sys
 fade = json.load(open("err_fade.json"))
