@@ -7,7 +7,9 @@
 // last pass (spatial neighbours only: a frame fills from itself). Integer sums make the result independent of the order sources land in.
 // splat_key and splat_accumulate run over the source block (the grid P.n*, frames
 // P.t_src..) into the accumulators of the output block (frames P.t_out.., P.mt of them), of
-// P.t_all frames in all; splat_clear, splat_resolve and fill_holes over the output block.
+// P.t_all frames in all; splat_key_list and splat_accumulate_list the same from a list of
+// P.count sources (their cells in at_*); splat_clear, splat_resolve and fill_holes over the
+// output block.
 // last_pass() is 1 on the last fill_holes pass.
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).
@@ -39,6 +41,12 @@ fn last_pass() -> f32 { return P.d; }
 @group(0) @binding(21) var<storage, read> fb_y: array<f32>;
 @group(0) @binding(22) var<storage, read> fb_z: array<f32>;
 @group(0) @binding(23) var<storage, read> fb_t: array<f32>;
+// The listed sources' cells (splat_key_list, splat_accumulate_list): x, y, z and t in the
+// animation's time, whole numbers; psi and u hold their level set and flow.
+@group(0) @binding(24) var<storage, read> at_x: array<f32>;
+@group(0) @binding(25) var<storage, read> at_y: array<f32>;
+@group(0) @binding(26) var<storage, read> at_z: array<f32>;
+@group(0) @binding(27) var<storage, read> at_t: array<f32>;
 
 const NO_KEY: u32 = 0xffffffffu;
 const FIX: f32 = 16384.0;
@@ -147,6 +155,47 @@ fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
     let pos = landing(i);
+    if (misses_block(pos)) { return; }
+    let v = psi[i];
+    let g = vec4<f32>(gain() * ux[i], gain() * uy[i], gain() * uz[i], gain() * ut[i]);
+    for (var c = 0u; c < 16u; c++) {
+        let q = corner(pos, c);
+        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + accept()) {
+            atomicAdd(&acc_x[q.idx], fixp(q.w * g.x));
+            atomicAdd(&acc_y[q.idx], fixp(q.w * g.y));
+            atomicAdd(&acc_z[q.idx], fixp(q.w * g.z));
+            atomicAdd(&acc_t[q.idx], fixp(q.w * g.w));
+            atomicAdd(&weight[q.idx], fixp(q.w));
+        }
+    }
+}
+
+// Listed source i (P.count of them) lands at at(i) − shift·u(i): where the same cell of a
+// source block lands, bit for bit.
+fn listed_landing(i: u32) -> vec4<f32> {
+    return vec4<f32>(at_x[i], at_y[i], at_z[i], at_t[i]) - shift() * flow(i);
+}
+
+@compute @workgroup_size(256)
+fn splat_key_list(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.count) { return; }
+    let pos = listed_landing(i);
+    if (misses_block(pos)) { return; }
+    let k = ordered(psi[i]);
+    for (var c = 0u; c < 16u; c++) {
+        let q = corner(pos, c);
+        if (q.w > 0.0) {
+            atomicMin(&key[q.idx], k);
+        }
+    }
+}
+
+@compute @workgroup_size(256)
+fn splat_accumulate_list(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.count) { return; }
+    let pos = listed_landing(i);
     if (misses_block(pos)) { return; }
     let v = psi[i];
     let g = vec4<f32>(gain() * ux[i], gain() * uy[i], gain() * uz[i], gain() * ut[i]);

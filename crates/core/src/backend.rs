@@ -284,6 +284,33 @@ pub trait LevelSetOps: Buffers {
         accept: f32,
         f: Frames,
     );
+    /// The key pass for a list of sources ([`crate::kernels::splat::splat_key_list`]):
+    /// source `i` is the cell `at(i)` of the animation, with `psi[i]` and `u(i)`; fields of
+    /// `Dims::new(n, 1, 1, 1)`.
+    #[allow(clippy::too_many_arguments)]
+    fn splat_key_list(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        at: &Self::Vector,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames,
+    );
+    /// The accumulation pass for a list of sources
+    /// ([`crate::kernels::splat::splat_accumulate_list`]), as [`LevelSetOps::splat_key_list`].
+    #[allow(clippy::too_many_arguments)]
+    fn splat_accumulate_list(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        at: &Self::Vector,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    );
     /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);
     /// One hole-filling pass ([`crate::kernels::splat::fill_holes`]).

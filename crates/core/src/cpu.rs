@@ -231,6 +231,30 @@ impl LevelSetOps for CpuBackend {
     ) {
         kernels::splat::splat_accumulate(s, psi, u, shift, gain, accept, f)
     }
+    fn splat_key_list(
+        &self,
+        s: &mut SplatBuffers,
+        psi: &Field4,
+        at: &VecField4,
+        u: &VecField4,
+        shift: f32,
+        f: Frames,
+    ) {
+        kernels::splat::splat_key_list(s, psi, at, u, shift, f)
+    }
+    fn splat_accumulate_list(
+        &self,
+        s: &mut SplatBuffers,
+        psi: &Field4,
+        at: &VecField4,
+        u: &VecField4,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    ) {
+        kernels::splat::splat_accumulate_list(s, psi, at, u, shift, gain, accept, f)
+    }
     fn splat_resolve(&self, s: &SplatBuffers, out: &mut VecField4) {
         kernels::splat::splat_resolve(s, out)
     }

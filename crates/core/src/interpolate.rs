@@ -106,29 +106,72 @@ impl<V> Clone for Flows<'_, V> {
 }
 impl<V> Copy for Flows<'_, V> {}
 
-/// The flow at time α, in u12's sense, on the output block (`f.out..`, `out` cells): the
-/// material of `at_src` (the flows on the source block `f.src..` of `a` and `b`) splatted
-/// to where it is at α, holes filled, the rest from `fallback` (u12 on the output block).
-#[allow(clippy::too_many_arguments)]
+/// Sources of the splat given as a list rather than as frames: source `i` is the cell
+/// `at(i)` of the animation (x, y, z and t in its time), with level set `psi[i]` and flow
+/// `u(i)` ([`crate::kernels::splat::splat_key_list`]); fields of `Dims::new(n, 1, 1, 1)`.
+/// The frame-by-frame path gives a block the few far-moving sources of frames outside its
+/// dense window this way.
+pub struct Listed<'a, S, V> {
+    /// ψ at each source.
+    pub psi: &'a S,
+    /// Each source's cell.
+    pub at: &'a V,
+    /// Each source's flow.
+    pub u: &'a V,
+}
+
+/// What a block's splat carries to time α: the flows on a block of source frames
+/// (`src..`) of `a` and `b`, and sources of other frames as lists, in each direction.
+pub struct SplatSources<'a, S, V> {
+    /// A's source frames (ψ1: the material of u21).
+    pub a: &'a S,
+    /// B's source frames (ψ2: the material of u12).
+    pub b: &'a S,
+    /// The flows on those frames.
+    pub flows: Flows<'a, V>,
+    /// The animation frame of the source frames' first.
+    pub src: usize,
+    /// Listed sources of u12 (on B's grid), from frames outside `src..`.
+    pub listed12: Option<Listed<'a, S, V>>,
+    /// Listed sources of u21 (on A's grid), two-way.
+    pub listed21: Option<Listed<'a, S, V>>,
+}
+
+/// The flow at time α, in u12's sense, on the output block (`f.out..` of `f.nt` frames,
+/// `out` cells): the material of `src` splatted to where it is at α, holes filled, the
+/// rest from `fallback` (u12 on the output block).
 pub fn carried_flow<B: Backend>(
     be: &B,
-    a: &B::Scalar,
-    b: &B::Scalar,
-    at_src: Flows<'_, B::Vector>,
+    src: &SplatSources<'_, B::Scalar, B::Vector>,
     fallback: &B::Vector,
     alpha: f32,
     f: Frames,
     out: Dims,
 ) -> Result<B::Vector> {
-    let (u12, u21) = (at_src.u12, at_src.u21);
+    let (u12, u21) = (src.flows.u12, src.flows.u21);
+    let fs = Frames { src: src.src, ..f };
+    // u12 carries ψ2's material (shift 1 − α, gain +1), u21 ψ1's (shift α, gain −1).
+    let (s12, s21) = (1.0 - alpha, alpha);
     let mut s = be.splat(out)?;
-    be.splat_key(&mut s, b, u12, 1.0 - alpha, f);
-    if let Some(v) = u21 {
-        be.splat_key(&mut s, a, v, alpha, f);
+    be.splat_key(&mut s, src.b, u12, s12, fs);
+    if let Some(l) = &src.listed12 {
+        be.splat_key_list(&mut s, l.psi, l.at, l.u, s12, f);
     }
-    be.splat_accumulate(&mut s, b, u12, 1.0 - alpha, 1.0, ACCEPT, f);
     if let Some(v) = u21 {
-        be.splat_accumulate(&mut s, a, v, alpha, -1.0, ACCEPT, f);
+        be.splat_key(&mut s, src.a, v, s21, fs);
+    }
+    if let Some(l) = &src.listed21 {
+        be.splat_key_list(&mut s, l.psi, l.at, l.u, s21, f);
+    }
+    be.splat_accumulate(&mut s, src.b, u12, s12, 1.0, ACCEPT, fs);
+    if let Some(l) = &src.listed12 {
+        be.splat_accumulate_list(&mut s, l.psi, l.at, l.u, s12, 1.0, ACCEPT, f);
+    }
+    if let Some(v) = u21 {
+        be.splat_accumulate(&mut s, src.a, v, s21, -1.0, ACCEPT, fs);
+    }
+    if let Some(l) = &src.listed21 {
+        be.splat_accumulate_list(&mut s, l.psi, l.at, l.u, s21, -1.0, ACCEPT, f);
     }
     let mut ua = be.vector(out)?;
     be.splat_resolve(&s, &mut ua);
@@ -143,14 +186,14 @@ pub fn carried_flow<B: Backend>(
 }
 
 /// The flows an in-between block is made from, by scheme.
-pub enum BlockFlows<'a, V> {
+pub enum BlockFlows<'a, S, V> {
     /// The scaled scheme warps along the flows on the output block.
     Scaled(Flows<'a, V>),
-    /// The material scheme splats the flows on the source block, and falls back to `u12`
-    /// on the output block where no material lands.
+    /// The material scheme splats its sources, and falls back to `u12` on the output
+    /// block where no material lands.
     Material {
-        /// The flows on the source block.
-        at_src: Flows<'a, V>,
+        /// What the splat carries.
+        sources: SplatSources<'a, S, V>,
         /// `u12` on the output block.
         fallback: &'a V,
     },
@@ -160,39 +203,60 @@ pub enum BlockFlows<'a, V> {
 /// inputs: the one place an in-between is made. The whole-animation path
 /// ([`interpolate_with`]) calls it once with every frame ([`Frames::whole`]); the
 /// frame-by-frame path ([`crate::resolution::interpolate_stream`]) once per block of
-/// output frames, with the source frames their material and lookups reach. `a` and `b`
-/// hold the source frames `f.src..`. Two-way when the flows hold `u21`.
+/// output frames, with the source frames their lookups reach. `a` and `b` hold the
+/// source frames `f.src..` the warps sample (the splat's sources are their own blocks,
+/// [`SplatSources`]). Two-way when the flows hold `u21`.
 pub fn interpolate_block<B: Backend>(
     be: &B,
     a: &B::Scalar,
     b: &B::Scalar,
-    flows: BlockFlows<'_, B::Vector>,
+    flows: BlockFlows<'_, B::Scalar, B::Vector>,
     alpha: f32,
     f: Frames,
     out: Dims,
 ) -> Result<B::Scalar> {
     check_alpha(alpha)?;
-    let mut wa = be.scalar(out)?;
-    let wb = match flows {
+    match flows {
         BlockFlows::Scaled(at_out) => {
+            let mut wa = be.scalar(out)?;
             be.warp_frames(a, at_out.u12, alpha, f, &mut wa);
             let Some(u21) = at_out.u21 else { return Ok(wa) };
             let mut wb = be.scalar(out)?;
             be.warp_frames(b, u21, 1.0 - alpha, f, &mut wb);
-            wb
+            let mut blended = be.scalar(out)?;
+            be.blend(&wa, &wb, alpha, &mut blended);
+            Ok(blended)
         }
-        BlockFlows::Material { at_src, fallback } => {
-            let ua = carried_flow(be, a, b, at_src, fallback, alpha, f, out)?;
-            be.warp_frames(a, &ua, alpha, f, &mut wa);
-            if at_src.u21.is_none() {
-                return Ok(wa);
-            }
-            // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
-            let mut wb = be.scalar(out)?;
-            be.warp_frames(b, &ua, alpha - 1.0, f, &mut wb);
-            wb
+        BlockFlows::Material { sources, fallback } => {
+            let ua = carried_flow(be, &sources, fallback, alpha, f, out)?;
+            let two_way = sources.flows.u21.is_some();
+            sample_along(be, a, b, &ua, two_way, alpha, f, out)
         }
-    };
+    }
+}
+
+/// The material scheme's in-between on the output block (`f.out..`, `out` cells) along
+/// the carried flow `ua`: `(1 − α)·ψ1(q − α·u_α(q)) + α·ψ2(q + (1 − α)·u_α(q))`, or
+/// one-way `ψ1(q − α·u_α(q))`; `a` and `b` hold frames `f.src..`.
+#[allow(clippy::too_many_arguments)]
+pub fn sample_along<B: Backend>(
+    be: &B,
+    a: &B::Scalar,
+    b: &B::Scalar,
+    ua: &B::Vector,
+    two_way: bool,
+    alpha: f32,
+    f: Frames,
+    out: Dims,
+) -> Result<B::Scalar> {
+    let mut wa = be.scalar(out)?;
+    be.warp_frames(a, ua, alpha, f, &mut wa);
+    if !two_way {
+        return Ok(wa);
+    }
+    // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
+    let mut wb = be.scalar(out)?;
+    be.warp_frames(b, ua, alpha - 1.0, f, &mut wb);
     let mut blended = be.scalar(out)?;
     be.blend(&wa, &wb, alpha, &mut blended);
     Ok(blended)
@@ -244,7 +308,14 @@ pub fn interpolate_with<B: Backend>(
     let flows = match scheme {
         Scheme::Scaled => BlockFlows::Scaled(at),
         Scheme::Material => BlockFlows::Material {
-            at_src: at,
+            sources: SplatSources {
+                a: &ga,
+                b: &gb,
+                flows: at,
+                src: 0,
+                listed12: None,
+                listed21: None,
+            },
             fallback: &gu,
         },
     };

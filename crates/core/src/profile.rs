@@ -85,6 +85,10 @@ pub mod traffic {
     pub const SPLAT_KEY: u64 = 84;
     /// Splat accumulation: read ψ, u (20), the 16 keys and five sums of the reached cells.
     pub const SPLAT_ACCUMULATE: u64 = 404;
+    /// Splat key pass over a list: [`SPLAT_KEY`] and the source's cell (16).
+    pub const SPLAT_KEY_LIST: u64 = SPLAT_KEY + 16;
+    /// Splat accumulation over a list: [`SPLAT_ACCUMULATE`] and the source's cell (16).
+    pub const SPLAT_ACCUMULATE_LIST: u64 = SPLAT_ACCUMULATE + 16;
     /// Splat resolve: read five sums (20), write u (16).
     pub const SPLAT_RESOLVE: u64 = 36;
     /// Hole fill: read u (16), write u (16) (neighbours only at holes).
@@ -383,6 +387,26 @@ forward!(LEVEL_SET_OPS: LevelSetOps {
         accept: f32,
         f: Frames
     ) => [bytes self.cells_s(psi) * traffic::SPLAT_ACCUMULATE as f64];
+    fn splat_key_list(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        at: &Self::Vector,
+        u: &Self::Vector,
+        shift: f32,
+        f: Frames
+    ) => [bytes self.cells_s(psi) * traffic::SPLAT_KEY_LIST as f64];
+    fn splat_accumulate_list(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        at: &Self::Vector,
+        u: &Self::Vector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames
+    ) => [bytes self.cells_s(psi) * traffic::SPLAT_ACCUMULATE_LIST as f64];
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector)
         => [bytes self.cells_v(out) * traffic::SPLAT_RESOLVE as f64];
     fn fill_holes(

@@ -91,6 +91,7 @@ const INTERPOLATING: &str = "interpolating_kernels";
 const USTEP_VSTEP: &str = "ustep_and_vstep_kernels";
 const BLOCKS: &str = "block_kernels";
 const SPLAT: &str = "splat_kernels";
+const SPLAT_LIST: &str = "listed_sources_splat_as_their_frames";
 const CG: &str = "cg_batches_match_the_host_loop";
 
 /// Every kernel the GPU backend runs.
@@ -227,6 +228,24 @@ pub const KERNELS: &[Kernel] = &[
         scalars: &[("shift", A), ("gain", B), ("accept", C)],
         binds: "r rrrr w wwww w",
         twin_tests: &[SPLAT, BLOCKS],
+    },
+    Kernel {
+        entry: "splat_key_list",
+        file: "splat.wgsl",
+        cpu_twin: "kernels::splat::splat_key_list",
+        ops: &["splat_key_list"],
+        scalars: &[("shift", A)],
+        binds: "r rrrr w rrrr",
+        twin_tests: &[SPLAT_LIST],
+    },
+    Kernel {
+        entry: "splat_accumulate_list",
+        file: "splat.wgsl",
+        cpu_twin: "kernels::splat::splat_accumulate_list",
+        ops: &["splat_accumulate_list"],
+        scalars: &[("shift", A), ("gain", B), ("accept", C)],
+        binds: "r rrrr w wwww w rrrr",
+        twin_tests: &[SPLAT_LIST],
     },
     Kernel {
         entry: "splat_resolve",

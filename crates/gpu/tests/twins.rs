@@ -502,6 +502,87 @@ fn block_kernels() {
     }
 }
 
+/// The listed splat (splat_key_list, splat_accumulate_list) against its CPU twin, and, on
+/// each backend, against the block splat of the same sources: every cell of a source
+/// block given as a list lands where the block puts it.
+#[test]
+fn listed_sources_splat_as_their_frames() {
+    let Some(g) = gpu() else { return };
+    let cpu = CpuBackend;
+    let (_, b) = inputs().swap_remove(0);
+    let d = b.dims();
+    let u = rand_vector(d, 9, 2.5);
+    // Every cell of the animation as a list.
+    let n = d.len();
+    let list = Dims::new(n, 1, 1, 1);
+    let psi = Field4::from_vec(list, b.data().to_vec()).unwrap();
+    let at = VecField4::from_fn(list, |[i, ..]| {
+        let c = d.coords(i);
+        Vec4::new(c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32)
+    });
+    let ul = VecField4::from_components(list, [0, 1, 2, 3].map(|k| u.comp(k).to_vec())).unwrap();
+    // Output frames 2..5 of the animation.
+    let out = Dims { nt: 3, ..d };
+    let f = Frames {
+        src: 0,
+        out: 2,
+        nt: d.nt,
+    };
+    let on = |be_cpu: bool| -> (VecField4, VecField4) {
+        macro_rules! body {
+            ($be:expr) => {{
+                let be = $be;
+                let resolved = |s: &_| {
+                    let mut r = be.vector(out).unwrap();
+                    be.splat_resolve(s, &mut r);
+                    be.download_vector(&r).unwrap()
+                };
+                let (gp, ga, gu) = (
+                    be.upload_scalar(&psi).unwrap(),
+                    be.upload_vector(&at).unwrap(),
+                    be.upload_vector(&ul).unwrap(),
+                );
+                let mut s = be.splat(out).unwrap();
+                be.splat_key_list(&mut s, &gp, &ga, &gu, 0.6, f);
+                be.splat_accumulate_list(&mut s, &gp, &ga, &gu, 0.6, -1.0, 0.8, f);
+                let listed = resolved(&s);
+                let (gb, gv) = (be.upload_scalar(&b).unwrap(), be.upload_vector(&u).unwrap());
+                let mut s = be.splat(out).unwrap();
+                be.splat_key(&mut s, &gb, &gv, 0.6, f);
+                be.splat_accumulate(&mut s, &gb, &gv, 0.6, -1.0, 0.8, f);
+                (listed, resolved(&s))
+            }};
+        }
+        if be_cpu {
+            body!(&cpu)
+        } else {
+            body!(&g)
+        }
+    };
+    let (lc, bc) = on(true);
+    let (lg, bg) = on(false);
+    let bits = |v: &VecField4| {
+        (0..4)
+            .flat_map(|k| v.comp(k).iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&lc), bits(&bc), "CPU: the list is not the block");
+    assert_eq!(bits(&lg), bits(&bg), "GPU: the list is not the block");
+    let holes = |v: &VecField4| v.comp(0).iter().map(|x| x.is_nan()).collect::<Vec<_>>();
+    assert_eq!(holes(&lc), holes(&lg), "splat list: holes differ");
+    assert!(holes(&lc).iter().any(|&h| !h), "nothing landed");
+    let finite = |v: &VecField4| {
+        let c = |k: usize| {
+            v.comp(k)
+                .iter()
+                .map(|&x| if x.is_nan() { 0.0 } else { x })
+                .collect::<Vec<f32>>()
+        };
+        VecField4::from_components(out, [c(0), c(1), c(2), c(3)]).unwrap()
+    };
+    close_v("splat list", &finite(&lc), &finite(&lg), 1e-3);
+}
+
 /// The forward splat (shaders/splat.wgsl against kernels::splat): the integer sums make
 /// the two agree but for the rounding of a weight product (FMA), so the carried flow
 /// matches to 1e-3 and the holes are the same cells; then a whole material-following

@@ -313,6 +313,85 @@ fn for_corners(
     (0..ds.len()).into_par_iter().for_each(|i| source(i, false));
 }
 
+/// [`splat_key`] for sources given as a list instead of a block of frames: source `i` is
+/// the cell `at(i)` of the animation (x, y, z and t in the animation's time, whole
+/// numbers), with level set `psi[i]` and flow `u(i)`. It lands where the same cell of a
+/// block would, bit for bit (`at` is exact), so a block's splat can take a few sources of
+/// far frames from a list instead of those frames whole. Fields of the list have
+/// `Dims::new(n, 1, 1, 1)`; `f.src` is not read.
+pub fn splat_key_list(
+    s: &SplatBuffers,
+    psi: &Field4,
+    at: &VecField4,
+    u: &VecField4,
+    shift: f32,
+    f: Frames,
+) {
+    for_listed_corners(s, psi, at, u, shift, f, |c, _w, v, _i| {
+        min_u32(&s.cells[c].key, ordered(v), false);
+    });
+}
+
+/// [`splat_accumulate`] for a list of sources, as [`splat_key_list`].
+#[allow(clippy::too_many_arguments)]
+pub fn splat_accumulate_list(
+    s: &SplatBuffers,
+    psi: &Field4,
+    at: &VecField4,
+    u: &VecField4,
+    shift: f32,
+    gain: f32,
+    accept: f32,
+    f: Frames,
+) {
+    for_listed_corners(s, psi, at, u, shift, f, |c, w, v, i| {
+        let cell = &s.cells[c];
+        if v <= unordered(cell.key.load(Relaxed)) + accept {
+            for a in 0..4 {
+                add_i32(&cell.acc[a], fix(w * (gain * u.comp(a)[i])), false);
+            }
+            add_i32(&cell.weight, fix(w), false);
+        }
+    });
+}
+
+/// [`for_corners`] over a list of sources (atomically: listed sources may land anywhere).
+#[allow(clippy::too_many_arguments)]
+fn for_listed_corners(
+    s: &SplatBuffers,
+    psi: &Field4,
+    at: &VecField4,
+    u: &VecField4,
+    shift: f32,
+    f: Frames,
+    visit: impl Fn(usize, f32, f32, usize) + Sync,
+) {
+    let (dl, d) = (psi.dims(), s.dims);
+    assert!(
+        at.dims() == dl && u.dims() == dl && f.out + d.nt <= f.nt,
+        "splat list: {dl} sources (at {}, u {}) into {d} from frame {} of {}",
+        at.dims(),
+        u.dims(),
+        f.out,
+        f.nt
+    );
+    let whole = Dims { nt: f.nt, ..d };
+    let n3 = d.frame_len();
+    let (lo, hi) = (f.out * n3, (f.out + d.nt) * n3);
+    let (first, last) = (f.out as f32, (f.out + d.nt) as f32 - 1.0);
+    (0..dl.len()).into_par_iter().for_each(|i| {
+        let pos = [0, 1, 2, 3].map(|a| at.comp(a)[i] - shift * u.comp(a)[i]);
+        if f.nt > 1 && (pos[3] < first - 1.0 || pos[3] > last + 1.0) {
+            return;
+        }
+        for (c, w) in corners(pos, whole) {
+            if w > 0.0 && (lo..hi).contains(&c) {
+                visit(c - lo, w, psi.data()[i], i);
+            }
+        }
+    });
+}
+
 /// The carried flow: each cell's weighted mean, NaN (in every component) where no source
 /// landed — the holes [`fill_holes`] fills.
 pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {

@@ -387,6 +387,65 @@ mod tests {
         }
     }
 
+    /// Sources that move far in time (here up to 11 frames, beyond the dense window of
+    /// `stream::DENSE_REACH` frames) reach a block as lists: the streamed in-between is
+    /// still the whole animation's, bit for bit, for blocks of every length.
+    #[test]
+    fn far_moving_sources_land_as_in_the_whole_animation() {
+        use crate::interpolate::interpolate_with;
+        let d = Dims::new(12, 8, 6, 26);
+        let a = blob(d, [4.0, 4.0, 3.0, 7.0], 2.5);
+        let b = blob(d, [7.0, 4.0, 3.0, 16.0], 2.5);
+        // The liquid moves 9 frames in time, a slab of air 11 frames the other way, and
+        // the rest a little.
+        let flow = |psi: &Field4, sign: f32| {
+            VecField4::from_fn(d, |[x, y, z, t]| {
+                let v = if psi.get(x, y, z, t) < 1.0 {
+                    Vec4::new(3.0, 0.0, 0.0, 9.0)
+                } else if y < 2 {
+                    Vec4::new(0.5, 0.0, 0.0, -11.0)
+                } else {
+                    Vec4::new(0.0, 0.0, 0.2 * x as f32, 0.3)
+                };
+                sign * v
+            })
+        };
+        let (u12, u21) = (flow(&b, 1.0), flow(&a, -1.0));
+        for (alpha, two_way) in [(0.5, true), (0.3, false), (0.75, true)] {
+            let whole = interpolate_with(
+                &crate::cpu::CpuBackend,
+                &a,
+                &b,
+                &u12,
+                two_way.then_some(&u21),
+                alpha,
+                Scheme::Material,
+            )
+            .unwrap();
+            assert!(whole.data().iter().any(|&v| v < 0.0));
+            for blocks in [Blocks::Frames(1), Blocks::Frames(3), Blocks::Frames(8)] {
+                let ba = two_way.then(|| Apply::plain(&u21));
+                let (got, _) = stream(
+                    &a,
+                    &b,
+                    Apply::plain(&u12),
+                    ba,
+                    alpha,
+                    Scheme::Material,
+                    d,
+                    blocks,
+                );
+                let differ = whole
+                    .data()
+                    .iter()
+                    .zip(got.data())
+                    .filter(|(x, y)| x.to_bits() != y.to_bits())
+                    .count();
+                assert_eq!(differ, 0, "α = {alpha}, two-way {two_way}, {blocks:?}");
+            }
+        }
+    }
+
     #[test]
     fn a_run_of_output_frames_is_those_frames_of_the_whole() {
         let d = Dims::new(12, 8, 6, 10);

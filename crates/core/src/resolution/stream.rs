@@ -25,7 +25,10 @@ use super::resample::frame_on;
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, Frames, VecField4};
-use crate::interpolate::{check_alpha, interpolate_block, BlockFlows, Flows, Scheme};
+use crate::interpolate::{
+    carried_flow, check_alpha, interpolate_block, sample_along, BlockFlows, Flows, Listed, Scheme,
+    SplatSources,
+};
 use crate::io::FrameReader;
 use crate::kernels::{metric, sample_vec};
 
@@ -207,30 +210,50 @@ fn frame_flow(u: &VecField4, out: Dims, t: usize) -> VecField4 {
         .expect("four components of the frame's size")
 }
 
-/// The deformation of output frame `t` as applied: [`frame_flow`], refined against
-/// `target`'s frame `t` when `ap.refine` is set, on the backend.
-fn applied_flow<B: Backend>(
+/// The deformation of output frame `t` as applied when it is refined: [`frame_flow`]'s
+/// `flow` refined ([`Refine`]) against `target`'s frame `t`, on the backend.
+fn refined_flow<B: Backend>(
     be: &B,
     src: &mut Source<'_>,
     target: &mut Source<'_>,
-    ap: Apply<'_>,
+    flow: VecField4,
+    r: Refine,
     t: usize,
 ) -> Result<VecField4> {
     let out = src.out;
-    let flow = frame_flow(ap.u, out, t);
-    let Some(r) = ap.refine.filter(|r| r.passes > 0) else {
-        return Ok(flow);
-    };
-    let reach = ap.reach(out, 1.0).ceil() as usize + 1;
-    let range = t.saturating_sub(reach)..(t + reach + 1).min(out.nt);
+    // The frames this frame's lookups reach: its own flow's extent in t, and what the
+    // passes can add to it (each compose samples this frame's flow, so its t component
+    // stays within that extent and the corrections' sum). Most frames reach far fewer
+    // frames than the fastest cell of the animation.
+    let (lo, hi) = flow
+        .comp(3)
+        .iter()
+        .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let extra = r.passes as f32 * r.max_step;
+    // W(ψ, u)(p) reads ψ at p − u(p): frames t − hi − extra ..= t − lo + extra.
+    let range = frames_between(t as f32 - hi - extra, t as f32 - lo + extra, out.nt);
+    let slab = src.block(range.clone())?;
     let f = Frames {
         src: range.start,
         out: t,
         nt: out.nt,
     };
+    refine_frame(be, slab, f, &target.frame(t)?, flow, r)
+}
+
+/// Frame `f.out`'s flow `flow` refined ([`Refine`]) against that frame of the target,
+/// `target_frame`, warping the source frames `slab` (frames `f.src..` of `f.nt`).
+fn refine_frame<B: Backend>(
+    be: &B,
+    slab: Field4,
+    f: Frames,
+    target_frame: &[f32],
+    flow: VecField4,
+    r: Refine,
+) -> Result<VecField4> {
     let d = flow.dims();
-    let slab = be.upload_scalar_owned(src.block(range)?)?;
-    let tgt = be.upload_scalar_owned(Field4::from_vec(d, target.frame(t)?.to_vec())?)?;
+    let slab = be.upload_scalar_owned(slab)?;
+    let tgt = be.upload_scalar_owned(Field4::from_vec(d, target_frame.to_vec())?)?;
     let mut u = be.upload_vector_owned(flow)?;
     let (mut w, mut w_next) = (be.scalar(d)?, be.scalar(d)?);
     let (mut delta, mut next) = (be.vector(d)?, be.vector(d)?);
@@ -254,10 +277,157 @@ fn applied_flow<B: Backend>(
     be.download_vector(&u)
 }
 
-/// The applied flows of the frames one block needs, by frame, computed once each.
+/// The frames an interpolating lookup at times `lo ..= hi` (in frames) reads, with a
+/// frame to spare either side, within an animation of `nt` frames.
+fn frames_between(lo: f32, hi: f32, nt: usize) -> std::ops::Range<usize> {
+    let first = (lo.floor() - 1.0).max(0.0) as usize;
+    let end = ((hi.ceil() + 2.0).max(1.0) as usize).min(nt);
+    first.min(end.saturating_sub(1))..end
+}
+
+/// Frames either side of an output block whose sources its splat takes as whole frames
+/// (the dense window); farther frames give it only their sources that move more than
+/// `DENSE_REACH − 1` frames in time, as a list ([`FarSources`]). Those are few (at 64⁴,
+/// 2.7 % of the droplets' cells move more than 8 frames, in the air), while the fastest
+/// cell sets how far a block's sources reach (47 frames at 128 frames).
+pub const DENSE_REACH: usize = 4;
+
+/// The sources of one direction's splat that move more than `reach − 1` frames in time
+/// (`|shift·u_t|`), gathered from each frame as its flow is made: a block takes from here
+/// those of frames outside its dense window that land in it. A source outside the window
+/// `t0 − reach .. t1 + reach` of block `t0..t1` moves more than `reach` frames to reach
+/// it, so none is missed.
+struct FarSources {
+    shift: f32,
+    reach: usize,
+    /// Each source's cell in the animation, its ψ and its flow.
+    cell: Vec<usize>,
+    psi: Vec<f32>,
+    u: [Vec<f32>; 4],
+}
+
+impl FarSources {
+    fn new(shift: f32, reach: usize) -> Self {
+        FarSources {
+            shift,
+            reach,
+            cell: Vec::new(),
+            psi: Vec::new(),
+            u: Default::default(),
+        }
+    }
+
+    /// Gathers the far-moving sources of frame `t`: its flow and ψ (the material of the
+    /// grid the flow lives on).
+    fn gather(&mut self, t: usize, psi: &[f32], flow: &VecField4) {
+        let lim = self.reach as f32 - 1.0;
+        let n3 = psi.len();
+        for (i, &ut) in flow.comp(3).iter().enumerate() {
+            if (self.shift * ut).abs() > lim {
+                self.cell.push(t * n3 + i);
+                self.psi.push(psi[i]);
+                for a in 0..4 {
+                    self.u[a].push(flow.comp(a)[i]);
+                }
+            }
+        }
+    }
+
+    /// The sources of frames outside `dense` that land in or next to output frames
+    /// `t0..t1` (grid `out`), as list fields; those landing before `t0 − 2`, which no
+    /// later block needs, are dropped.
+    fn for_block(
+        &mut self,
+        t0: usize,
+        t1: usize,
+        dense: std::ops::Range<usize>,
+        out: Dims,
+    ) -> Option<(Field4, VecField4, VecField4)> {
+        let n3 = out.frame_len();
+        let landing =
+            |k: usize, cell: &[usize], ut: &[f32]| (cell[k] / n3) as f32 - self.shift * ut[k];
+        let keep: Vec<bool> = (0..self.cell.len())
+            .map(|k| landing(k, &self.cell, &self.u[3]) >= t0 as f32 - 2.0)
+            .collect();
+        let mut k = 0;
+        self.cell.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+        let mut k = 0;
+        self.psi.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+        for a in 0..4 {
+            let mut k = 0;
+            self.u[a].retain(|_| {
+                k += 1;
+                keep[k - 1]
+            });
+        }
+        let chosen: Vec<usize> = (0..self.cell.len())
+            .filter(|&k| {
+                let l = landing(k, &self.cell, &self.u[3]);
+                !dense.contains(&(self.cell[k] / n3)) && l <= t1 as f32 + 1.0
+            })
+            .collect();
+        if chosen.is_empty() {
+            return None;
+        }
+        let d = Dims::new(chosen.len(), 1, 1, 1);
+        let psi = chosen.iter().map(|&k| self.psi[k]).collect();
+        let at = [0, 1, 2, 3].map(|a| {
+            chosen
+                .iter()
+                .map(|&k| out.coords(self.cell[k])[a] as f32)
+                .collect::<Vec<f32>>()
+        });
+        let u = [0, 1, 2, 3].map(|a| chosen.iter().map(|&k| self.u[a][k]).collect::<Vec<f32>>());
+        Some((
+            Field4::from_vec(d, psi).expect("one value a source"),
+            VecField4::from_components(d, at).expect("four components a source"),
+            VecField4::from_components(d, u).expect("four components a source"),
+        ))
+    }
+}
+
+/// A made frame's flow: whole, or as the cells where its refinement changed the flow
+/// sampled from the solve grid (bit for bit), which is cheap to sample again. A frame
+/// made only to look ahead (its far-moving sources reach earlier blocks) waits as a
+/// patch, a few percent of the frame, until a block needs it whole.
+enum Held {
+    Whole(VecField4),
+    Patch {
+        cells: Vec<u32>,
+        vals: Vec<[f32; 4]>,
+    },
+}
+
+impl Held {
+    /// What `applied` changed in `sampled`.
+    fn patch(sampled: &VecField4, applied: &VecField4) -> Self {
+        let (s, a) = (sampled.comps(), applied.comps());
+        let mut cells = Vec::new();
+        let mut vals = Vec::new();
+        for i in 0..sampled.dims().len() {
+            if (0..4).any(|k| s[k][i].to_bits() != a[k][i].to_bits()) {
+                cells.push(i as u32);
+                vals.push([a[0][i], a[1][i], a[2][i], a[3][i]]);
+            }
+        }
+        Held::Patch { cells, vals }
+    }
+}
+
+/// The applied flows of the frames one block needs, by frame, computed once each; with
+/// `far`, the far-moving sources of each frame are gathered as it is made.
 struct FlowCache<'a> {
     ap: Apply<'a>,
-    frames: BTreeMap<usize, VecField4>,
+    frames: BTreeMap<usize, Held>,
+    far: Option<FarSources>,
+    /// Frames made so far (each once, in one run).
+    made: std::ops::Range<usize>,
 }
 
 impl<'a> FlowCache<'a> {
@@ -265,7 +435,74 @@ impl<'a> FlowCache<'a> {
         FlowCache {
             ap,
             frames: BTreeMap::new(),
+            far: None,
+            made: 0..0,
         }
+    }
+
+    /// A cache that gathers the sources moving more than `reach − 1` frames by `shift`.
+    fn gathering(ap: Apply<'a>, shift: f32, reach: usize) -> Self {
+        FlowCache {
+            far: Some(FarSources::new(shift, reach)),
+            ..FlowCache::new(ap)
+        }
+    }
+
+    /// Makes the flows of frames `range` not made yet, drops those before `keep_from`, and
+    /// holds those of `whole` whole (the rest as patches); `src` is the animation they
+    /// deform, `target` the one they are refined against (and whose ψ is their material).
+    fn make<B: Backend>(
+        &mut self,
+        be: &B,
+        src: &mut Source<'_>,
+        target: &mut Source<'_>,
+        range: std::ops::Range<usize>,
+        keep_from: usize,
+        whole: std::ops::Range<usize>,
+    ) -> Result<()> {
+        self.frames.retain(|&t, _| t >= keep_from);
+        let out = src.out;
+        for t in range {
+            if self.made.contains(&t) {
+                continue;
+            }
+            let sampled = frame_flow(self.ap.u, out, t);
+            let applied = match self.ap.refine.filter(|r| r.passes > 0) {
+                Some(r) => Some(refined_flow(be, src, target, sampled.clone(), r, t)?),
+                None => None,
+            };
+            let flow = applied.as_ref().unwrap_or(&sampled);
+            if let Some(far) = self.far.as_mut() {
+                far.gather(t, &target.frame(t)?, flow);
+            }
+            self.made = if self.made.is_empty() {
+                t..t + 1
+            } else {
+                self.made.start.min(t)..self.made.end.max(t + 1)
+            };
+            if t < keep_from {
+                continue;
+            }
+            let held = if whole.contains(&t) {
+                Held::Whole(applied.unwrap_or(sampled))
+            } else {
+                Held::patch(&sampled, flow)
+            };
+            self.frames.insert(t, held);
+        }
+        for t in whole {
+            if let Some(Held::Patch { cells, vals }) = self.frames.get(&t) {
+                let mut f = frame_flow(self.ap.u, out, t);
+                let c = f.comps_mut();
+                for (&i, v) in cells.iter().zip(vals) {
+                    for k in 0..4 {
+                        c[k][i as usize] = v[k];
+                    }
+                }
+                self.frames.insert(t, Held::Whole(f));
+            }
+        }
+        Ok(())
     }
 
     /// The flows of frames `range`, one field, on the backend; `src` is the animation they
@@ -277,17 +514,12 @@ impl<'a> FlowCache<'a> {
         target: &mut Source<'_>,
         range: std::ops::Range<usize>,
     ) -> Result<B::Vector> {
-        self.frames.retain(|&t, _| t >= range.start);
-        for t in range.clone() {
-            if !self.frames.contains_key(&t) {
-                let f = applied_flow(be, src, target, self.ap, t)?;
-                self.frames.insert(t, f);
-            }
-        }
+        let r = range.clone();
+        self.make(be, src, target, r.clone(), r.start, r)?;
         self.cached(be, src.out, range)
     }
 
-    /// The flows of frames `range`, computed by [`FlowCache::block`] before, one field,
+    /// The flows of frames `range`, made whole by [`FlowCache::make`] before, one field,
     /// on the backend.
     fn cached<B: Backend>(
         &self,
@@ -302,7 +534,10 @@ impl<'a> FlowCache<'a> {
         let comp = |a: usize| {
             let mut v = Vec::with_capacity(d.len());
             for t in range.clone() {
-                v.extend_from_slice(self.frames[&t].comp(a));
+                match &self.frames[&t] {
+                    Held::Whole(f) => v.extend_from_slice(f.comp(a)),
+                    Held::Patch { .. } => unreachable!("frame {t} is held whole by make"),
+                }
             }
             v
         };
@@ -367,8 +602,17 @@ pub fn interpolate_stream_frames<B: Backend>(
     let k = (alpha.max(1.0 - alpha) * m).ceil() as usize + 1;
     let refined = ab.refine.is_some() || ba.is_some_and(|ba| ba.refine.is_some());
     let margin = if refined { m.ceil() as usize + 1 } else { 0 };
-    let (mut f12, mut f21) = (FlowCache::new(ab), ba.map(FlowCache::new));
     let material = scheme == Scheme::Material;
+    // The material scheme gathers the far-moving sources of u12 (shift 1 − α) and u21
+    // (shift α) as their frames are made.
+    let (mut f12, mut f21) = if material {
+        (
+            FlowCache::gathering(ab, 1.0 - alpha, DENSE_REACH),
+            ba.map(|ba| FlowCache::gathering(ba, alpha, DENSE_REACH)),
+        )
+    } else {
+        (FlowCache::new(ab), ba.map(FlowCache::new))
+    };
     let step = blocks.frames(out);
     for t0 in only.clone().step_by(step) {
         if crate::cancel::requested() {
@@ -376,36 +620,42 @@ pub fn interpolate_stream_frames<B: Backend>(
         }
         let t1 = (t0 + step).min(only.end);
         let (s0, s1) = (t0.saturating_sub(k), (t1 + k).min(out.nt));
-        sa.drop_before(s0.saturating_sub(margin));
-        sb.drop_before(s0.saturating_sub(margin));
-        let f = Frames {
-            src: s0,
-            out: t0,
-            nt: out.nt,
-        };
+        // The input frames a block reads: from `s0`, and the refinement's lookups, within
+        // `margin` of the frames still to be made (each frame's flow is made once).
+        let next = f12.made.end.max(s0);
+        let keep = s0.min(next.saturating_sub(margin));
+        sa.drop_before(keep);
+        sb.drop_before(keep);
         let dims = Dims { nt: t1 - t0, ..out };
-        // The material scheme splats the flows of the source frames; the scaled scheme
-        // warps along those of the output frames.
-        let flows_at = if material { s0..s1 } else { t0..t1 };
-        let u12 = f12.block(be, &mut sa, &mut sb, flows_at.clone())?;
-        let u21 = match f21.as_mut() {
-            Some(c) => Some(c.block(be, &mut sb, &mut sa, flows_at)?),
-            None => None,
-        };
-        let flows = Flows {
-            u12: &u12,
-            u21: u21.as_ref(),
-        };
-        let ga = be.upload_scalar_owned(sa.block(s0..s1)?)?;
-        let gb = be.upload_scalar_owned(sb.block(s0..s1)?)?;
         let made = if material {
-            let fallback = f12.cached(be, out, t0..t1)?;
-            let how = BlockFlows::Material {
-                at_src: flows,
-                fallback: &fallback,
-            };
-            interpolate_block(be, &ga, &gb, how, alpha, f, dims)?
+            material_block(
+                be,
+                &mut sa,
+                &mut sb,
+                &mut f12,
+                f21.as_mut(),
+                alpha,
+                t0..t1,
+                s0..s1,
+            )?
         } else {
+            // The scaled scheme warps along the flows of the output frames.
+            let f = Frames {
+                src: s0,
+                out: t0,
+                nt: out.nt,
+            };
+            let u12 = f12.block(be, &mut sa, &mut sb, t0..t1)?;
+            let u21 = match f21.as_mut() {
+                Some(c) => Some(c.block(be, &mut sb, &mut sa, t0..t1)?),
+                None => None,
+            };
+            let flows = Flows {
+                u12: &u12,
+                u21: u21.as_ref(),
+            };
+            let ga = be.upload_scalar_owned(sa.block(s0..s1)?)?;
+            let gb = be.upload_scalar_owned(sb.block(s0..s1)?)?;
             interpolate_block(be, &ga, &gb, BlockFlows::Scaled(flows), alpha, f, dims)?
         };
         let made = be.download_scalar(&made)?;
@@ -414,6 +664,100 @@ pub fn interpolate_stream_frames<B: Backend>(
         }
     }
     Ok(())
+}
+
+/// The list fields of `l` as [`Listed`] sources.
+fn as_listed<S, V>(l: &Option<(S, V, V)>) -> Option<Listed<'_, S, V>> {
+    l.as_ref().map(|(psi, at, u)| Listed { psi, at, u })
+}
+
+/// One block `block` of the material in-between: the flows of the frames its sources
+/// reach (`reach`) made, those of its dense window splatted as frames and the far-moving
+/// sources of the others as lists, then both ends sampled along the carried flow from the
+/// frames that flow reaches.
+#[allow(clippy::too_many_arguments)]
+fn material_block<B: Backend>(
+    be: &B,
+    sa: &mut Source<'_>,
+    sb: &mut Source<'_>,
+    f12: &mut FlowCache<'_>,
+    f21: Option<&mut FlowCache<'_>>,
+    alpha: f32,
+    block: std::ops::Range<usize>,
+    reach: std::ops::Range<usize>,
+) -> Result<B::Scalar> {
+    let out = sa.out;
+    let two_way = f21.is_some();
+    let (t0, t1) = (block.start, block.end);
+    // The dense window, within the frames any source of the block can come from.
+    let dense = t0.saturating_sub(DENSE_REACH).max(reach.start)
+        ..(t1 + DENSE_REACH).min(out.nt).min(reach.end);
+    f12.make(be, sa, sb, reach.clone(), dense.start, dense.clone())?;
+    let u12 = f12.cached(be, out, dense.clone())?;
+    let listed = |c: &mut FlowCache<'_>| -> Result<_> {
+        match c
+            .far
+            .as_mut()
+            .and_then(|f| f.for_block(t0, t1, dense.clone(), out))
+        {
+            Some((p, at, u)) => Ok(Some((
+                be.upload_scalar_owned(p)?,
+                be.upload_vector_owned(at)?,
+                be.upload_vector_owned(u)?,
+            ))),
+            None => Ok(None),
+        }
+    };
+    let l12 = listed(f12)?;
+    let (u21, l21) = match f21 {
+        Some(c) => {
+            c.make(be, sb, sa, reach, dense.start, dense.clone())?;
+            (Some(c.cached(be, out, dense.clone())?), listed(c)?)
+        }
+        None => (None, None),
+    };
+    let da = be.upload_scalar_owned(sa.block(dense.clone())?)?;
+    let db = be.upload_scalar_owned(sb.block(dense.clone())?)?;
+    let sources = SplatSources {
+        a: &da,
+        b: &db,
+        flows: Flows {
+            u12: &u12,
+            u21: u21.as_ref(),
+        },
+        src: dense.start,
+        listed12: as_listed(&l12),
+        listed21: as_listed(&l21),
+    };
+    let fallback = f12.cached(be, out, block.clone())?;
+    let f = Frames {
+        src: dense.start,
+        out: t0,
+        nt: out.nt,
+    };
+    let dims = Dims { nt: t1 - t0, ..out };
+    // The window's fields go before the lookups' frames come.
+    let ua = carried_flow(be, &sources, &fallback, alpha, f, dims)?;
+    drop(sources);
+    drop((da, db, u12, u21, l12, l21, fallback));
+    // The frames the two lookups along u_α reach: ψ1 at q − α·u_α, ψ2 at q + (1 − α)·u_α.
+    let ut = be.download_vector(&ua)?;
+    let (lo, hi) = ut
+        .comp(3)
+        .iter()
+        .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let (back, ahead) = (
+        (-alpha * hi).min((1.0 - alpha) * lo),
+        (-alpha * lo).max((1.0 - alpha) * hi),
+    );
+    let look = frames_between(t0 as f32 + back, (t1 - 1) as f32 + ahead, out.nt);
+    let ga = be.upload_scalar_owned(sa.block(look.clone())?)?;
+    let gb = be.upload_scalar_owned(sb.block(look.clone())?)?;
+    let f = Frames {
+        src: look.start,
+        ..f
+    };
+    sample_along(be, &ga, &gb, &ua, two_way, alpha, f, dims)
 }
 
 /// SPEC §6's error of `W(A, u)` against `B`, at `B`'s resolution, block by block.
@@ -515,4 +859,57 @@ fn frame_error(a: &[f32], b: &[f32], nx: usize) -> f64 {
         .map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| metric::h(p, q) as f64).sum())
         .collect();
     rows.iter().sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::CpuBackend;
+    use glam::Vec4;
+
+    /// The refinement reads only the frames its frame's flow reaches, and gives what it
+    /// gives reading the whole animation, for flows moving either way in time.
+    #[test]
+    fn refinement_reads_the_frames_its_flow_reaches() {
+        let d = Dims::new(10, 6, 5, 20);
+        let blob = |c: f32| {
+            Field4::from_fn(d, |[x, y, z, t]| {
+                let p = [x as f32 - 5.0, y as f32 - 3.0, z as f32 - 2.5, t as f32 - c];
+                p.iter().map(|v| v * v).sum::<f32>().sqrt() - 3.0
+            })
+        };
+        let (a, b) = (blob(8.0), blob(11.0));
+        let r = Refine {
+            passes: 3,
+            max_step: 0.5,
+        };
+        for ut in [4.0f32, -5.5, 0.25] {
+            let u = VecField4::from_fn(d, |[x, ..]| Vec4::new(0.3, 0.0, 0.0, ut + 0.1 * x as f32));
+            let (mut ra, mut rb) = (
+                FrameReader::from_field(&a, "a"),
+                FrameReader::from_field(&b, "b"),
+            );
+            let (mut sa, mut sb) = (Source::new(&mut ra, d), Source::new(&mut rb, d));
+            for t in [0, 7, 12, 19] {
+                let got = refined_flow(&CpuBackend, &mut sa, &mut sb, frame_flow(&u, d, t), r, t)
+                    .unwrap();
+                let whole = refine_frame(
+                    &CpuBackend,
+                    a.clone(),
+                    Frames {
+                        src: 0,
+                        out: t,
+                        nt: d.nt,
+                    },
+                    &sb.frame(t).unwrap(),
+                    frame_flow(&u, d, t),
+                    r,
+                )
+                .unwrap();
+                for k in 0..4 {
+                    assert_eq!(got.comp(k), whole.comp(k), "u_t {ut}, frame {t}, comp {k}");
+                }
+            }
+        }
+    }
 }

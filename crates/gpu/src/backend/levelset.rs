@@ -95,6 +95,43 @@ impl LevelSetOps for GpuBackend {
         self.run("splat_accumulate", p, &scalars, &b);
     }
 
+    fn splat_key_list(
+        &self,
+        s: &mut GpuSplat,
+        psi: &GpuScalar,
+        at: &GpuVector,
+        u: &GpuVector,
+        shift: f32,
+        f: Frames,
+    ) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.push(&s.key);
+        b.extend(at.refs());
+        let (p, n) = Self::splat_list_params(s, psi, at, u, f);
+        self.run_cells("splat_key_list", p, &[("shift", shift)], &b, n);
+    }
+
+    fn splat_accumulate_list(
+        &self,
+        s: &mut GpuSplat,
+        psi: &GpuScalar,
+        at: &GpuVector,
+        u: &GpuVector,
+        shift: f32,
+        gain: f32,
+        accept: f32,
+        f: Frames,
+    ) {
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.extend(s.all());
+        b.extend(at.refs());
+        let (p, n) = Self::splat_list_params(s, psi, at, u, f);
+        let scalars = [("shift", shift), ("gain", gain), ("accept", accept)];
+        self.run_cells("splat_accumulate_list", p, &scalars, &b, n);
+    }
+
     fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {
         let mut b: Vec<&wgpu::Buffer> = s.all()[1..].to_vec();
         b.extend(out.refs());

@@ -410,6 +410,23 @@ impl GpuBackend {
         self.ctx.queue.submit([enc.finish()]);
     }
 
+    /// [`Self::run`] with `cells` invocations instead of the grid's cell count.
+    fn run_cells(
+        &self,
+        name: &'static str,
+        p: Params,
+        scalars: &[(&str, f32)],
+        bufs: &[&wgpu::Buffer],
+        cells: usize,
+    ) {
+        if cells == 0 {
+            return;
+        }
+        let mut enc = self.encoder();
+        self.encode(&mut enc, name, p, scalars, bufs, cells);
+        self.ctx.queue.submit([enc.finish()]);
+    }
+
     /// A partials buffer for `groups` workgroups (grown on demand).
     fn partials(&self, groups: u32) -> wgpu::Buffer {
         let need = 16 * groups as u64;
@@ -543,6 +560,27 @@ impl GpuBackend {
             "splat: source block {ds} into {d}, {f:?}"
         );
         Params::grid(ds).second(d).frames(f)
+    }
+
+    /// The uniform block of a listed splat, and its invocation count (one a source): the
+    /// output block's grid and frames, the list's length in `count`.
+    fn splat_list_params(
+        s: &GpuSplat,
+        psi: &GpuScalar,
+        at: &GpuVector,
+        u: &GpuVector,
+        f: Frames,
+    ) -> (Params, usize) {
+        let (dl, d) = (psi.dims, s.dims);
+        assert!(
+            at.dims == dl && u.dims == dl && f.out + d.nt <= f.nt,
+            "splat list: {dl} sources (at {}, u {}) into {d}, {f:?}",
+            at.dims,
+            u.dims
+        );
+        let mut p = Params::grid(d).second(d).frames(f);
+        p.count = dl.len() as u32;
+        (p, dl.len())
     }
 
     fn check_cells(dims: Dims) -> Result<()> {
