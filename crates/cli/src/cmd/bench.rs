@@ -241,6 +241,46 @@ impl Job for BenchJob {
                     )
                 },
             );
+            // The same sources as a list (how a block takes the far-moving sources of
+            // frames outside its dense window): every cell, with its cell's coordinates.
+            let (lp, la, lu) = {
+                let (hp, hu) = (be.download_scalar(&gb)?, be.download_vector(&gu)?);
+                let n = Dims::new(d.len(), 1, 1, 1);
+                let at = [0, 1, 2, 3].map(|k| {
+                    (0..d.len())
+                        .map(|i| d.coords(i)[k] as f32)
+                        .collect::<Vec<f32>>()
+                });
+                let u = [0, 1, 2, 3].map(|k| hu.comp(k).to_vec());
+                (
+                    be.upload_scalar_owned(Field4::from_vec(n, hp.data().to_vec())?)?,
+                    be.upload_vector_owned(VecField4::from_components(n, at)?)?,
+                    be.upload_vector_owned(VecField4::from_components(n, u)?)?,
+                )
+            };
+            row(
+                &mut rows,
+                "splat key list",
+                traffic::SPLAT_KEY_LIST as f64,
+                &mut || be.splat_key_list(&mut sp, &lp, &la, &lu, 0.5, whole),
+            );
+            row(
+                &mut rows,
+                "splat accum. list",
+                traffic::SPLAT_ACCUMULATE_LIST as f64,
+                &mut || {
+                    be.splat_accumulate_list(
+                        &mut sp,
+                        &lp,
+                        &la,
+                        &lu,
+                        0.5,
+                        1.0,
+                        l0flow_core::interpolate::ACCEPT,
+                        whole,
+                    )
+                },
+            );
             row(
                 &mut rows,
                 "splat resolve",
