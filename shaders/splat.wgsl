@@ -135,13 +135,11 @@ fn splat_clear(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     atomicStore(&weight[i], 0);
 }
 
-@compute @workgroup_size(256)
-fn splat_key(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = cell_id(wid, nwg, lid);
-    if (i >= P.n) { return; }
-    let pos = landing(i);
+// The key pass of one source landing at pos with level set v: each reached cell keeps the
+// lowest v.
+fn key_source(pos: vec4<f32>, v: f32) {
     if (misses_block(pos)) { return; }
-    let k = ordered(psi[i]);
+    let k = ordered(v);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
         if (q.w > 0.0) {
@@ -150,14 +148,10 @@ fn splat_key(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     }
 }
 
-@compute @workgroup_size(256)
-fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = cell_id(wid, nwg, lid);
-    if (i >= P.n) { return; }
-    let pos = landing(i);
+// The accumulation pass of one source landing at pos with level set v and flow u.
+fn accumulate_source(pos: vec4<f32>, v: f32, u: vec4<f32>) {
     if (misses_block(pos)) { return; }
-    let v = psi[i];
-    let g = vec4<f32>(gain() * ux[i], gain() * uy[i], gain() * uz[i], gain() * ut[i]);
+    let g = vec4<f32>(gain() * u.x, gain() * u.y, gain() * u.z, gain() * u.w);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
         if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + accept()) {
@@ -168,6 +162,20 @@ fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
             atomicAdd(&weight[q.idx], fixp(q.w));
         }
     }
+}
+
+@compute @workgroup_size(256)
+fn splat_key(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    key_source(landing(i), psi[i]);
+}
+
+@compute @workgroup_size(256)
+fn splat_accumulate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    accumulate_source(landing(i), psi[i], flow(i));
 }
 
 // Listed source i (P.count of them) lands at at(i) − shift·u(i): where the same cell of a
@@ -180,35 +188,14 @@ fn listed_landing(i: u32) -> vec4<f32> {
 fn splat_key_list(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.count) { return; }
-    let pos = listed_landing(i);
-    if (misses_block(pos)) { return; }
-    let k = ordered(psi[i]);
-    for (var c = 0u; c < 16u; c++) {
-        let q = corner(pos, c);
-        if (q.w > 0.0) {
-            atomicMin(&key[q.idx], k);
-        }
-    }
+    key_source(listed_landing(i), psi[i]);
 }
 
 @compute @workgroup_size(256)
 fn splat_accumulate_list(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.count) { return; }
-    let pos = listed_landing(i);
-    if (misses_block(pos)) { return; }
-    let v = psi[i];
-    let g = vec4<f32>(gain() * ux[i], gain() * uy[i], gain() * uz[i], gain() * ut[i]);
-    for (var c = 0u; c < 16u; c++) {
-        let q = corner(pos, c);
-        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + accept()) {
-            atomicAdd(&acc_x[q.idx], fixp(q.w * g.x));
-            atomicAdd(&acc_y[q.idx], fixp(q.w * g.y));
-            atomicAdd(&acc_z[q.idx], fixp(q.w * g.z));
-            atomicAdd(&acc_t[q.idx], fixp(q.w * g.w));
-            atomicAdd(&weight[q.idx], fixp(q.w));
-        }
-    }
+    accumulate_source(listed_landing(i), psi[i], flow(i));
 }
 
 @compute @workgroup_size(256)

@@ -568,19 +568,25 @@ fn listed_sources_splat_as_their_frames() {
     };
     assert_eq!(bits(&lc), bits(&bc), "CPU: the list is not the block");
     assert_eq!(bits(&lg), bits(&bg), "GPU: the list is not the block");
+    close_carried("splat list", &lc, &lg);
+}
+
+/// Two carried flows (NaN at holes) of the CPU and the GPU: the same holes, something
+/// landed, and the values within 1e-3.
+fn close_carried(name: &str, c: &VecField4, g: &VecField4) {
     let holes = |v: &VecField4| v.comp(0).iter().map(|x| x.is_nan()).collect::<Vec<_>>();
-    assert_eq!(holes(&lc), holes(&lg), "splat list: holes differ");
-    assert!(holes(&lc).iter().any(|&h| !h), "nothing landed");
+    assert_eq!(holes(c), holes(g), "{name}: holes differ");
+    assert!(holes(c).iter().any(|&h| !h), "{name}: nothing landed");
     let finite = |v: &VecField4| {
-        let c = |k: usize| {
+        let comp = |k: usize| {
             v.comp(k)
                 .iter()
                 .map(|&x| if x.is_nan() { 0.0 } else { x })
                 .collect::<Vec<f32>>()
         };
-        VecField4::from_components(out, [c(0), c(1), c(2), c(3)]).unwrap()
+        VecField4::from_components(v.dims(), [comp(0), comp(1), comp(2), comp(3)]).unwrap()
     };
-    close_v("splat list", &finite(&lc), &finite(&lg), 1e-3);
+    close_v(name, &finite(c), &finite(g), 1e-3);
 }
 
 /// The forward splat (shaders/splat.wgsl against kernels::splat): the integer sums make
@@ -630,19 +636,7 @@ fn splat_kernels() {
         };
         let (rc, fc) = on(true);
         let (rg, fg) = on(false);
-        let holes = |v: &VecField4| v.comp(0).iter().map(|x| x.is_nan()).collect::<Vec<_>>();
-        assert_eq!(holes(&rc), holes(&rg), "splat_resolve: holes differ");
-        assert!(holes(&rc).iter().any(|&h| !h), "nothing landed");
-        let finite = |v: &VecField4| {
-            let c = |k: usize| {
-                v.comp(k)
-                    .iter()
-                    .map(|&x| if x.is_nan() { 0.0 } else { x })
-                    .collect::<Vec<f32>>()
-            };
-            VecField4::from_components(d, [c(0), c(1), c(2), c(3)]).unwrap()
-        };
-        close_v("splat_resolve", &finite(&rc), &finite(&rg), 1e-3);
+        close_carried("splat_resolve", &rc, &rg);
         assert!(
             fc.first_non_finite().is_none(),
             "the last fill pass leaves no hole"

@@ -262,24 +262,11 @@ fn for_corners(
         f.out,
         f.nt
     );
-    // Corners in the animation's grid; the output block is a run of its cells.
-    let whole = Dims { nt: f.nt, ..d };
-    let n3 = d.frame_len();
-    let (lo, hi) = (f.out * n3, (f.out + d.nt) * n3);
-    let (first, last) = (f.out as f32, (f.out + d.nt) as f32 - 1.0);
+    let block = OutBlock::new(d, f);
     let source = |i: usize, exclusive: bool| {
         let [x, y, z, t] = ds.coords(i);
         let pos = landing([x, y, z, f.src + t], u, i, shift);
-        // A source a frame or more outside the output block has no weighted corner in it
-        // (most sources of a window): skip its corners.
-        if f.nt > 1 && (pos[3] < first - 1.0 || pos[3] > last + 1.0) {
-            return;
-        }
-        for (c, w) in corners(pos, whole) {
-            if w > 0.0 && (lo..hi).contains(&c) {
-                visit(c - lo, w, psi.data()[i], i, exclusive);
-            }
-        }
+        block.corners(pos, |c, w| visit(c, w, psi.data()[i], i, exclusive));
     };
     // Stripes of 2c + 1 frames, at least four a thread; the sources that move farther
     // than c frames (a few fast cells) go after them, atomically.
@@ -375,21 +362,48 @@ fn for_listed_corners(
         f.out,
         f.nt
     );
-    let whole = Dims { nt: f.nt, ..d };
-    let n3 = d.frame_len();
-    let (lo, hi) = (f.out * n3, (f.out + d.nt) * n3);
-    let (first, last) = (f.out as f32, (f.out + d.nt) as f32 - 1.0);
+    let block = OutBlock::new(d, f);
     (0..dl.len()).into_par_iter().for_each(|i| {
         let pos = [0, 1, 2, 3].map(|a| at.comp(a)[i] - shift * u.comp(a)[i]);
-        if f.nt > 1 && (pos[3] < first - 1.0 || pos[3] > last + 1.0) {
+        block.corners(pos, |c, w| visit(c, w, psi.data()[i], i));
+    });
+}
+
+/// The output block of a splat (frames `f.out..` of `d`), as a run of the cells of the
+/// animation's grid, where the corners are found.
+struct OutBlock {
+    whole: Dims,
+    cells: std::ops::Range<usize>,
+    first: f32,
+    last: f32,
+}
+
+impl OutBlock {
+    fn new(d: Dims, f: Frames) -> Self {
+        let n3 = d.frame_len();
+        OutBlock {
+            whole: Dims { nt: f.nt, ..d },
+            cells: f.out * n3..(f.out + d.nt) * n3,
+            first: f.out as f32,
+            last: (f.out + d.nt) as f32 - 1.0,
+        }
+    }
+
+    /// Calls `visit(cell of the block, weight)` for each weighted corner in the block of a
+    /// source landing at `pos` (t in the animation's time).
+    #[inline(always)]
+    fn corners(&self, pos: [f32; 4], mut visit: impl FnMut(usize, f32)) {
+        // A source a frame or more outside the output block has no weighted corner in it
+        // (most sources of a window): skip its corners.
+        if self.whole.nt > 1 && (pos[3] < self.first - 1.0 || pos[3] > self.last + 1.0) {
             return;
         }
-        for (c, w) in corners(pos, whole) {
-            if w > 0.0 && (lo..hi).contains(&c) {
-                visit(c - lo, w, psi.data()[i], i);
+        for (c, w) in corners(pos, self.whole) {
+            if w > 0.0 && self.cells.contains(&c) {
+                visit(c - self.cells.start, w);
             }
         }
-    });
+    }
 }
 
 /// The carried flow: each cell's weighted mean, NaN (in every component) where no source
