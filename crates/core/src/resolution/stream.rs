@@ -300,10 +300,14 @@ pub const DENSE_REACH: usize = 4;
 struct FarSources {
     shift: f32,
     reach: usize,
-    /// Each source's cell in the animation, its ψ and its flow.
-    cell: Vec<usize>,
-    psi: Vec<f32>,
-    u: [Vec<f32>; 4],
+    sources: Vec<FarSource>,
+}
+
+/// One far-moving source: its cell in the animation, its ψ and its flow.
+struct FarSource {
+    cell: usize,
+    psi: f32,
+    u: [f32; 4],
 }
 
 impl FarSources {
@@ -311,9 +315,7 @@ impl FarSources {
         FarSources {
             shift,
             reach,
-            cell: Vec::new(),
-            psi: Vec::new(),
-            u: Default::default(),
+            sources: Vec::new(),
         }
     }
 
@@ -322,13 +324,14 @@ impl FarSources {
     fn gather(&mut self, t: usize, psi: &[f32], flow: &VecField4) {
         let lim = self.reach as f32 - 1.0;
         let n3 = psi.len();
-        for (i, &ut) in flow.comp(3).iter().enumerate() {
+        let c = flow.comps();
+        for (i, &ut) in c[3].iter().enumerate() {
             if (self.shift * ut).abs() > lim {
-                self.cell.push(t * n3 + i);
-                self.psi.push(psi[i]);
-                for a in 0..4 {
-                    self.u[a].push(flow.comp(a)[i]);
-                }
+                self.sources.push(FarSource {
+                    cell: t * n3 + i,
+                    psi: psi[i],
+                    u: [c[0][i], c[1][i], c[2][i], ut],
+                });
             }
         }
     }
@@ -344,46 +347,26 @@ impl FarSources {
         out: Dims,
     ) -> Option<(Field4, VecField4, VecField4)> {
         let n3 = out.frame_len();
-        let landing =
-            |k: usize, cell: &[usize], ut: &[f32]| (cell[k] / n3) as f32 - self.shift * ut[k];
-        let keep: Vec<bool> = (0..self.cell.len())
-            .map(|k| landing(k, &self.cell, &self.u[3]) >= t0 as f32 - 2.0)
-            .collect();
-        let mut k = 0;
-        self.cell.retain(|_| {
-            k += 1;
-            keep[k - 1]
-        });
-        let mut k = 0;
-        self.psi.retain(|_| {
-            k += 1;
-            keep[k - 1]
-        });
-        for a in 0..4 {
-            let mut k = 0;
-            self.u[a].retain(|_| {
-                k += 1;
-                keep[k - 1]
-            });
-        }
-        let chosen: Vec<usize> = (0..self.cell.len())
-            .filter(|&k| {
-                let l = landing(k, &self.cell, &self.u[3]);
-                !dense.contains(&(self.cell[k] / n3)) && l <= t1 as f32 + 1.0
-            })
+        let shift = self.shift;
+        let landing = |s: &FarSource| (s.cell / n3) as f32 - shift * s.u[3];
+        self.sources.retain(|s| landing(s) >= t0 as f32 - 2.0);
+        let chosen: Vec<&FarSource> = self
+            .sources
+            .iter()
+            .filter(|s| !dense.contains(&(s.cell / n3)) && landing(s) <= t1 as f32 + 1.0)
             .collect();
         if chosen.is_empty() {
             return None;
         }
         let d = Dims::new(chosen.len(), 1, 1, 1);
-        let psi = chosen.iter().map(|&k| self.psi[k]).collect();
+        let psi = chosen.iter().map(|s| s.psi).collect();
         let at = [0, 1, 2, 3].map(|a| {
             chosen
                 .iter()
-                .map(|&k| out.coords(self.cell[k])[a] as f32)
+                .map(|s| out.coords(s.cell)[a] as f32)
                 .collect::<Vec<f32>>()
         });
-        let u = [0, 1, 2, 3].map(|a| chosen.iter().map(|&k| self.u[a][k]).collect::<Vec<f32>>());
+        let u = [0, 1, 2, 3].map(|a| chosen.iter().map(|s| s.u[a]).collect::<Vec<f32>>());
         Some((
             Field4::from_vec(d, psi).expect("one value a source"),
             VecField4::from_components(d, at).expect("four components a source"),
