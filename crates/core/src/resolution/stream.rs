@@ -401,6 +401,22 @@ impl Held {
         }
         Held::Patch { cells, vals }
     }
+
+    /// The flow whole again, given the frame's sampled flow.
+    fn whole(self, mut sampled: VecField4) -> VecField4 {
+        match self {
+            Held::Whole(f) => f,
+            Held::Patch { cells, vals } => {
+                let c = sampled.comps_mut();
+                for (&i, v) in cells.iter().zip(&vals) {
+                    for k in 0..4 {
+                        c[k][i as usize] = v[k];
+                    }
+                }
+                sampled
+            }
+        }
+    }
 }
 
 /// The applied flows of the frames one block needs, by frame, computed once each; with
@@ -466,22 +482,21 @@ impl<'a> FlowCache<'a> {
             if t < keep_from {
                 continue;
             }
-            let held = if whole.contains(&t) {
-                Held::Whole(applied.unwrap_or(sampled))
-            } else {
-                Held::patch(&sampled, flow)
+            let held = match applied {
+                _ if whole.contains(&t) => Held::Whole(applied.unwrap_or(sampled)),
+                Some(a) => Held::patch(&sampled, &a),
+                // Unrefined, the flow is its sample: nothing to patch.
+                None => Held::Patch {
+                    cells: Vec::new(),
+                    vals: Vec::new(),
+                },
             };
             self.frames.insert(t, held);
         }
         for t in whole {
-            if let Some(Held::Patch { cells, vals }) = self.frames.get(&t) {
-                let mut f = frame_flow(self.ap.u, out, t);
-                let c = f.comps_mut();
-                for (&i, v) in cells.iter().zip(vals) {
-                    for k in 0..4 {
-                        c[k][i as usize] = v[k];
-                    }
-                }
+            if matches!(self.frames.get(&t), Some(Held::Patch { .. })) {
+                let held = self.frames.remove(&t).expect("held as a patch");
+                let f = held.whole(frame_flow(self.ap.u, out, t));
                 self.frames.insert(t, Held::Whole(f));
             }
         }
