@@ -4,12 +4,17 @@
 //! The output is made in **blocks of output frames**. A block needs the input frames its
 //! lookups and splatted material reach — `max |u_t|` frames around it and one more for
 //! the interpolation taps — and the flows of those frames, sampled from the solve grid at
-//! full resolution and refined there ([`Refine`]). Each block is uploaded, made by the
-//! same kernels as the whole-animation path ([`crate::interpolate::interpolate_block`],
-//! [`SamplingOps::warp_frames`](crate::backend::SamplingOps::warp_frames): they work in the animation's time, so a block's frames are
-//! those frames of the whole), downloaded and emitted; the frames no later block needs
-//! are dropped. Memory: a block and its reach, whatever the length of the animation;
-//! with one block for the whole animation this is the in-memory path.
+//! full resolution and refined there ([`Refine`]), each frame's flow made once. The
+//! material splat takes the frames within [`DENSE_REACH`] of the block whole and, from
+//! farther frames, only their few sources that move far in time, as a list
+//! ([`LevelSetOps::splat_key_list`](crate::backend::LevelSetOps::splat_key_list)); frames
+//! made only for those wait as patches. Each block is made by the same kernels as the
+//! whole-animation path ([`crate::interpolate::carried_flow`],
+//! [`SamplingOps::warp_frames`](crate::backend::SamplingOps::warp_frames): they work in
+//! the animation's time, so a block's frames are those frames of the whole, bit for bit),
+//! downloaded and emitted; the frames no later block needs are dropped. Memory: a block,
+//! its dense window and the far-moving sources of its reach, whatever the length of the
+//! animation; with one block for the whole animation this is the in-memory path.
 //!
 //! Every input is first brought onto the output grid ([`frame_on`]: a copy when the
 //! grids agree), so the kernels see one grid; flows are sampled at the output's cells and
