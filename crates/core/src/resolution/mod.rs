@@ -16,8 +16,8 @@
 //! domain; frame counts may differ: both span the same time) — see [`check_same_domain`].
 //!
 //! **Streaming.** A block of output frames needs only the input frames its deformed
-//! lookups reach: `max |u_t| + 1` of them on either side. [`FrameReader`] reads them on
-//! demand and [`FrameReader::keep`] drops the rest, so memory is a block and its reach,
+//! lookups reach: `max |u_t| + 1` of them on either side. [`FrameReader`](crate::io::FrameReader) reads them on
+//! demand and [`FrameReader::keep`](crate::io::FrameReader::keep) drops the rest, so memory is a block and its reach,
 //! whatever the length of the sequence ([`stream`]).
 //!
 //! Rooms: [`grid`] (grid specs, domains, the cell-centre map), [`resample`] (an

@@ -292,7 +292,7 @@ fn frames_between(lo: f32, hi: f32, nt: usize) -> std::ops::Range<usize> {
 
 /// Frames either side of an output block whose sources its splat takes as whole frames
 /// (the dense window); farther frames give it only their sources that move more than
-/// `DENSE_REACH − 1` frames in time, as a list ([`FarSources`]). Those are few (at 64⁴,
+/// `DENSE_REACH − 1` frames in time, as a list. Those are few (at 64⁴,
 /// 2.7 % of the droplets' cells move more than 8 frames, in the air), while the fastest
 /// cell sets how far a block's sources reach (47 frames at 128 frames).
 pub const DENSE_REACH: usize = 4;
