@@ -40,6 +40,15 @@ fn composed_at(i: u32) -> vec4<f32> {
 fn compose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let i = cell_id(wid, nwg, lid);
     if (i >= P.n) { return; }
+    // No increment: the lookup is at the cell itself (the CPU twin copies such rows).
+    let v = vec4<f32>(dx[i], dy[i], dz[i], dt[i]);
+    if (all(v == vec4<f32>(0.0))) {
+        ox[i] = ax[i] + v.x;
+        oy[i] = ay[i] + v.y;
+        oz[i] = az[i] + v.z;
+        ot[i] = at[i] + v.w;
+        return;
+    }
     let u = composed_at(i);
     ox[i] = u.x;
     oy[i] = u.y;

@@ -127,6 +127,17 @@ pub trait SamplingOps: Buffers {
         f: Frames,
         out: &mut Self::Scalar,
     );
+    /// [`SamplingOps::warp_frames`] again at the cells where `moved` is non-zero, `out`
+    /// kept elsewhere ([`crate::kernels::warp::rewarp_frames`]).
+    fn rewarp_frames(
+        &self,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        moved: &Self::Vector,
+        alpha: f32,
+        f: Frames,
+        out: &mut Self::Scalar,
+    );
     /// `coarse = scale · mean of children` ([`crate::kernels::resample::restrict`]).
     fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar);
     /// `coarse = scale · mean of children`, per component

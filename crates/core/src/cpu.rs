@@ -98,6 +98,17 @@ impl SamplingOps for CpuBackend {
     fn warp_frames(&self, psi: &Field4, u: &VecField4, alpha: f32, f: Frames, out: &mut Field4) {
         kernels::warp::warp_frames(psi, u, alpha, f, out)
     }
+    fn rewarp_frames(
+        &self,
+        psi: &Field4,
+        u: &VecField4,
+        moved: &VecField4,
+        alpha: f32,
+        f: Frames,
+        out: &mut Field4,
+    ) {
+        kernels::warp::rewarp_frames(psi, u, moved, alpha, f, out)
+    }
     fn restrict(&self, fine: &Field4, scale: f32, coarse: &mut Field4) {
         kernels::resample::restrict(fine, scale, coarse)
     }

@@ -44,6 +44,9 @@ pub mod traffic {
     pub const MEAN_VECTOR: u64 = 48;
     /// Warp: read u 16 and ψ 4 (the 16 taps cached), write 4.
     pub const WARP: u64 = 24;
+    /// Re-warp where the flow moved: read `moved` 16 (the moved cells' warps, a few
+    /// percent of a frame, not counted).
+    pub const REWARP: u64 = 16;
     /// Restriction, per fine cell: read 4, write 4/16.
     pub const RESTRICT: f64 = 4.25;
     /// Prolongation, per fine cell: read 16/16 of the coarse vector, write 16.
@@ -269,6 +272,15 @@ forward!(SAMPLING_OPS: SamplingOps {
         f: Frames,
         out: &mut Self::Scalar
     ) => [bytes self.cells_s(out) * traffic::WARP as f64];
+    fn rewarp_frames(
+        &self,
+        psi: &Self::Scalar,
+        u: &Self::Vector,
+        moved: &Self::Vector,
+        alpha: f32,
+        f: Frames,
+        out: &mut Self::Scalar
+    ) => [bytes self.cells_s(out) * traffic::REWARP as f64];
     fn restrict(&self, fine: &Self::Scalar, scale: f32, coarse: &mut Self::Scalar)
         => [bytes self.cells_s(fine) * traffic::RESTRICT];
     fn restrict_vector(&self, fine: &Self::Vector, scale: f32, coarse: &mut Self::Vector)

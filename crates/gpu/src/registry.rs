@@ -126,6 +126,15 @@ pub const KERNELS: &[Kernel] = &[
         binds: "r rrrr w",
         twin_tests: &[INTERPOLATING, BLOCKS],
     },
+    Kernel {
+        entry: "rewarp",
+        file: "warp.wgsl",
+        cpu_twin: "kernels::warp::rewarp_frames",
+        ops: &["rewarp_frames"],
+        scalars: &[("alpha", A)],
+        binds: "r rrrr w rrrr",
+        twin_tests: &[BLOCKS],
+    },
     // compose.wgsl
     Kernel {
         entry: "compose",

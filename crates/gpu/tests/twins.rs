@@ -469,6 +469,33 @@ fn block_kernels() {
                 STENCIL,
             );
         }
+        // Re-warped where the flow moved (a third of the cells), from the warp above.
+        let moved = VecField4::from_fn(bo, |[x, y, z, t]| {
+            if (x + y + z + t) % 3 == 0 {
+                Vec4::new(0.3, -0.2, 0.1, 0.4)
+            } else {
+                Vec4::ZERO
+            }
+        });
+        let u_moved = VecField4::from_fn(bo, |[x, y, z, t]| {
+            let i = bo.idx(x, y, z, t);
+            u_out.at(i) + moved.at(i)
+        });
+        let (gm, gum) = (
+            g.upload_vector(&moved).unwrap(),
+            g.upload_vector(&u_moved).unwrap(),
+        );
+        c.rewarp_frames(&pa, &u_moved, &moved, -0.4, f, &mut co);
+        g.rewarp_frames(&ga, &gum, &gm, -0.4, f, &mut go);
+        let mut whole = Field4::zeros(bo);
+        c.warp_frames(&pa, &u_moved, -0.4, f, &mut whole);
+        assert_eq!(co, whole, "rewarp_frames: not the warp of the moved flow");
+        close_s(
+            "rewarp_frames",
+            &co,
+            &g.download_scalar(&go).unwrap(),
+            STENCIL,
+        );
         // The splat of the source block's material into the output block.
         let u_src = rand_vector(bs, 12, 2.0);
         let gb = g.upload_scalar(&pb).unwrap();

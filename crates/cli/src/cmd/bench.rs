@@ -215,6 +215,19 @@ impl Job for BenchJob {
             &mut || be.project_step(&ga, &gb, 1.5, 0.5, &mut v),
         );
         {
+            // The refinement's re-warp after a projection step: only the cells the step
+            // moved (those near either surface) are looked up again.
+            let mut moved = be.vector(d)?;
+            be.project_step(&ga, &gb, 1.5, 0.5, &mut moved);
+            let whole = l0flow_core::Frames::whole(d.nt);
+            row(
+                &mut rows,
+                "rewarp (moved cells)",
+                traffic::REWARP as f64,
+                &mut || be.rewarp_frames(&ga, &gu, &moved, 1.0, whole, &mut s),
+            );
+        }
+        {
             // The in-between's forward splat (SPEC §7), one direction at α = 0.5; the
             // accumulators are reused across repetitions (the same work each time).
             let whole = l0flow_core::Frames::whole(d.nt);

@@ -8,6 +8,11 @@ use super::{par_planes4_init, par_planes_init};
 use crate::field::{Field4, VecField4};
 
 /// `out(p) = du(p) + u1(p − du(p))`, so that `W(W(ψ, u1), du) = W(ψ, out)`.
+///
+/// Where `du(p)` is zero the lookup is at the cell itself and `out(p) = u1(p) + du(p)` is
+/// written without it (the same number; only a zero's sign can differ): a row with no
+/// increment costs a copy, not a gather. Why: the per-frame refinement's increments are
+/// zero away from the surface, most of each frame.
 pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
     let d = u1.dims();
     assert_eq!(du.dims(), d);
@@ -25,6 +30,15 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
                 let v: [&[f32]; 4] =
                     std::array::from_fn(|c| &du.comp(c)[base + j0..base + j0 + nx]);
                 let o = outs.each_mut().map(|o| &mut o[j0..j0 + nx]);
+                if v.iter().all(|v| v.iter().all(|&v| v == 0.0)) {
+                    for ((o, u), v) in o.into_iter().zip(u1c).zip(v) {
+                        let u = &u[base + j0..base + j0 + nx];
+                        for ((o, u), v) in o.iter_mut().zip(u).zip(v) {
+                            *o = u + v;
+                        }
+                    }
+                    continue;
+                }
                 compose_row(&gather, [y, z, t], u1c, v, taps, o);
             }
         },
@@ -158,6 +172,33 @@ mod tests {
             for c in 0..4 {
                 assert_eq!(g[c].to_bits(), want[c].to_bits(), "cell {i} component {c}");
             }
+        }
+    }
+
+    /// Rows with no increment are copied, and equal what the lookup gives there; rows with
+    /// one are composed as before, whatever the other rows hold.
+    #[test]
+    fn rows_without_an_increment_keep_the_first_map() {
+        let d = Dims::new(7, 5, 4, 3);
+        let u1 = smooth_u1(d);
+        let step = |[x, _, z, t]: [usize; 4]| {
+            Vec4::new(
+                0.7 * (x as f32).sin(),
+                0.4,
+                -0.3 * z as f32,
+                0.2 * t as f32 - 0.1,
+            )
+        };
+        // Increments on the rows of odd y only.
+        let du = VecField4::from_fn(d, |c| if c[1] % 2 == 1 { step(c) } else { Vec4::ZERO });
+        let every = VecField4::from_fn(d, step);
+        let (mut got, mut all) = (VecField4::zeros(d), VecField4::zeros(d));
+        compose(&u1, &du, &mut got);
+        compose(&u1, &every, &mut all);
+        for i in 0..d.len() {
+            let y = d.coords(i)[1];
+            let want = if y % 2 == 1 { all.at(i) } else { u1.at(i) };
+            assert_eq!(got.at(i), want, "cell {i}");
         }
     }
 

@@ -71,6 +71,63 @@ pub fn warp_frames(psi: &Field4, u: &VecField4, alpha: f32, f: Frames, out: &mut
         });
 }
 
+/// [`warp_frames`] again where the flow moved: at the cells where any component of
+/// `moved(p)` is non-zero, `out(p) = ψ(p − α·u(p))`; elsewhere `out(p)` keeps what it holds.
+///
+/// With `out` holding `warp_frames(ψ, u₀, α, f)` and `u = u₀` wherever `moved` is zero, the
+/// result is `warp_frames(ψ, u, α, f)` bit for bit (the per-cell formula is the same), for
+/// the lookups of the moved cells only. Why: the per-frame refinement
+/// ([`crate::resolution::Refine`]) corrects only cells near the surface, a few percent of a
+/// frame, and re-warping the whole frame after each of its passes was 30 % of a 128³
+/// in-between.
+pub fn rewarp_frames(
+    psi: &Field4,
+    u: &VecField4,
+    moved: &VecField4,
+    alpha: f32,
+    f: Frames,
+    out: &mut Field4,
+) {
+    let (ds, d) = (psi.dims(), u.dims());
+    assert_eq!(out.dims(), d, "rewarp_frames: output dims");
+    assert_eq!(moved.dims(), d, "rewarp_frames: moved dims");
+    assert!(
+        (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
+        "rewarp_frames: blocks {ds} from frame {} and {d} from frame {} of {}",
+        f.src,
+        f.out,
+        f.nt
+    );
+    let src = psi.data();
+    let (c, m) = (u.comps(), moved.comps());
+    out.data_mut()
+        .par_chunks_mut(d.nx)
+        .enumerate()
+        .for_each(|(r, row)| {
+            let base = r * d.nx;
+            let still = |i: usize| m.iter().all(|m| m[i] == 0.0);
+            if (base..base + d.nx).all(still) {
+                return;
+            }
+            let (y, r2) = (r % d.ny, r / d.ny);
+            let (z, t) = (r2 % d.nz, r2 / d.nz);
+            let tt = (f.out + t) as f32;
+            for (x, o) in row.iter_mut().enumerate() {
+                let i = base + x;
+                if still(i) {
+                    continue;
+                }
+                let pos = [
+                    x as f32 - alpha * c[0][i],
+                    y as f32 - alpha * c[1][i],
+                    z as f32 - alpha * c[2][i],
+                    tt - alpha * c[3][i],
+                ];
+                *o = Stencil::in_frames(ds, pos, f.src, f.nt).apply(src);
+            }
+        });
+}
+
 /// One row of [`warp`]. Compiled also for the wider vector units (multiversion picks one
 /// at run time); the operations are the same, so every version gives the same bits.
 #[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
@@ -178,6 +235,56 @@ mod tests {
         assert_eq!(o.get(0, 1, 1, 1), f.get(0, 1, 1, 1)); // clamped at the border
         warp(&f, &u, 0.0, &mut o);
         assert_eq!(o, f);
+    }
+
+    /// Re-warping where the flow moved gives the warp of the moved flow, bit for bit,
+    /// and leaves the other cells as they were.
+    #[test]
+    fn rewarp_where_moved_is_the_warp_of_the_moved_flow() {
+        let d = Dims::new(9, 5, 4, 6);
+        let psi = Field4::from_fn(d, |[x, y, z, t]| {
+            (x as f32 * 0.9).sin() * 2.0 + (y * y) as f32 * 0.3 - z as f32 + 0.5 * t as f32
+        });
+        let bo = Dims { nt: 1, ..d };
+        let f = Frames {
+            src: 0,
+            out: 3,
+            nt: d.nt,
+        };
+        let u0 = VecField4::from_fn(bo, |[x, y, z, _]| {
+            Vec4::new(
+                (y as f32 * 1.3).sin() * 2.0,
+                (x as f32 * 0.7).cos(),
+                0.3 * z as f32,
+                (x as f32 + y as f32).sin() * 1.5,
+            )
+        });
+        // Moved on a few cells only, and on whole rows of none.
+        let moved = VecField4::from_fn(bo, |[x, y, z, _]| {
+            if (x + 2 * y + z) % 7 == 0 && y != 2 {
+                Vec4::new(0.4, -0.3, 0.0, 0.25)
+            } else {
+                Vec4::ZERO
+            }
+        });
+        let u = VecField4::from_fn(bo, |[x, y, z, t]| {
+            let i = bo.idx(x, y, z, t);
+            u0.at(i) + moved.at(i)
+        });
+        let mut got = Field4::zeros(bo);
+        warp_frames(&psi, &u0, 0.8, f, &mut got);
+        let before = got.clone();
+        rewarp_frames(&psi, &u, &moved, 0.8, f, &mut got);
+        let mut want = Field4::zeros(bo);
+        warp_frames(&psi, &u, 0.8, f, &mut want);
+        for i in 0..bo.len() {
+            assert_eq!(
+                got.data()[i].to_bits(),
+                want.data()[i].to_bits(),
+                "cell {i}"
+            );
+        }
+        assert_ne!(got, before, "nothing moved");
     }
 
     /// A block of output frames warped from a block of source frames that holds every

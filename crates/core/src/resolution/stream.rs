@@ -260,7 +260,7 @@ fn refine_frame<B: Backend>(
     let slab = be.upload_scalar_owned(slab)?;
     let tgt = be.upload_scalar_owned(Field4::from_vec(d, target_frame.to_vec())?)?;
     let mut u = be.upload_vector_owned(flow)?;
-    let (mut w, mut w_next) = (be.scalar(d)?, be.scalar(d)?);
+    let mut w = be.scalar(d)?;
     let (mut delta, mut next) = (be.vector(d)?, be.vector(d)?);
     be.warp_frames(&slab, &u, 1.0, f, &mut w);
     let mut err = be.error(&w, &tgt);
@@ -268,15 +268,17 @@ fn refine_frame<B: Backend>(
         if err == 0.0 {
             break;
         }
+        // The step is zero away from the surface, so the composition copies most rows and
+        // only the cells it moved are warped again: `w` becomes the warp of `next`.
         be.project_step(&w, &tgt, PROJECT_BAND, r.max_step, &mut delta);
         be.compose(&u, &delta, &mut next);
-        be.warp_frames(&slab, &next, 1.0, f, &mut w_next);
-        let e = be.error(&w_next, &tgt);
+        be.rewarp_frames(&slab, &next, &delta, 1.0, f, &mut w);
+        let e = be.error(&w, &tgt);
         if e >= err {
+            // `w` is the rejected pass's; nothing reads it after the loop.
             break;
         }
         std::mem::swap(&mut u, &mut next);
-        std::mem::swap(&mut w, &mut w_next);
         err = e;
     }
     be.download_vector(&u)

@@ -33,6 +33,31 @@ impl SamplingOps for GpuBackend {
         self.run("warp", p, &[("alpha", alpha)], &b);
     }
 
+    fn rewarp_frames(
+        &self,
+        psi: &GpuScalar,
+        u: &GpuVector,
+        moved: &GpuVector,
+        alpha: f32,
+        f: Frames,
+        out: &mut GpuScalar,
+    ) {
+        let (ds, d) = (psi.dims, u.dims);
+        assert!(
+            out.dims == d
+                && moved.dims == d
+                && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz)
+                && f.fits(ds.nt, d.nt),
+            "rewarp_frames: blocks {ds} and {d}, {f:?}"
+        );
+        let mut b = vec![&psi.buf];
+        b.extend(u.refs());
+        b.push(&out.buf);
+        b.extend(moved.refs());
+        let p = Params::grid(d).second(ds).frames(f);
+        self.run("rewarp", p, &[("alpha", alpha)], &b);
+    }
+
     fn restrict(&self, fine: &GpuScalar, scale: f32, coarse: &mut GpuScalar) {
         assert_eq!(fine.dims.halved(), coarse.dims, "restrict: dims");
         let p = Params::grid(coarse.dims).second(fine.dims);
