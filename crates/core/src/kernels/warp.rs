@@ -36,39 +36,11 @@ pub fn warp(psi: &Field4, u: &VecField4, alpha: f32, out: &mut Field4) {
 /// animation frame `f.out + k`, sampled at `p − α·u(p)` in the animation's time. With
 /// [`Frames::whole`] and blocks of one size it is [`warp`], bit for bit.
 pub fn warp_frames(psi: &Field4, u: &VecField4, alpha: f32, f: Frames, out: &mut Field4) {
-    let (ds, d) = (psi.dims(), u.dims());
-    assert_eq!(out.dims(), d, "warp_frames: output dims");
-    assert!(
-        (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
-        "warp_frames: blocks {ds} from frame {} and {d} from frame {} of {}",
-        f.src,
-        f.out,
-        f.nt
-    );
-    if f == Frames::whole(d.nt) && ds == d {
+    check_frames("warp_frames", psi, u, f, out);
+    if f == Frames::whole(u.dims().nt) && psi.dims() == u.dims() {
         return warp(psi, u, alpha, out);
     }
-    let src = psi.data();
-    let c = u.comps();
-    out.data_mut()
-        .par_chunks_mut(d.nx)
-        .enumerate()
-        .for_each(|(r, row)| {
-            let (y, r2) = (r % d.ny, r / d.ny);
-            let (z, t) = (r2 % d.nz, r2 / d.nz);
-            let base = r * d.nx;
-            let tt = (f.out + t) as f32;
-            for (x, o) in row.iter_mut().enumerate() {
-                let i = base + x;
-                let pos = [
-                    x as f32 - alpha * c[0][i],
-                    y as f32 - alpha * c[1][i],
-                    z as f32 - alpha * c[2][i],
-                    tt - alpha * c[3][i],
-                ];
-                *o = Stencil::in_frames(ds, pos, f.src, f.nt).apply(src);
-            }
-        });
+    warp_cells(psi, u, alpha, f, out, |_| false);
 }
 
 /// [`warp_frames`] again where the flow moved: at the cells where any component of
@@ -88,25 +60,44 @@ pub fn rewarp_frames(
     f: Frames,
     out: &mut Field4,
 ) {
+    check_frames("rewarp_frames", psi, u, f, out);
+    assert_eq!(moved.dims(), u.dims(), "rewarp_frames: moved dims");
+    let m = moved.comps();
+    warp_cells(psi, u, alpha, f, out, |i| m.iter().all(|m| m[i] == 0.0));
+}
+
+/// The blocks of a warp between frames agree: `out` is `u`'s size, `psi` has its frames.
+fn check_frames(name: &str, psi: &Field4, u: &VecField4, f: Frames, out: &Field4) {
     let (ds, d) = (psi.dims(), u.dims());
-    assert_eq!(out.dims(), d, "rewarp_frames: output dims");
-    assert_eq!(moved.dims(), d, "rewarp_frames: moved dims");
+    assert_eq!(out.dims(), d, "{name}: output dims");
     assert!(
         (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
-        "rewarp_frames: blocks {ds} from frame {} and {d} from frame {} of {}",
+        "{name}: blocks {ds} from frame {} and {d} from frame {} of {}",
         f.src,
         f.out,
         f.nt
     );
+}
+
+/// The per-cell warp between frames, cell by cell, leaving the cells `still(i)` as they
+/// are (a row of them costs only the test).
+fn warp_cells(
+    psi: &Field4,
+    u: &VecField4,
+    alpha: f32,
+    f: Frames,
+    out: &mut Field4,
+    still: impl Fn(usize) -> bool + Sync,
+) {
+    let (ds, d) = (psi.dims(), u.dims());
     let src = psi.data();
-    let (c, m) = (u.comps(), moved.comps());
+    let c = u.comps();
     out.data_mut()
         .par_chunks_mut(d.nx)
         .enumerate()
         .for_each(|(r, row)| {
             let base = r * d.nx;
-            let still = |i: usize| m.iter().all(|m| m[i] == 0.0);
-            if (base..base + d.nx).all(still) {
+            if (base..base + d.nx).all(&still) {
                 return;
             }
             let (y, r2) = (r % d.ny, r / d.ny);
