@@ -279,10 +279,21 @@ fn refine_frame<B: Backend>(
             break;
         }
         std::mem::swap(&mut u, &mut next);
+        let stalled = e > REFINE_STALL * err;
         err = e;
+        if stalled {
+            break;
+        }
     }
     be.download_vector(&u)
 }
+
+/// A refinement pass that leaves more than this share of its frame's error is the last,
+/// as a registration's finest level stops ([`crate::Params::stop_factor`]'s default).
+/// Measured (docs/production.md, session 10): the 128³ in-between 742 s → 564 s with its
+/// error against the simulated half-way take unchanged (0.3354 %); the error of a 32⁴ solve
+/// applied at 64⁴ 0.0397 → 0.0413 % (dam break A→B), 0.0079 → 0.0084 % (droplets A→B).
+pub const REFINE_STALL: f64 = 0.95;
 
 /// The frames an interpolating lookup at times `lo ..= hi` (in frames) reads, with a
 /// frame to spare either side, within an animation of `nt` frames.
