@@ -19,8 +19,9 @@ pub struct ErrorArgs {
     /// Measure W(A, u) against B, with u from this flow file.
     #[arg(long, value_name = "FLOW.npz")]
     pub flow: Option<PathBuf>,
-    /// Full-resolution projection passes for a flow solved on a coarser grid (default:
-    /// what the flow file records; 0 disables).
+    /// The most full-resolution projection passes a frame gets, for a flow solved on a
+    /// coarser grid (default: what the flow file records; 0 disables); a frame stops after
+    /// a pass that gains under 5 %.
     #[arg(long, value_name = "PASSES")]
     pub refine: Option<usize>,
     #[command(flatten)]

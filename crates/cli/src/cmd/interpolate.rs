@@ -58,8 +58,9 @@ pub struct InterpolateArgs {
     /// full resolution.
     #[arg(long)]
     pub stream: bool,
-    /// Full-resolution projection passes for flows solved on a coarser grid (default: what
-    /// the flow file records, from the registration's projection settings; 0 disables).
+    /// The most full-resolution projection passes a frame gets, for flows solved on a
+    /// coarser grid (default: what the flow file records, from the registration's
+    /// projection settings; 0 disables); a frame stops after a pass that gains under 5 %.
     #[arg(long, value_name = "PASSES")]
     pub refine: Option<usize>,
     /// Write only these output frames (numbered as written, like A's frames; inclusive),
