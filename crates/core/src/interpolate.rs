@@ -148,41 +148,114 @@ pub fn carried_flow<B: Backend>(
     f: Frames,
     out: Dims,
 ) -> Result<B::Vector> {
-    let (u12, u21) = (src.flows.u12, src.flows.u21);
-    let fs = Frames { src: src.src, ..f };
-    // u12 carries ψ2's material (shift 1 − α, gain +1), u21 ψ1's (shift α, gain −1).
-    let (s12, s21) = (1.0 - alpha, alpha);
-    let mut s = be.splat(out)?;
-    be.splat_key(&mut s, src.b, u12, s12, fs);
-    if let Some(l) = &src.listed12 {
-        be.splat_key_list(&mut s, l.psi, l.at, l.u, s12, f);
+    let mut carry = Carry::new(be, alpha, f, out)?;
+    for pass in [Pass::Key, Pass::Accumulate] {
+        carry.add(be, pass, Dir::U12, src.b, src.flows.u12, src.src);
+        if let Some(l) = &src.listed12 {
+            carry.add_list(be, pass, Dir::U12, l);
+        }
+        if let Some(v) = src.flows.u21 {
+            carry.add(be, pass, Dir::U21, src.a, v, src.src);
+        }
+        if let Some(l) = &src.listed21 {
+            carry.add_list(be, pass, Dir::U21, l);
+        }
     }
-    if let Some(v) = u21 {
-        be.splat_key(&mut s, src.a, v, s21, fs);
+    carry.finish(be, fallback)
+}
+
+/// A pass of the splat: every source's key before any source's accumulation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pass {
+    /// Each cell keeps the most liquid source that reaches it.
+    Key,
+    /// The sources near a cell's key add their flows there.
+    Accumulate,
+}
+
+/// Whose material a splat carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dir {
+    /// u12's, on ψ2's grid: shift 1 − α, gain +1.
+    U12,
+    /// u21's, on ψ1's grid: shift α, gain −1 (its vector in u12's sense is −u21).
+    U21,
+}
+
+/// [`carried_flow`]'s splat for a caller that gives its sources a block at a time, in any
+/// order and blocks of any length: the result depends only on which sources were added in
+/// each pass (the sums are integers), so the frame-by-frame in-between adds its window one
+/// frame at a time rather than holding it as one block.
+pub struct Carry<B: Backend> {
+    splat: B::Splat,
+    alpha: f32,
+    f: Frames,
+    out: Dims,
+}
+
+impl<B: Backend> Carry<B> {
+    /// An empty splat onto the output block `f.out..` (`out` cells).
+    pub fn new(be: &B, alpha: f32, f: Frames, out: Dims) -> Result<Self> {
+        Ok(Carry {
+            splat: be.splat(out)?,
+            alpha,
+            f,
+            out,
+        })
     }
-    if let Some(l) = &src.listed21 {
-        be.splat_key_list(&mut s, l.psi, l.at, l.u, s21, f);
+
+    fn shift_gain(&self, dir: Dir) -> (f32, f32) {
+        match dir {
+            Dir::U12 => (1.0 - self.alpha, 1.0),
+            Dir::U21 => (self.alpha, -1.0),
+        }
     }
-    be.splat_accumulate(&mut s, src.b, u12, s12, 1.0, ACCEPT, fs);
-    if let Some(l) = &src.listed12 {
-        be.splat_accumulate_list(&mut s, l.psi, l.at, l.u, s12, 1.0, ACCEPT, f);
+
+    /// Adds, in `pass`, the sources of frames `src..` with level set `psi` and flow `u`.
+    pub fn add(
+        &mut self,
+        be: &B,
+        pass: Pass,
+        dir: Dir,
+        psi: &B::Scalar,
+        u: &B::Vector,
+        src: usize,
+    ) {
+        let (shift, gain) = self.shift_gain(dir);
+        let fs = Frames { src, ..self.f };
+        match pass {
+            Pass::Key => be.splat_key(&mut self.splat, psi, u, shift, fs),
+            Pass::Accumulate => {
+                be.splat_accumulate(&mut self.splat, psi, u, shift, gain, ACCEPT, fs)
+            }
+        }
     }
-    if let Some(v) = u21 {
-        be.splat_accumulate(&mut s, src.a, v, s21, -1.0, ACCEPT, fs);
+
+    /// Adds, in `pass`, listed sources.
+    pub fn add_list(&mut self, be: &B, pass: Pass, dir: Dir, l: &Listed<'_, B::Scalar, B::Vector>) {
+        let (shift, gain) = self.shift_gain(dir);
+        let (s, f) = (&mut self.splat, self.f);
+        match pass {
+            Pass::Key => be.splat_key_list(s, l.psi, l.at, l.u, shift, f),
+            Pass::Accumulate => {
+                be.splat_accumulate_list(s, l.psi, l.at, l.u, shift, gain, ACCEPT, f)
+            }
+        }
     }
-    if let Some(l) = &src.listed21 {
-        be.splat_accumulate_list(&mut s, l.psi, l.at, l.u, s21, -1.0, ACCEPT, f);
+
+    /// The carried flow: the splat resolved, holes filled, the rest from `fallback`.
+    pub fn finish(self, be: &B, fallback: &B::Vector) -> Result<B::Vector> {
+        let mut ua = be.vector(self.out)?;
+        be.splat_resolve(&self.splat, &mut ua);
+        drop(self.splat);
+        let mut tmp = be.vector(self.out)?;
+        for k in 0..FILL_PASSES {
+            let last = k + 1 == FILL_PASSES;
+            be.fill_holes(&ua, last.then_some(fallback), &mut tmp);
+            std::mem::swap(&mut ua, &mut tmp);
+        }
+        Ok(ua)
     }
-    let mut ua = be.vector(out)?;
-    be.splat_resolve(&s, &mut ua);
-    drop(s);
-    let mut tmp = be.vector(out)?;
-    for k in 0..FILL_PASSES {
-        let last = k + 1 == FILL_PASSES;
-        be.fill_holes(&ua, last.then_some(fallback), &mut tmp);
-        std::mem::swap(&mut ua, &mut tmp);
-    }
-    Ok(ua)
 }
 
 /// The flows an in-between block is made from, by scheme.

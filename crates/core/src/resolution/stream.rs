@@ -31,8 +31,8 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::interpolate::{
-    carried_flow, check_alpha, interpolate_block, sample_along, BlockFlows, Flows, Listed, Scheme,
-    SplatSources,
+    check_alpha, interpolate_block, sample_along, BlockFlows, Carry, Dir, Flows, Listed, Pass,
+    Scheme,
 };
 use crate::io::FrameReader;
 use crate::kernels::{metric, sample_vec};
@@ -709,7 +709,6 @@ fn material_block<B: Backend>(
     let dense = t0.saturating_sub(DENSE_REACH).max(reach.start)
         ..(t1 + DENSE_REACH).min(out.nt).min(reach.end);
     f12.make(be, sa, sb, reach.clone(), dense.start, dense.clone())?;
-    let u12 = f12.cached(be, out, dense.clone())?;
     let listed = |c: &mut FlowCache<'_>| -> Result<_> {
         match c
             .far
@@ -725,25 +724,13 @@ fn material_block<B: Backend>(
         }
     };
     let l12 = listed(f12)?;
-    let (u21, l21) = match f21 {
+    let mut f21 = f21;
+    let l21 = match f21.as_deref_mut() {
         Some(c) => {
             c.make(be, sb, sa, reach, dense.start, dense.clone())?;
-            (Some(c.cached(be, out, dense.clone())?), listed(c)?)
+            listed(c)?
         }
-        None => (None, None),
-    };
-    let da = be.upload_scalar_owned(sa.block(dense.clone())?)?;
-    let db = be.upload_scalar_owned(sb.block(dense.clone())?)?;
-    let sources = SplatSources {
-        a: &da,
-        b: &db,
-        flows: Flows {
-            u12: &u12,
-            u21: u21.as_ref(),
-        },
-        src: dense.start,
-        listed12: as_listed(&l12),
-        listed21: as_listed(&l21),
+        None => None,
     };
     let fallback = f12.cached(be, out, block.clone())?;
     let f = Frames {
@@ -752,10 +739,29 @@ fn material_block<B: Backend>(
         nt: out.nt,
     };
     let dims = Dims { nt: t1 - t0, ..out };
-    // The window's fields go before the lookups' frames come.
-    let ua = carried_flow(be, &sources, &fallback, alpha, f, dims)?;
-    drop(sources);
-    drop((da, db, u12, u21, l12, l21, fallback));
+    // The dense window goes to the splat a frame at a time (uploaded once for each pass):
+    // the backend holds one frame of it, not the window.
+    let mut carry = Carry::new(be, alpha, f, dims)?;
+    for pass in [Pass::Key, Pass::Accumulate] {
+        for t in dense.clone() {
+            let psi = be.upload_scalar_owned(sb.block(t..t + 1)?)?;
+            let u = f12.cached(be, out, t..t + 1)?;
+            carry.add(be, pass, Dir::U12, &psi, &u, t);
+            if let Some(c) = f21.as_deref() {
+                let psi = be.upload_scalar_owned(sa.block(t..t + 1)?)?;
+                let u = c.cached(be, out, t..t + 1)?;
+                carry.add(be, pass, Dir::U21, &psi, &u, t);
+            }
+        }
+        if let Some(l) = as_listed(&l12) {
+            carry.add_list(be, pass, Dir::U12, &l);
+        }
+        if let Some(l) = as_listed(&l21) {
+            carry.add_list(be, pass, Dir::U21, &l);
+        }
+    }
+    let ua = carry.finish(be, &fallback)?;
+    drop((l12, l21, fallback));
     // The frames the two lookups along u_α reach: ψ1 at q − α·u_α, ψ2 at q + (1 − α)·u_α.
     let ut = be.download_vector(&ua)?;
     let (lo, hi) = ut
