@@ -8,8 +8,9 @@
 //! material splat takes the frames within [`DENSE_REACH`] of the block whole and, from
 //! farther frames, only their few sources that move far in time, as a list
 //! ([`LevelSetOps::splat_key_list`](crate::backend::LevelSetOps::splat_key_list)); frames
-//! made only for those wait as patches. Each block is made by the same kernels as the
-//! whole-animation path ([`crate::interpolate::carried_flow`],
+//! made only for those wait as patches; the dense window goes to the splat a frame at a
+//! time ([`crate::interpolate::Carry`]). Each block is made by the same kernels as the
+//! whole-animation path ([`crate::interpolate::carried_flow`]'s splat,
 //! [`SamplingOps::warp_frames`](crate::backend::SamplingOps::warp_frames): they work in
 //! the animation's time, so a block's frames are those frames of the whole, bit for bit),
 //! downloaded and emitted; the frames no later block needs are dropped. Memory: a block,
