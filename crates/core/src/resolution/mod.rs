@@ -338,7 +338,6 @@ mod tests {
 
     #[test]
     fn streamed_in_betweens_are_the_whole_animation_bit_for_bit() {
-        use crate::interpolate::interpolate_with;
         let d = Dims::new(20, 12, 10, 9);
         let a = blob(d, [6.0, 6.0, 5.0, 4.0], 3.5);
         let b = blob(d, [13.0, 5.5, 5.0, 5.0], 3.5);
@@ -358,32 +357,42 @@ mod tests {
         );
         for scheme in [Scheme::Material, Scheme::Scaled] {
             for (alpha, two_way) in [(0.5, true), (0.3, false), (0.8, true)] {
-                let whole = interpolate_with(
-                    &crate::cpu::CpuBackend,
-                    &a,
-                    &b,
-                    &u12,
-                    two_way.then_some(&u21),
-                    alpha,
-                    scheme,
-                )
-                .unwrap();
-                assert!(whole.data().iter().any(|&v| v < 0.0));
-                for blocks in [Blocks::Frames(1), Blocks::Frames(4), Blocks::default()] {
-                    let ba = two_way.then(|| Apply::plain(&u21));
-                    let (got, _) = stream(&a, &b, Apply::plain(&u12), ba, alpha, scheme, d, blocks);
-                    let same = whole
-                        .data()
-                        .iter()
-                        .zip(got.data())
-                        .filter(|(x, y)| x.to_bits() != y.to_bits())
-                        .count();
-                    assert_eq!(
-                        same, 0,
-                        "{scheme}, α = {alpha}, two-way {two_way}, {blocks:?}: cells differ"
-                    );
-                }
+                let blocks = [Blocks::Frames(1), Blocks::Frames(4), Blocks::default()];
+                let u21 = two_way.then_some(&u21);
+                assert_streams_as_whole(&a, &b, &u12, u21, alpha, scheme, &blocks);
             }
+        }
+    }
+
+    /// The streamed in-between of `a` and `b` at `alpha` (two-way with `u21`) equals the
+    /// whole animation's, bit for bit, with every one of `blocks`.
+    fn assert_streams_as_whole(
+        a: &Field4,
+        b: &Field4,
+        u12: &VecField4,
+        u21: Option<&VecField4>,
+        alpha: f32,
+        scheme: Scheme,
+        blocks: &[Blocks],
+    ) {
+        let be = crate::cpu::CpuBackend;
+        let whole =
+            crate::interpolate::interpolate_with(&be, a, b, u12, u21, alpha, scheme).unwrap();
+        assert!(whole.data().iter().any(|&v| v < 0.0));
+        for &bl in blocks {
+            let ba = u21.map(Apply::plain);
+            let (got, _) = stream(a, b, Apply::plain(u12), ba, alpha, scheme, a.dims(), bl);
+            let differ = whole
+                .data()
+                .iter()
+                .zip(got.data())
+                .filter(|(x, y)| x.to_bits() != y.to_bits())
+                .count();
+            let two_way = u21.is_some();
+            assert_eq!(
+                differ, 0,
+                "{scheme}, α = {alpha}, two-way {two_way}, {bl:?}: cells differ"
+            );
         }
     }
 
@@ -392,7 +401,6 @@ mod tests {
     /// still the whole animation's, bit for bit, for blocks of every length.
     #[test]
     fn far_moving_sources_land_as_in_the_whole_animation() {
-        use crate::interpolate::interpolate_with;
         let d = Dims::new(12, 8, 6, 26);
         let a = blob(d, [4.0, 4.0, 3.0, 7.0], 2.5);
         let b = blob(d, [7.0, 4.0, 3.0, 16.0], 2.5);
@@ -412,37 +420,9 @@ mod tests {
         };
         let (u12, u21) = (flow(&b, 1.0), flow(&a, -1.0));
         for (alpha, two_way) in [(0.5, true), (0.3, false), (0.75, true)] {
-            let whole = interpolate_with(
-                &crate::cpu::CpuBackend,
-                &a,
-                &b,
-                &u12,
-                two_way.then_some(&u21),
-                alpha,
-                Scheme::Material,
-            )
-            .unwrap();
-            assert!(whole.data().iter().any(|&v| v < 0.0));
-            for blocks in [Blocks::Frames(1), Blocks::Frames(3), Blocks::Frames(8)] {
-                let ba = two_way.then(|| Apply::plain(&u21));
-                let (got, _) = stream(
-                    &a,
-                    &b,
-                    Apply::plain(&u12),
-                    ba,
-                    alpha,
-                    Scheme::Material,
-                    d,
-                    blocks,
-                );
-                let differ = whole
-                    .data()
-                    .iter()
-                    .zip(got.data())
-                    .filter(|(x, y)| x.to_bits() != y.to_bits())
-                    .count();
-                assert_eq!(differ, 0, "α = {alpha}, two-way {two_way}, {blocks:?}");
-            }
+            let blocks = [Blocks::Frames(1), Blocks::Frames(3), Blocks::Frames(8)];
+            let u21 = two_way.then_some(&u21);
+            assert_streams_as_whole(&a, &b, &u12, u21, alpha, Scheme::Material, &blocks);
         }
     }
 

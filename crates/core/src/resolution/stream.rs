@@ -741,7 +741,9 @@ fn material_block<B: Backend>(
     };
     let dims = Dims { nt: t1 - t0, ..out };
     // The dense window goes to the splat a frame at a time (uploaded once for each pass):
-    // the backend holds one frame of it, not the window.
+    // the backend holds one frame of it, not the window. The price: a one-frame source
+    // block is too short for the CPU splat's stripes, so its corners are written with
+    // atomics (measured at 128³: 564 s → 580 s, one run each, within this VM's noise).
     let mut carry = Carry::new(be, alpha, f, dims)?;
     for pass in [Pass::Key, Pass::Accumulate] {
         for t in dense.clone() {
