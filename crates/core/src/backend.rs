@@ -43,6 +43,25 @@ pub struct CgBatch {
     pub breakdown: Option<f64>,
 }
 
+/// A backend field made from host data for a while: the host field itself, lent (the CPU
+/// backend, whose fields are host fields), or a copy on the device.
+pub enum Lent<'a, S> {
+    /// The host field, borrowed.
+    Borrowed(&'a S),
+    /// A copy the backend made.
+    Owned(S),
+}
+
+impl<S> std::ops::Deref for Lent<'_, S> {
+    type Target = S;
+    fn deref(&self) -> &S {
+        match self {
+            Lent::Borrowed(s) => s,
+            Lent::Owned(s) => s,
+        }
+    }
+}
+
 /// The buffer types of a backend, which every family of operations shares.
 pub trait Buffers {
     /// A scalar field on the backend.
@@ -84,6 +103,18 @@ pub trait MemoryOps: Buffers {
     /// (the frame-by-frame apply hands over a block of flows each block: 1.7 GB at 128³
     /// with the droplets' reach in time).
     fn upload_vector_owned(&self, f: VecField4) -> Result<Self::Vector>;
+    /// Frames `range` of the host field `f`, for kernels reading frames from
+    /// [`Frames::src`], and the frame of `f` the result begins at. The CPU backend lends
+    /// `f` itself, whole (at 0): no copy, as the frame-by-frame apply's lookups read 20 to
+    /// 75 held frames a frame at 128³; a device backend uploads the frames `range` (at
+    /// `range.start`).
+    fn lend_frames<'a>(
+        &self,
+        f: &'a Field4,
+        range: std::ops::Range<usize>,
+    ) -> Result<(Lent<'a, Self::Scalar>, usize)>
+    where
+        Self::Scalar: 'a;
     /// Copies a scalar field back to the host.
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4>;
     /// Copies a vector field back to the host.
@@ -342,5 +373,7 @@ impl<T: MemoryOps + SamplingOps + LinearOps + VStepOps + LevelSetOps> Backend fo
 /// The traits to bring into scope to call backend operations on a concrete backend
 /// (generic code bound by [`Backend`] needs none of them).
 pub mod prelude {
-    pub use super::{Backend, Buffers, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps};
+    pub use super::{
+        Backend, Buffers, Lent, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
+    };
 }

@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use crate::backend::{
-    Buffers, CgBatch, CgState, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
+    Buffers, CgBatch, CgState, Lent, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
 };
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
@@ -52,6 +52,16 @@ impl MemoryOps for CpuBackend {
     }
     fn upload_vector_owned(&self, f: VecField4) -> Result<VecField4> {
         Ok(f)
+    }
+    fn lend_frames<'a>(
+        &self,
+        f: &'a Field4,
+        _range: std::ops::Range<usize>,
+    ) -> Result<(Lent<'a, Field4>, usize)>
+    where
+        Field4: 'a,
+    {
+        Ok((Lent::Borrowed(f), 0))
     }
     fn download_scalar(&self, s: &Field4) -> Result<Field4> {
         Ok(s.clone())

@@ -303,14 +303,15 @@ pub fn interpolate_block<B: Backend>(
         BlockFlows::Material { sources, fallback } => {
             let ua = carried_flow(be, &sources, fallback, alpha, f, out)?;
             let two_way = sources.flows.u21.is_some();
-            sample_along(be, a, b, &ua, two_way, alpha, f, out)
+            sample_along(be, a, b, &ua, two_way, alpha, f, f, out)
         }
     }
 }
 
 /// The material scheme's in-between on the output block (`f.out..`, `out` cells) along
 /// the carried flow `ua`: `(1 − α)·ψ1(q − α·u_α(q)) + α·ψ2(q + (1 − α)·u_α(q))`, or
-/// one-way `ψ1(q − α·u_α(q))`; `a` and `b` hold frames `f.src..`.
+/// one-way `ψ1(q − α·u_α(q))`; `a` holds frames `fa.src..` and `b` frames `fb.src..`
+/// (the same output block, `fa.out..`).
 #[allow(clippy::too_many_arguments)]
 pub fn sample_along<B: Backend>(
     be: &B,
@@ -319,17 +320,18 @@ pub fn sample_along<B: Backend>(
     ua: &B::Vector,
     two_way: bool,
     alpha: f32,
-    f: Frames,
+    fa: Frames,
+    fb: Frames,
     out: Dims,
 ) -> Result<B::Scalar> {
     let mut wa = be.scalar(out)?;
-    be.warp_frames(a, ua, alpha, f, &mut wa);
+    be.warp_frames(a, ua, alpha, fa, &mut wa);
     if !two_way {
         return Ok(wa);
     }
     // ψ2 sampled forward along the same flow: ψ2(q + (1 − α)·u_α(q)).
     let mut wb = be.scalar(out)?;
-    be.warp_frames(b, ua, alpha - 1.0, f, &mut wb);
+    be.warp_frames(b, ua, alpha - 1.0, fb, &mut wb);
     let mut blended = be.scalar(out)?;
     be.blend(&wa, &wb, alpha, &mut blended);
     Ok(blended)

@@ -21,7 +21,8 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use crate::backend::{
-    Backend, Buffers, CgBatch, CgState, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
+    Backend, Buffers, CgBatch, CgState, Lent, LevelSetOps, LinearOps, MemoryOps, SamplingOps,
+    VStepOps,
 };
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
@@ -194,6 +195,12 @@ impl<'a, B: Backend> Profiled<'a, B> {
 /// times it as one call of the kernel named after the method that moved `E` bytes, and
 /// `[via helper]` hands it to an inherent method of [`Profiled`] (the batched CG).
 macro_rules! forward_method {
+    (fn $name:ident<$lt:lifetime>(&$s:ident $(, $arg:ident: $ty:ty)*) $(-> $ret:ty)?;
+        [untimed where $($bound:tt)*]) => {
+        fn $name<$lt>(&$s $(, $arg: $ty)*) $(-> $ret)? where $($bound)* {
+            $s.inner.$name($($arg),*)
+        }
+    };
     (fn $name:ident(&$s:ident $(, $arg:ident: $ty:ty)*) $(-> $ret:ty)?; [untimed]) => {
         fn $name(&$s $(, $arg: $ty)*) $(-> $ret)? {
             $s.inner.$name($($arg),*)
@@ -218,10 +225,10 @@ macro_rules! forward_method {
 /// [`forward_method!`]), and `pub const $list`, the methods' names.
 macro_rules! forward {
     ($list:ident: $family:ident {
-        $( fn $name:ident $args:tt $(-> $ret:ty)? => $how:tt; )*
+        $( fn $name:ident $(<$lt:lifetime>)? ($($args:tt)*) $(-> $ret:ty)? => $how:tt; )*
     }) => {
         impl<B: Backend> $family for Profiled<'_, B> {
-            $( forward_method!(fn $name $args $(-> $ret)?; $how); )*
+            $( forward_method!(fn $name $(<$lt>)? ($($args)*) $(-> $ret)?; $how); )*
         }
         #[doc = concat!("The operations of [`", stringify!($family), "`], in their order there.")]
         pub const $list: &[&str] = &[$(stringify!($name)),*];
@@ -246,6 +253,8 @@ forward!(MEMORY_OPS: MemoryOps {
     fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> => [untimed];
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> => [untimed];
     fn upload_vector_owned(&self, f: VecField4) -> Result<Self::Vector> => [untimed];
+    fn lend_frames<'a>(&self, f: &'a Field4, range: std::ops::Range<usize>)
+        -> Result<(Lent<'a, Self::Scalar>, usize)> => [untimed where Self::Scalar: 'a];
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> => [untimed];
     fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> => [untimed];
     fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector)

@@ -152,7 +152,15 @@ impl FrameReader {
         self.cache.retain(|&t, _| (first..=last).contains(&t));
     }
 
-    /// The most frames this reader has held at once.
+    /// Records that a consumer holds `frames` of this animation's frames itself (the
+    /// frame-by-frame apply keeps them as one field, reading each through here once), so
+    /// that [`peak_held`](Self::peak_held) counts them.
+    pub fn note_held(&mut self, frames: usize) {
+        self.peak = self.peak.max(frames + self.cache.len());
+    }
+
+    /// The most frames this reader has held at once, or a consumer for it
+    /// ([`note_held`](Self::note_held)).
     pub fn peak_held(&self) -> usize {
         self.peak
     }

@@ -158,15 +158,33 @@ impl Stencil {
     /// block reads the block's nearest frame, which the callers' windows rule out.
     #[inline(always)]
     pub fn in_frames(dims: Dims, pos: [f32; 4], first: usize, nt: usize) -> Self {
-        let (x0, x1, fx) = taps(pos[0], dims.nx);
-        let (y0, y1, fy) = taps(pos[1], dims.ny);
-        let (z0, z1, fz) = taps(pos[2], dims.nz);
         let (t0, t1, ft) = taps(pos[3], nt);
         let last = dims.nt.saturating_sub(1);
         let (t0, t1) = (
             t0.saturating_sub(first).min(last),
             t1.saturating_sub(first).min(last),
         );
+        Self::from_taps(
+            dims,
+            taps(pos[0], dims.nx),
+            taps(pos[1], dims.ny),
+            taps(pos[2], dims.nz),
+            (t0, t1, ft),
+        )
+    }
+
+    /// The stencil of the axes' taps `(i0, i1, weight of i1)` as [`taps`] gives them
+    /// (t's in the frames of `dims`): a caller sampling a regular grid of positions works
+    /// each axis's taps out once, not once a cell. The same stencil as
+    /// [`Stencil::in_frames`] at the position those taps come from, bit for bit.
+    #[inline(always)]
+    pub(crate) fn from_taps(
+        dims: Dims,
+        (x0, x1, fx): (usize, usize, f32),
+        (y0, y1, fy): (usize, usize, f32),
+        (z0, z1, fz): (usize, usize, f32),
+        (t0, t1, ft): (usize, usize, f32),
+    ) -> Self {
         let s = dims.strides();
         let (mut row, mut w) = ([0usize; 8], [0.0f32; 8]);
         let mut k = 0;

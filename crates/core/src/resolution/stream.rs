@@ -28,7 +28,7 @@ use rayon::prelude::*;
 
 use super::grid::map_axis;
 use super::resample::frame_on;
-use crate::backend::Backend;
+use crate::backend::{Backend, Lent};
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::interpolate::{
@@ -36,7 +36,7 @@ use crate::interpolate::{
     Scheme,
 };
 use crate::io::FrameReader;
-use crate::kernels::{metric, sample_vec};
+use crate::kernels::{metric, taps, Stencil};
 
 /// The band of the per-frame projection, as the registration's own projection uses it.
 pub use crate::pipeline::PROJECT_BAND;
@@ -135,12 +135,20 @@ impl Blocks {
 }
 
 /// An input animation on the output grid, frames read on demand and dropped when no
-/// later block needs them.
+/// later block needs them, held as one field of consecutive frames: the kernels borrow a
+/// block of them from it ([`Source::lend`]) instead of each getting a copy.
+///
+/// Why one field: a frame's refinement reads 20 to 75 input frames at 128³ (up to
+/// 600 MB) and a block's lookups along the carried flow as many of both takes; copied
+/// into a fresh block for each, they were 18 % of the in-between's time (paged in and
+/// zeroed by the kernel: 523 s → 427 s) and 0.18 GB of its peak (docs/production.md,
+/// session 11).
 struct Source<'r> {
     reader: &'r mut FrameReader,
     out: Dims,
-    /// Resampled frames, when the input's grid is not the output's.
-    resampled: BTreeMap<usize, Arc<Vec<f32>>>,
+    /// Frames `first..first + window.dims().nt`.
+    window: Field4,
+    first: usize,
 }
 
 impl<'r> Source<'r> {
@@ -148,72 +156,183 @@ impl<'r> Source<'r> {
         Source {
             reader,
             out,
-            resampled: BTreeMap::new(),
+            window: Self::empty(out),
+            first: 0,
         }
     }
 
-    fn frame(&mut self, t: usize) -> Result<Arc<Vec<f32>>> {
-        if self.reader.dims() == self.out {
-            return self.reader.frame(t);
-        }
-        if let Some(f) = self.resampled.get(&t) {
-            return Ok(f.clone());
-        }
+    fn empty(out: Dims) -> Field4 {
+        Field4::from_vec(Dims { nt: 0, ..out }, Vec::new()).expect("no frames, no values")
+    }
+
+    /// The frames held.
+    fn held(&self) -> std::ops::Range<usize> {
+        self.first..self.first + self.window.dims().nt
+    }
+
+    /// Reads frame `t` on the output grid; the reader keeps none of the output grid's
+    /// frames (the window holds them), only what resampling reads.
+    fn read(&mut self, t: usize) -> Result<Arc<Vec<f32>>> {
         let f = frame_on(self.reader, self.out, t)?;
-        self.resampled.insert(t, f.clone());
+        if self.reader.dims() == self.out {
+            self.reader.keep(1, 0);
+        }
         Ok(f)
+    }
+
+    /// Makes the window hold frames `range`, and with them every frame between those and
+    /// the frames it holds.
+    fn load(&mut self, range: std::ops::Range<usize>) -> Result<()> {
+        let held = self.held();
+        if range.is_empty() || (held.start <= range.start && range.end <= held.end) {
+            return Ok(());
+        }
+        let (lo, hi) = if held.is_empty() {
+            (range.start, range.end)
+        } else {
+            (range.start.min(held.start), range.end.max(held.end))
+        };
+        let n = self.out.frame_len();
+        let old = std::mem::replace(&mut self.window, Self::empty(self.out)).into_vec();
+        let mut data = Vec::new();
+        // Sized exactly: a window grown by doubling would hold up to twice its frames.
+        data.reserve_exact((hi - lo) * n);
+        let before = if held.is_empty() {
+            lo..hi
+        } else {
+            lo..held.start
+        };
+        for t in before {
+            data.extend_from_slice(&self.read(t)?);
+        }
+        if !held.is_empty() {
+            // Usually `data` is empty here and this moves nothing: frames come in order.
+            if data.is_empty() {
+                data = old;
+                data.reserve_exact((hi - held.end) * n);
+            } else {
+                data.extend_from_slice(&old);
+            }
+            for t in held.end..hi {
+                data.extend_from_slice(&self.read(t)?);
+            }
+        }
+        self.first = lo;
+        self.window = Field4::from_vec(
+            Dims {
+                nt: hi - lo,
+                ..self.out
+            },
+            data,
+        )?;
+        self.reader.note_held(hi - lo);
+        Ok(())
+    }
+
+    /// Frame `t`.
+    fn frame(&mut self, t: usize) -> Result<&[f32]> {
+        self.load(t..t + 1)?;
+        let n = self.out.frame_len();
+        let k = t - self.first;
+        Ok(&self.window.data()[k * n..(k + 1) * n])
     }
 
     /// Drops the frames before output frame `first`.
     fn drop_before(&mut self, first: usize) {
-        self.resampled.retain(|&t, _| t >= first);
+        let held = self.held();
+        if first > held.start {
+            let k = (first - held.start).min(held.len());
+            let n = self.out.frame_len();
+            let mut data = std::mem::replace(&mut self.window, Self::empty(self.out)).into_vec();
+            data.drain(..k * n);
+            self.window = Field4::from_vec(
+                Dims {
+                    nt: held.len() - k,
+                    ..self.out
+                },
+                data,
+            )
+            .expect("the frames left");
+            self.first = if k == held.len() {
+                first
+            } else {
+                held.start + k
+            };
+        }
         let s = self.reader.dims();
-        let keep = if s == self.out {
-            first
-        } else {
-            map_axis(first, self.out.nt, s.nt).floor().max(0.0) as usize
-        };
-        self.reader.keep(keep, usize::MAX);
+        if s != self.out {
+            let keep = map_axis(first, self.out.nt, s.nt).floor().max(0.0) as usize;
+            self.reader.keep(keep, usize::MAX);
+        }
     }
 
-    /// Frames `range` as one field.
+    /// Frames `range` as one field of their own.
     fn block(&mut self, range: std::ops::Range<usize>) -> Result<Field4> {
+        self.load(range.clone())?;
         let n = self.out.frame_len();
-        let mut data = Vec::with_capacity(range.len() * n);
-        for t in range.clone() {
-            data.extend_from_slice(&self.frame(t)?);
-        }
+        let k = range.start - self.first;
         Field4::from_vec(
             Dims {
                 nt: range.len(),
                 ..self.out
             },
-            data,
+            self.window.data()[k * n..(k + range.len()) * n].to_vec(),
         )
+    }
+
+    /// Frames `range` on the backend, lent where it can ([`crate::backend::MemoryOps::lend_frames`]), and
+    /// the animation frame the lent field begins at (its [`Frames::src`]).
+    fn lend<B: Backend>(
+        &mut self,
+        be: &B,
+        range: std::ops::Range<usize>,
+    ) -> Result<(Lent<'_, B::Scalar>, usize)> {
+        self.load(range.clone())?;
+        let f = self.first;
+        let (lent, at) = be.lend_frames(&self.window, range.start - f..range.end - f)?;
+        Ok((lent, f + at))
     }
 }
 
 /// The deformation at the cells of output frame `t` (grid `out`), in the output's cells:
 /// `u` sampled quadrilinearly and scaled from its solve grid. A one-frame field.
+///
+/// It is [`crate::kernels::sample_vec`] at every cell, bit for bit, with the taps of each
+/// axis worked out once ([`Stencil::from_taps`]) and the values written straight into the
+/// components (a frame of `Vec4`s was one more 32 MiB block paged in for every frame).
 fn frame_flow(u: &VecField4, out: Dims, t: usize) -> VecField4 {
     let c = u.dims();
     let gain = [0, 1, 2, 3].map(|k| out.as_array()[k] as f32 / c.as_array()[k] as f32);
-    let tc = map_axis(t, out.nt, c.nt);
-    let mx: Vec<f32> = (0..out.nx).map(|x| map_axis(x, out.nx, c.nx)).collect();
-    let my: Vec<f32> = (0..out.ny).map(|y| map_axis(y, out.ny, c.ny)).collect();
-    let mz: Vec<f32> = (0..out.nz).map(|z| map_axis(z, out.nz, c.nz)).collect();
-    let d = Dims::new(out.nx, out.ny, out.nz, 1);
-    let vs: Vec<glam::Vec4> = (0..d.len())
+    let axis = |n: usize, nc: usize| -> Vec<(usize, usize, f32)> {
+        (0..n).map(|i| taps(map_axis(i, n, nc), nc)).collect()
+    };
+    let (xt, yt, zt) = (axis(out.nx, c.nx), axis(out.ny, c.ny), axis(out.nz, c.nz));
+    let tt = taps(map_axis(t, out.nt, c.nt), c.nt);
+    let src = u.comps();
+    let src = [&src[0][..], &src[1][..], &src[2][..], &src[3][..]];
+    let mut flow = VecField4::zeros(Dims::new(out.nx, out.ny, out.nz, 1));
+    let [cx, cy, cz, ct] = flow.comps_mut().each_mut();
+    (
+        cx.par_chunks_mut(out.nx),
+        cy.par_chunks_mut(out.nx),
+        cz.par_chunks_mut(out.nx),
+        ct.par_chunks_mut(out.nx),
+    )
         .into_par_iter()
-        .map(|i| {
-            let (x, r) = (i % out.nx, i / out.nx);
-            let (y, z) = (r % out.ny, r / out.ny);
-            glam::Vec4::from_array(gain) * sample_vec(u, [mx[x], my[y], mz[z], tc])
-        })
-        .collect();
-    let comp = |k: usize| vs.iter().map(|v| v[k]).collect::<Vec<f32>>();
-    VecField4::from_components(d, [comp(0), comp(1), comp(2), comp(3)])
-        .expect("four components of the frame's size")
+        .enumerate()
+        .for_each(|(r, (ox, oy, oz, ot))| {
+            let (y, z) = (yt[r % out.ny], zt[r / out.ny]);
+            for (x, &xt) in xt.iter().enumerate() {
+                let v = Stencil::from_taps(c, xt, y, z, tt).apply4(src);
+                (ox[x], oy[x], oz[x], ot[x]) = (
+                    gain[0] * v[0],
+                    gain[1] * v[1],
+                    gain[2] * v[2],
+                    gain[3] * v[3],
+                );
+            }
+        });
+    flow
 }
 
 /// The deformation of output frame `t` as applied when it is refined: [`frame_flow`]'s
@@ -238,32 +357,32 @@ fn refined_flow<B: Backend>(
     let extra = r.passes as f32 * r.max_step;
     // W(ψ, u)(p) reads ψ at p − u(p): frames t − hi − extra ..= t − lo + extra.
     let range = frames_between(t as f32 - hi - extra, t as f32 - lo + extra, out.nt);
-    let slab = src.block(range.clone())?;
+    let target_frame = target.frame(t)?.to_vec();
+    let (slab, first) = src.lend(be, range)?;
     let f = Frames {
-        src: range.start,
+        src: first,
         out: t,
         nt: out.nt,
     };
-    refine_frame(be, slab, f, &target.frame(t)?, flow, r)
+    refine_frame(be, &slab, f, target_frame, flow, r)
 }
 
 /// Frame `f.out`'s flow `flow` refined ([`Refine`]) against that frame of the target,
 /// `target_frame`, warping the source frames `slab` (frames `f.src..` of `f.nt`).
 fn refine_frame<B: Backend>(
     be: &B,
-    slab: Field4,
+    slab: &B::Scalar,
     f: Frames,
-    target_frame: &[f32],
+    target_frame: Vec<f32>,
     flow: VecField4,
     r: Refine,
 ) -> Result<VecField4> {
     let d = flow.dims();
-    let slab = be.upload_scalar_owned(slab)?;
-    let tgt = be.upload_scalar_owned(Field4::from_vec(d, target_frame.to_vec())?)?;
+    let tgt = be.upload_scalar_owned(Field4::from_vec(d, target_frame)?)?;
     let mut u = be.upload_vector_owned(flow)?;
     let mut w = be.scalar(d)?;
     let (mut delta, mut next) = (be.vector(d)?, be.vector(d)?);
-    be.warp_frames(&slab, &u, 1.0, f, &mut w);
+    be.warp_frames(slab, &u, 1.0, f, &mut w);
     let mut err = be.error(&w, &tgt);
     for _ in 0..r.passes {
         if err == 0.0 {
@@ -273,7 +392,7 @@ fn refine_frame<B: Backend>(
         // only the cells it moved are warped again: `w` becomes the warp of `next`.
         be.project_step(&w, &tgt, PROJECT_BAND, r.max_step, &mut delta);
         be.compose(&u, &delta, &mut next);
-        be.rewarp_frames(&slab, &next, &delta, 1.0, f, &mut w);
+        be.rewarp_frames(slab, &next, &delta, 1.0, f, &mut w);
         let e = be.error(&w, &tgt);
         if e >= err {
             // `w` is the rejected pass's; nothing reads it after the loop.
@@ -316,15 +435,23 @@ pub const DENSE_REACH: usize = 4;
 /// those of frames outside its dense window that land in it. A source outside the window
 /// `t0 − reach .. t1 + reach` of block `t0..t1` moves more than `reach` frames to reach
 /// it, so none is missed.
+///
+/// They are held by frame, each frame's list allocated to its size, 24 bytes a source:
+/// at 128 frames a fifth of the cells move more than 3 frames and are held from their
+/// frame's making (up to the fastest cell's reach ahead of the block) until they land.
+/// One list grown by doubling, 32 bytes a source, was 3.2 GB of the peak of a 128³
+/// in-between's last 18 frames (heaptrack, docs/production.md, session 11); the whole
+/// run's peak fell 4.44 → 3.91 GiB.
 struct FarSources {
     shift: f32,
     reach: usize,
-    sources: Vec<FarSource>,
+    /// Frame → its far-moving sources, in cell order.
+    frames: BTreeMap<usize, Vec<FarSource>>,
 }
 
-/// One far-moving source: its cell in the animation, its ψ and its flow.
+/// One far-moving source: its cell in its frame, its ψ and its flow.
 struct FarSource {
-    cell: usize,
+    cell: u32,
     psi: f32,
     u: [f32; 4],
 }
@@ -334,7 +461,7 @@ impl FarSources {
         FarSources {
             shift,
             reach,
-            sources: Vec::new(),
+            frames: BTreeMap::new(),
         }
     }
 
@@ -342,17 +469,23 @@ impl FarSources {
     /// grid the flow lives on).
     fn gather(&mut self, t: usize, psi: &[f32], flow: &VecField4) {
         let lim = self.reach as f32 - 1.0;
-        let n3 = psi.len();
         let c = flow.comps();
+        let far = |ut: f32| (self.shift * ut).abs() > lim;
+        let n = c[3].iter().filter(|&&ut| far(ut)).count();
+        if n == 0 {
+            return;
+        }
+        let mut sources = Vec::with_capacity(n);
         for (i, &ut) in c[3].iter().enumerate() {
-            if (self.shift * ut).abs() > lim {
-                self.sources.push(FarSource {
-                    cell: t * n3 + i,
+            if far(ut) {
+                sources.push(FarSource {
+                    cell: u32::try_from(i).expect("a frame of fewer than 2³² cells"),
                     psi: psi[i],
                     u: [c[0][i], c[1][i], c[2][i], ut],
                 });
             }
         }
+        self.frames.insert(t, sources);
     }
 
     /// The sources of frames outside `dense` that land in or next to output frames
@@ -365,27 +498,36 @@ impl FarSources {
         dense: std::ops::Range<usize>,
         out: Dims,
     ) -> Option<(Field4, VecField4, VecField4)> {
-        let n3 = out.frame_len();
         let shift = self.shift;
-        let landing = |s: &FarSource| (s.cell / n3) as f32 - shift * s.u[3];
-        self.sources.retain(|s| landing(s) >= t0 as f32 - 2.0);
-        let chosen: Vec<&FarSource> = self
-            .sources
+        let landing = |t: usize, s: &FarSource| t as f32 - shift * s.u[3];
+        for (&t, sources) in self.frames.iter_mut() {
+            let before = sources.len();
+            sources.retain(|s| landing(t, s) >= t0 as f32 - 2.0);
+            if sources.len() < before / 2 {
+                sources.shrink_to_fit();
+            }
+        }
+        self.frames.retain(|_, sources| !sources.is_empty());
+        let chosen: Vec<(usize, &FarSource)> = self
+            .frames
             .iter()
-            .filter(|s| !dense.contains(&(s.cell / n3)) && landing(s) <= t1 as f32 + 1.0)
+            .filter(|(t, _)| !dense.contains(t))
+            .flat_map(|(&t, sources)| sources.iter().map(move |s| (t, s)))
+            .filter(|&(t, s)| landing(t, s) <= t1 as f32 + 1.0)
             .collect();
         if chosen.is_empty() {
             return None;
         }
         let d = Dims::new(chosen.len(), 1, 1, 1);
-        let psi = chosen.iter().map(|s| s.psi).collect();
+        let n3 = out.frame_len();
+        let psi = chosen.iter().map(|(_, s)| s.psi).collect();
         let at = [0, 1, 2, 3].map(|a| {
             chosen
                 .iter()
-                .map(|s| out.coords(s.cell)[a] as f32)
+                .map(|&(t, s)| out.coords(t * n3 + s.cell as usize)[a] as f32)
                 .collect::<Vec<f32>>()
         });
-        let u = [0, 1, 2, 3].map(|a| chosen.iter().map(|s| s.u[a]).collect::<Vec<f32>>());
+        let u = [0, 1, 2, 3].map(|a| chosen.iter().map(|(_, s)| s.u[a]).collect::<Vec<f32>>());
         Some((
             Field4::from_vec(d, psi).expect("one value a source"),
             VecField4::from_components(d, at).expect("four components a source"),
@@ -491,7 +633,7 @@ impl<'a> FlowCache<'a> {
             };
             let flow = applied.as_ref().unwrap_or(&sampled);
             if let Some(far) = self.far.as_mut() {
-                far.gather(t, &target.frame(t)?, flow);
+                far.gather(t, target.frame(t)?, flow);
             }
             self.made = if self.made.is_empty() {
                 t..t + 1
@@ -776,13 +918,10 @@ fn material_block<B: Backend>(
         (-alpha * lo).max((1.0 - alpha) * hi),
     );
     let look = frames_between(t0 as f32 + back, (t1 - 1) as f32 + ahead, out.nt);
-    let ga = be.upload_scalar_owned(sa.block(look.clone())?)?;
-    let gb = be.upload_scalar_owned(sb.block(look.clone())?)?;
-    let f = Frames {
-        src: look.start,
-        ..f
-    };
-    sample_along(be, &ga, &gb, &ua, two_way, alpha, f, dims)
+    let (ga, a0) = sa.lend(be, look.clone())?;
+    let (gb, b0) = sb.lend(be, look)?;
+    let (fa, fb) = (Frames { src: a0, ..f }, Frames { src: b0, ..f });
+    sample_along(be, &ga, &gb, &ua, two_way, alpha, fa, fb, dims)
 }
 
 /// SPEC §6's error of `W(A, u)` against `B`, at `B`'s resolution, block by block.
@@ -857,16 +996,17 @@ pub fn measure_stream<B: Backend>(
             out: t0,
             nt: out.nt,
         };
-        let ga = be.upload_scalar_owned(sa.block(s0..s1)?)?;
         let u = flows.block(be, &mut sa, &mut sb, t0..t1)?;
+        let (ga, a0) = sa.lend(be, s0..s1)?;
         let dims = Dims { nt: t1 - t0, ..out };
         let mut w = be.scalar(dims)?;
-        be.warp_frames(&ga, &u, 1.0, f, &mut w);
+        be.warp_frames(&ga, &u, 1.0, Frames { src: a0, ..f }, &mut w);
+        drop(ga);
         let w = be.download_scalar(&w)?;
         for (k, wa) in w.data().chunks(out.frame_len()).enumerate() {
             let fb = sb.frame(t0 + k)?;
-            sum += frame_error(wa, &fb, out.nx);
-            pieces.push(crate::levelset::pieces::frame_pieces(&fb, wa, out));
+            sum += frame_error(wa, fb, out.nx);
+            pieces.push(crate::levelset::pieces::frame_pieces(fb, wa, out));
         }
     }
     Ok(Measures {
@@ -892,6 +1032,78 @@ mod tests {
     use crate::cpu::CpuBackend;
     use glam::Vec4;
 
+    /// A frame's flow is the solve grid's flow sampled at the frame's cells and scaled,
+    /// bit for bit as the per-cell stencil gives it, on grids finer and coarser in each axis.
+    #[test]
+    fn a_frame_flow_is_the_quadrilinear_sample() {
+        use crate::kernels::sample_vec;
+        let map = map_axis;
+        let c = Dims::new(5, 4, 3, 6);
+        let u = VecField4::from_fn(c, |[x, y, z, t]| {
+            let v = (x * 7 + y * 13 + z * 29 + t * 31) as f32;
+            Vec4::new(
+                (v * 0.37).sin(),
+                (v * 0.11).cos(),
+                0.5 - (v * 0.05).sin(),
+                v * 0.01,
+            )
+        });
+        for out in [Dims::new(11, 7, 6, 13), Dims::new(3, 8, 2, 4)] {
+            let gain = [0, 1, 2, 3].map(|k| out.as_array()[k] as f32 / c.as_array()[k] as f32);
+            for t in [0, 1, out.nt / 2, out.nt - 1] {
+                let f = frame_flow(&u, out, t);
+                for i in 0..out.frame_len() {
+                    let (x, r) = (i % out.nx, i / out.nx);
+                    let (y, z) = (r % out.ny, r / out.ny);
+                    let p = [
+                        map(x, out.nx, c.nx),
+                        map(y, out.ny, c.ny),
+                        map(z, out.nz, c.nz),
+                        map(t, out.nt, c.nt),
+                    ];
+                    let want = Vec4::from_array(gain) * sample_vec(&u, p);
+                    assert_eq!(
+                        f.at(i).to_array().map(f32::to_bits),
+                        want.to_array().map(f32::to_bits),
+                        "{out}, frame {t}, cell {i}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A source's window holds the frames asked for and those between, in any order of
+    /// asking, each frame the animation's; lending it on the CPU is the window itself.
+    #[test]
+    fn a_source_window_holds_consecutive_frames() {
+        let d = Dims::new(3, 2, 2, 12);
+        let anim = Field4::from_fn(d, |[x, y, z, t]| (x + 10 * y + 100 * z + 1000 * t) as f32);
+        let mut r = FrameReader::from_field(&anim, "a");
+        let mut s = Source::new(&mut r, d);
+        assert!(s.held().is_empty());
+        assert_eq!(s.frame(5).unwrap(), anim.frame(5));
+        assert_eq!(s.held(), 5..6);
+        let b = s.block(7..9).unwrap();
+        assert_eq!(b.data(), [anim.frame(7), anim.frame(8)].concat());
+        assert_eq!(s.held(), 5..9);
+        // Asked for earlier frames, it reads them in front of those it holds.
+        assert_eq!(s.frame(2).unwrap(), anim.frame(2));
+        assert_eq!(s.held(), 2..9);
+        let (lent, first) = s.lend(&CpuBackend, 3..4).unwrap();
+        assert_eq!((first, lent.dims().nt), (2, 7));
+        assert_eq!(lent.frame(1), anim.frame(3));
+        s.drop_before(6);
+        assert_eq!(s.held(), 6..9);
+        assert_eq!(s.frame(6).unwrap(), anim.frame(6));
+        s.drop_before(11);
+        assert!(s.held().is_empty());
+        assert_eq!(s.frame(11).unwrap(), anim.frame(11));
+        assert_eq!(s.held(), 11..12);
+        drop(s);
+        // The reader counts the window's frames as held.
+        assert_eq!(r.peak_held(), 7);
+    }
+
     /// The refinement reads only the frames its frame's flow reaches, and gives what it
     /// gives reading the whole animation, for flows moving either way in time.
     #[test]
@@ -916,17 +1128,17 @@ mod tests {
             );
             let (mut sa, mut sb) = (Source::new(&mut ra, d), Source::new(&mut rb, d));
             for t in [0, 7, 12, 19] {
-                let got = refined_flow(&CpuBackend, &mut sa, &mut sb, frame_flow(&u, d, t), r, t)
-                    .unwrap();
+                let flow = frame_flow(&u, d, t);
+                let got = refined_flow(&CpuBackend, &mut sa, &mut sb, flow, r, t).unwrap();
                 let whole = refine_frame(
                     &CpuBackend,
-                    a.clone(),
+                    &a,
                     Frames {
                         src: 0,
                         out: t,
                         nt: d.nt,
                     },
-                    &sb.frame(t).unwrap(),
+                    sb.frame(t).unwrap().to_vec(),
                     frame_flow(&u, d, t),
                     r,
                 )

@@ -73,6 +73,26 @@ impl MemoryOps for GpuBackend {
         })
     }
 
+    fn lend_frames<'a>(
+        &self,
+        f: &'a Field4,
+        range: std::ops::Range<usize>,
+    ) -> Result<(Lent<'a, GpuScalar>, usize)>
+    where
+        GpuScalar: 'a,
+    {
+        let d = f.dims();
+        let dims = Dims {
+            nt: range.len(),
+            ..d
+        };
+        Self::check_cells(dims)?;
+        let n = d.frame_len();
+        let bytes: &[u8] = bytemuck::cast_slice(&f.data()[range.start * n..range.end * n]);
+        let buf = self.alloc("scalar field", bytes.len() as u64, Some(bytes))?;
+        Ok((Lent::Owned(GpuScalar { buf, dims }), range.start))
+    }
+
     fn download_scalar(&self, s: &GpuScalar) -> Result<Field4> {
         let data = self.download(&s.buf, s.dims.len());
         self.ctx.check()?;
