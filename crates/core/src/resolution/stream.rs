@@ -181,7 +181,7 @@ impl<'r> Source<'r> {
     }
 
     /// Makes the window hold frames `range`, and with them every frame between those and
-    /// the frames it holds.
+    /// the frames it holds. On a read error it holds what it held.
     fn load(&mut self, range: std::ops::Range<usize>) -> Result<()> {
         let held = self.held();
         if range.is_empty() || (held.start <= range.start && range.end <= held.end) {
@@ -193,40 +193,52 @@ impl<'r> Source<'r> {
             (range.start.min(held.start), range.end.max(held.end))
         };
         let n = self.out.frame_len();
-        let old = std::mem::replace(&mut self.window, Self::empty(self.out)).into_vec();
+        // Frames in front of those held (rare: frames are asked for in order), read first.
         let mut data = Vec::new();
-        // Sized exactly: a window grown by doubling would hold up to twice its frames.
-        data.reserve_exact((hi - lo) * n);
-        let before = if held.is_empty() {
-            lo..hi
-        } else {
-            lo..held.start
-        };
-        for t in before {
-            data.extend_from_slice(&self.read(t)?);
-        }
-        if !held.is_empty() {
-            // Usually `data` is empty here and this moves nothing: frames come in order.
-            if data.is_empty() {
-                data = old;
-                data.reserve_exact((hi - held.end) * n);
-            } else {
-                data.extend_from_slice(&old);
-            }
-            for t in held.end..hi {
+        if held.is_empty() || lo < held.start {
+            let front = lo..if held.is_empty() { hi } else { held.start };
+            // Sized exactly: a window grown by doubling would hold up to twice its frames.
+            data.reserve_exact((hi - lo) * n);
+            for t in front {
                 data.extend_from_slice(&self.read(t)?);
             }
         }
+        if held.is_empty() {
+            self.first = lo;
+            self.window = Self::frames(self.out, data);
+            self.reader.note_held(hi - lo);
+            return Ok(());
+        }
+        let old = std::mem::replace(&mut self.window, Self::empty(self.out)).into_vec();
+        let mut data = if data.is_empty() {
+            old
+        } else {
+            data.extend_from_slice(&old);
+            data
+        };
+        let kept = data.len();
+        data.reserve_exact((hi - held.end) * n);
+        for t in held.end..hi {
+            match self.read(t) {
+                Ok(f) => data.extend_from_slice(&f),
+                Err(e) => {
+                    data.truncate(kept);
+                    self.first = lo;
+                    self.window = Self::frames(self.out, data);
+                    return Err(e);
+                }
+            }
+        }
         self.first = lo;
-        self.window = Field4::from_vec(
-            Dims {
-                nt: hi - lo,
-                ..self.out
-            },
-            data,
-        )?;
+        self.window = Self::frames(self.out, data);
         self.reader.note_held(hi - lo);
         Ok(())
+    }
+
+    /// Whole frames of the output grid as a field.
+    fn frames(out: Dims, data: Vec<f32>) -> Field4 {
+        let nt = data.len() / out.frame_len().max(1);
+        Field4::from_vec(Dims { nt, ..out }, data).expect("whole frames")
     }
 
     /// Frame `t`.
@@ -244,20 +256,11 @@ impl<'r> Source<'r> {
             let k = (first - held.start).min(held.len());
             let n = self.out.frame_len();
             let mut data = std::mem::replace(&mut self.window, Self::empty(self.out)).into_vec();
+            // The frames left move to the front (one copy of the window a block; its
+            // capacity stays for the frames read next).
             data.drain(..k * n);
-            self.window = Field4::from_vec(
-                Dims {
-                    nt: held.len() - k,
-                    ..self.out
-                },
-                data,
-            )
-            .expect("the frames left");
-            self.first = if k == held.len() {
-                first
-            } else {
-                held.start + k
-            };
+            self.window = Self::frames(self.out, data);
+            self.first = held.start + k;
         }
         let s = self.reader.dims();
         if s != self.out {
@@ -268,6 +271,7 @@ impl<'r> Source<'r> {
 
     /// Frames `range` as one field of their own.
     fn block(&mut self, range: std::ops::Range<usize>) -> Result<Field4> {
+        assert!(!range.is_empty(), "a block of no frames");
         self.load(range.clone())?;
         let n = self.out.frame_len();
         let k = range.start - self.first;
@@ -287,6 +291,7 @@ impl<'r> Source<'r> {
         be: &B,
         range: std::ops::Range<usize>,
     ) -> Result<(Lent<'_, B::Scalar>, usize)> {
+        assert!(!range.is_empty(), "lending no frames");
         self.load(range.clone())?;
         let f = self.first;
         let (lent, at) = be.lend_frames(&self.window, range.start - f..range.end - f)?;
@@ -501,9 +506,8 @@ impl FarSources {
         let shift = self.shift;
         let landing = |t: usize, s: &FarSource| t as f32 - shift * s.u[3];
         for (&t, sources) in self.frames.iter_mut() {
-            let before = sources.len();
             sources.retain(|s| landing(t, s) >= t0 as f32 - 2.0);
-            if sources.len() < before / 2 {
+            if sources.len() < sources.capacity() / 2 {
                 sources.shrink_to_fit();
             }
         }
@@ -1031,6 +1035,30 @@ mod tests {
     use super::*;
     use crate::cpu::CpuBackend;
     use glam::Vec4;
+
+    /// A frame that cannot be read fails the load that reaches it and leaves the window
+    /// holding what it held.
+    #[test]
+    fn a_failed_read_leaves_the_window_as_it_was() {
+        let d = Dims::new(4, 3, 2, 6);
+        let anim = Field4::from_fn(d, |[x, y, z, t]| (x + 10 * y + 100 * z + 1000 * t) as f32);
+        let dir = std::env::temp_dir().join(format!("l0flow-window-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let paths = crate::io::anim::write_uni_sequence(&dir, &anim, 1).unwrap();
+        std::fs::write(&paths[4], b"not a frame").unwrap();
+        let mut r = FrameReader::open(&dir, Default::default()).unwrap();
+        let mut s = Source::new(&mut r, d);
+        assert_eq!(
+            s.block(1..3).unwrap().data(),
+            &anim.data()[d.frame_len()..3 * d.frame_len()]
+        );
+        let e = s.block(2..6).unwrap_err().to_string();
+        assert!(e.contains("0005"), "{e}");
+        assert_eq!(s.held(), 1..3, "what it held before the failed load");
+        assert_eq!(s.frame(3).unwrap(), anim.frame(3));
+        assert_eq!(s.frame(1).unwrap(), anim.frame(1));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     /// A frame's flow is the solve grid's flow sampled at the frame's cells and scaled,
     /// bit for bit as the per-cell stencil gives it, on grids finer and coarser in each axis.
