@@ -152,6 +152,11 @@ impl FrameReader {
         self.cache.retain(|&t, _| (first..=last).contains(&t));
     }
 
+    /// Drops frame `t` from the cache, for a consumer that keeps it itself.
+    pub fn forget(&mut self, t: usize) {
+        self.cache.remove(&t);
+    }
+
     /// Records that a consumer holds `frames` of this animation's frames itself (the
     /// frame-by-frame apply keeps them as one field, reading each through here once), so
     /// that [`peak_held`](Self::peak_held) counts them.

@@ -162,7 +162,7 @@ impl<'r> Source<'r> {
     }
 
     fn empty(out: Dims) -> Field4 {
-        Field4::from_vec(Dims { nt: 0, ..out }, Vec::new()).expect("no frames, no values")
+        Self::frames(out, Vec::new())
     }
 
     /// The frames held.
@@ -175,7 +175,7 @@ impl<'r> Source<'r> {
     fn read(&mut self, t: usize) -> Result<Arc<Vec<f32>>> {
         let f = frame_on(self.reader, self.out, t)?;
         if self.reader.dims() == self.out {
-            self.reader.keep(1, 0);
+            self.reader.forget(t);
         }
         Ok(f)
     }
