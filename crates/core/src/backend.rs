@@ -119,6 +119,16 @@ pub trait MemoryOps: Buffers {
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4>;
     /// Copies a vector field back to the host.
     fn download_vector(&self, v: &Self::Vector) -> Result<VecField4>;
+    /// Moves a scalar field back to the host: the CPU backend hands over the field itself
+    /// (the frame-by-frame apply gives back every output block and every refined frame's
+    /// flow, each copy of which was a fresh 8–32 MiB block paged in at 128³).
+    fn download_scalar_owned(&self, s: Self::Scalar) -> Result<Field4> {
+        self.download_scalar(&s)
+    }
+    /// Moves a vector field back to the host, as [`MemoryOps::download_scalar_owned`].
+    fn download_vector_owned(&self, v: Self::Vector) -> Result<VecField4> {
+        self.download_vector(&v)
+    }
 
     /// `dst = src`.
     fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector);

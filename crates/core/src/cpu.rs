@@ -69,6 +69,12 @@ impl MemoryOps for CpuBackend {
     fn download_vector(&self, v: &VecField4) -> Result<VecField4> {
         Ok(v.clone())
     }
+    fn download_scalar_owned(&self, s: Field4) -> Result<Field4> {
+        Ok(s)
+    }
+    fn download_vector_owned(&self, v: VecField4) -> Result<VecField4> {
+        Ok(v)
+    }
     fn copy_vector(&self, src: &VecField4, dst: &mut VecField4) {
         for c in 0..4 {
             dst.comp_mut(c)

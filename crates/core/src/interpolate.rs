@@ -395,5 +395,5 @@ pub fn interpolate_with<B: Backend>(
         },
     };
     let out = interpolate_block(be, &ga, &gb, flows, alpha, Frames::whole(d.nt), d)?;
-    be.download_scalar(&out)
+    be.download_scalar_owned(out)
 }

@@ -257,6 +257,8 @@ forward!(MEMORY_OPS: MemoryOps {
         -> Result<(Lent<'a, Self::Scalar>, usize)> => [untimed where Self::Scalar: 'a];
     fn download_scalar(&self, s: &Self::Scalar) -> Result<Field4> => [untimed];
     fn download_vector(&self, v: &Self::Vector) -> Result<VecField4> => [untimed];
+    fn download_scalar_owned(&self, s: Self::Scalar) -> Result<Field4> => [untimed];
+    fn download_vector_owned(&self, v: Self::Vector) -> Result<VecField4> => [untimed];
     fn copy_vector(&self, src: &Self::Vector, dst: &mut Self::Vector)
         => [bytes self.cells_v(src) * traffic::COPY_VECTOR as f64];
     fn zero_vector(&self, dst: &mut Self::Vector)

@@ -87,13 +87,47 @@ impl<'a> Apply<'a> {
         Apply { u, refine: None }
     }
 
-    /// The most frames, on grid `out`, that a point moved by `shift·u` travels in time,
-    /// refinement included.
+    /// The most frames, on grid `out`, that a point moved by `shift·u` travels in time.
+    /// The refinement does not add to it: its corrections have no t component, and each
+    /// compose samples the frame's own flow ([`refined_flow`]).
     fn reach(&self, out: Dims, shift: f32) -> f32 {
         let gain = out.nt as f32 / self.u.dims().nt as f32;
         let m = self.u.comp(3).iter().fold(0.0f32, |m, v| m.max(v.abs())) * gain;
-        let r = self.refine.map_or(0.0, |r| r.passes as f32 * r.max_step);
-        shift * (m + r)
+        shift * m
+    }
+
+    /// For each output frame `t` of grid `out`, the first frame of the animation `u`
+    /// deforms that the refinement of `t`'s flow reads, and of every later frame's: how
+    /// many frames of that animation the apply must still hold once frames before `t`
+    /// are made. [`frame_flow`] samples two solve-grid frames, so frame `t`'s t
+    /// component lies within the extent of those two, scaled.
+    fn reads_from(&self, out: Dims) -> Vec<usize> {
+        let c = self.u.dims();
+        let gain = out.nt as f32 / c.nt as f32;
+        let per_frame: Vec<(f32, f32)> = self
+            .u
+            .comp(3)
+            .par_chunks(c.frame_len().max(1))
+            .map(|f| {
+                f.iter()
+                    .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+            })
+            .collect();
+        // A frame's flow is a weighted sum of these; a thousandth of a frame covers its
+        // rounding.
+        let slack = 1e-3;
+        let mut first: Vec<usize> = (0..out.nt)
+            .map(|t| {
+                let (i0, i1, _) = taps(map_axis(t, out.nt, c.nt), c.nt);
+                let lo = gain * per_frame[i0].0.min(per_frame[i1].0) - slack;
+                let hi = gain * per_frame[i0].1.max(per_frame[i1].1) + slack;
+                frames_between(t as f32 - hi, t as f32 - lo, out.nt).start
+            })
+            .collect();
+        for t in (0..out.nt.saturating_sub(1)).rev() {
+            first[t] = first[t].min(first[t + 1]);
+        }
+        first
     }
 }
 
@@ -351,17 +385,17 @@ fn refined_flow<B: Backend>(
     t: usize,
 ) -> Result<VecField4> {
     let out = src.out;
-    // The frames this frame's lookups reach: its own flow's extent in t, and what the
-    // passes can add to it (each compose samples this frame's flow, so its t component
-    // stays within that extent and the corrections' sum). Most frames reach far fewer
-    // frames than the fastest cell of the animation.
+    // The frames this frame's lookups reach: its own flow's extent in t, which the passes
+    // keep. A correction moves the surface within its frame (its t component is 0), and
+    // each compose samples this one-frame flow, so every pass's t component is a convex
+    // combination of the sampled one's. Most frames reach far fewer frames than the
+    // fastest cell of the animation.
     let (lo, hi) = flow
         .comp(3)
         .iter()
         .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-    let extra = r.passes as f32 * r.max_step;
-    // W(ψ, u)(p) reads ψ at p − u(p): frames t − hi − extra ..= t − lo + extra.
-    let range = frames_between(t as f32 - hi - extra, t as f32 - lo + extra, out.nt);
+    // W(ψ, u)(p) reads ψ at p − u(p): frames t − hi ..= t − lo.
+    let range = frames_between(t as f32 - hi, t as f32 - lo, out.nt);
     let target_frame = target.frame(t)?.to_vec();
     let (slab, first) = src.lend(be, range)?;
     let f = Frames {
@@ -410,7 +444,7 @@ fn refine_frame<B: Backend>(
             break;
         }
     }
-    be.download_vector(&u)
+    be.download_vector_owned(u)
 }
 
 /// A refinement pass that leaves more than this share of its frame's error is the last,
@@ -763,8 +797,12 @@ pub fn interpolate_stream_frames<B: Backend>(
         .reach(out, 1.0)
         .max(ba.map_or(0.0, |ba| ba.reach(out, 1.0)));
     let k = (alpha.max(1.0 - alpha) * m).ceil() as usize + 1;
-    let refined = ab.refine.is_some() || ba.is_some_and(|ba| ba.refine.is_some());
-    let margin = if refined { m.ceil() as usize + 1 } else { 0 };
+    // The first frame of each take that the refinements of frames still to be made read.
+    let reads_from = |ap: Option<Apply<'_>>| {
+        ap.filter(|ap| ap.refine.is_some_and(|r| r.passes > 0))
+            .map(|ap| ap.reads_from(out))
+    };
+    let (from_a, from_b) = (reads_from(Some(ab)), reads_from(ba));
     let material = scheme == Scheme::Material;
     // The material scheme gathers the far-moving sources of u12 (shift 1 − α) and u21
     // (shift α) as their frames are made.
@@ -783,12 +821,15 @@ pub fn interpolate_stream_frames<B: Backend>(
         }
         let t1 = (t0 + step).min(only.end);
         let (s0, s1) = (t0.saturating_sub(k), (t1 + k).min(out.nt));
-        // The input frames a block reads: from `s0`, and the refinement's lookups, within
-        // `margin` of the frames still to be made (each frame's flow is made once).
+        // The input frames a block reads: from `s0`, and what the refinements of the
+        // frames still to be made read (each frame's flow is made once, in order).
         let next = f12.made.end.max(s0);
-        let keep = s0.min(next.saturating_sub(margin));
-        sa.drop_before(keep);
-        sb.drop_before(keep);
+        let keep = |from: &Option<Vec<usize>>| match from {
+            Some(f) if next < out.nt => s0.min(f[next]),
+            _ => s0,
+        };
+        sa.drop_before(keep(&from_a));
+        sb.drop_before(keep(&from_b));
         let dims = Dims { nt: t1 - t0, ..out };
         let made = if material {
             material_block(
@@ -821,7 +862,7 @@ pub fn interpolate_stream_frames<B: Backend>(
             let gb = be.upload_scalar_owned(sb.block(s0..s1)?)?;
             interpolate_block(be, &ga, &gb, BlockFlows::Scaled(flows), alpha, f, dims)?
         };
-        let made = be.download_scalar(&made)?;
+        let made = be.download_scalar_owned(made)?;
         for (k, frame) in made.data().chunks(out.frame_len()).enumerate() {
             emit(t0 + k, frame.to_vec())?;
         }
@@ -968,7 +1009,7 @@ pub fn measure_warped<B: Backend>(
     let (ga, gu) = (be.upload_scalar(a)?, be.upload_vector(u)?);
     let mut w = be.scalar(u.dims())?;
     be.warp(&ga, &gu, 1.0, &mut w);
-    Ok(Measures::of(&be.download_scalar(&w)?, b))
+    Ok(Measures::of(&be.download_scalar_owned(w)?, b))
 }
 
 /// SPEC §6's error of `W(A, u)` against `B` and how much of `B`'s separate liquid pieces
@@ -1006,7 +1047,7 @@ pub fn measure_stream<B: Backend>(
         let mut w = be.scalar(dims)?;
         be.warp_frames(&ga, &u, 1.0, Frames { src: a0, ..f }, &mut w);
         drop(ga);
-        let w = be.download_scalar(&w)?;
+        let w = be.download_scalar_owned(w)?;
         for (k, wa) in w.data().chunks(out.frame_len()).enumerate() {
             let fb = sb.frame(t0 + k)?;
             sum += frame_error(wa, fb, out.nx);
@@ -1058,6 +1099,61 @@ mod tests {
         assert_eq!(s.frame(3).unwrap(), anim.frame(3));
         assert_eq!(s.frame(1).unwrap(), anim.frame(1));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The frames the apply keeps for the refinements still to come cover every frame
+    /// those refinements read, and are fewer than the fastest cell's reach would keep.
+    #[test]
+    fn the_frames_kept_cover_what_later_refinements_read() {
+        let c = Dims::new(4, 3, 3, 8);
+        // Slow everywhere but one fast cell in solve frame 2, moving 3 frames back.
+        let u = VecField4::from_fn(c, |[x, y, z, t]| {
+            let ut = if (x, y, z, t) == (1, 1, 1, 2) {
+                -3.0
+            } else {
+                0.3 * ((x + 2 * y + 3 * z + 5 * t) as f32 * 0.7).sin()
+            };
+            Vec4::new(0.1, 0.0, 0.0, ut)
+        });
+        let ap = Apply {
+            u: &u,
+            refine: Some(Refine {
+                passes: 2,
+                max_step: 0.5,
+            }),
+        };
+        for out in [
+            Dims::new(8, 5, 6, 16),
+            Dims::new(4, 3, 3, 8),
+            Dims::new(5, 4, 3, 5),
+        ] {
+            let from = ap.reads_from(out);
+            let actual: Vec<usize> = (0..out.nt)
+                .map(|t| {
+                    let f = frame_flow(&u, out, t);
+                    let (lo, hi) = f
+                        .comp(3)
+                        .iter()
+                        .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+                    frames_between(t as f32 - hi, t as f32 - lo, out.nt).start
+                })
+                .collect();
+            for t in 0..out.nt {
+                let need = actual[t..].iter().min().unwrap();
+                assert!(
+                    from[t] <= *need,
+                    "{out}: frame {t} keeps from {}, reads {need}",
+                    from[t]
+                );
+            }
+            // After the fast cell's frames, the bound follows the slow cells (0.6 frames at
+            // most at 16 frames, read with a frame to spare), not the fast cell's 6 frames.
+            let last = out.nt - 1;
+            assert!(from[last] + 1 >= actual[last], "{out}");
+            if out.nt == 16 {
+                assert!(from[last] >= last - 2, "{out}: {from:?}");
+            }
+        }
     }
 
     /// A frame's flow is the solve grid's flow sampled at the frame's cells and scaled,
