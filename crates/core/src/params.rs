@@ -128,8 +128,19 @@ pub struct Params {
     /// An iteration whose error_new / error_old exceeds this is slow (coarsest level);
     /// `stop_patience` consecutive slow iterations end the level.
     pub stop_factor_coarsest: f32,
-    /// An iteration whose error_new / error_old exceeds this is slow (other levels).
+    /// An iteration whose error_new / error_old exceeds this is slow (the levels between
+    /// the coarsest and the finest).
     pub stop_factor: f32,
+    /// An iteration whose error_new / error_old exceeds this is slow (the finest level).
+    /// Its iterations are what a registration costs (each one 16× the level above's), so
+    /// it stops on a larger gain than the levels above it: at 0.92 rather than 0.95 the
+    /// shared 64⁴ pairs register in 18 % less time, their errors 1.00–1.06×, their
+    /// in-betweens the same to 0.1 % (`docs/tuning.md` §12; 0.90 saved more but stopped
+    /// a 32⁴ level just before its motion unlocked).
+    pub stop_factor_finest: f32,
+    /// Consecutive slow iterations that end the finest level (`stop_patience` ends the
+    /// others).
+    pub stop_patience_finest: usize,
     /// Residual iterations the coarsest level always gets (unless one is rejected).
     pub min_iters_coarsest: usize,
     /// A level ends after this many consecutive slow iterations (above its stop factor;
@@ -172,6 +183,8 @@ impl Default for Params {
             max_residual_iters: 8,
             stop_factor_coarsest: 0.70,
             stop_factor: 0.95,
+            stop_factor_finest: 0.92,
+            stop_patience_finest: 2,
             min_iters_coarsest: 3,
             stop_patience: 2,
             project: true,
@@ -260,6 +273,7 @@ impl Params {
             || self.l0_iters == 0
             || self.l0_levels == 0
             || self.stop_patience == 0
+            || self.stop_patience_finest == 0
             || self.mg_sweeps == 0
         {
             return Err(Error::invalid("iteration caps must be at least 1"));

@@ -279,11 +279,14 @@ pub fn register_owned<B: Backend>(
             error: start_error,
         });
         let coarsest = k == 0;
-        let threshold = if coarsest {
-            params.stop_factor_coarsest
+        let (threshold, patience) = if coarsest {
+            (params.stop_factor_coarsest, params.stop_patience)
+        } else if l == 0 {
+            (params.stop_factor_finest, params.stop_patience_finest)
         } else {
-            params.stop_factor
-        } as f64;
+            (params.stop_factor, params.stop_patience)
+        };
+        let threshold = threshold as f64;
         let mut iterations = Vec::new();
         let mut err = start_error;
         let mut slow = 0;
@@ -307,7 +310,7 @@ pub fn register_owned<B: Backend>(
             } else {
                 0
             };
-            if !accepted || slow >= params.stop_patience {
+            if !accepted || slow >= patience {
                 break;
             }
         }
