@@ -250,6 +250,9 @@ impl Params {
         pos("beta_max", self.beta_max)?;
         pos("tol", self.tol)?;
         pos("project_max_step", self.project_max_step)?;
+        pos("stop_factor_coarsest", self.stop_factor_coarsest)?;
+        pos("stop_factor", self.stop_factor)?;
+        pos("stop_factor_finest", self.stop_factor_finest)?;
         if !(self.kappa >= 1.0 && self.kappa.is_finite()) {
             return Err(Error::invalid(format!(
                 "parameter kappa must be at least 1, got {}",
@@ -322,5 +325,13 @@ mod tests {
         }
         .validate()
         .is_err());
+        let e = Params {
+            stop_factor_finest: f32::NAN,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("stop_factor_finest"), "{e}");
     }
 }

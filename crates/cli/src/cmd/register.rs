@@ -59,6 +59,11 @@ pub struct ParamArgs {
     /// that end a level; 1 = the paper's rule. Default 2.
     #[arg(long)]
     pub stop_patience: Option<usize>,
+    /// The finest level's stop factor: an iteration there whose error ratio exceeds it is
+    /// slow (its iterations cost 16× the level above's). Default 0.92; the other levels
+    /// use 0.95, the paper's.
+    #[arg(long)]
+    pub stop_factor_finest: Option<f32>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -107,6 +112,7 @@ impl ParamArgs {
             l0_iters,
             l0_levels,
             stop_patience,
+            stop_factor_finest,
             solver,
             max_residual_iters
         );
