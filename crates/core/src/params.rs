@@ -138,9 +138,6 @@ pub struct Params {
     /// in-betweens the same to 0.1 % (`docs/tuning.md` §12; 0.90 saved more but stopped
     /// a 32⁴ level just before its motion unlocked).
     pub stop_factor_finest: f32,
-    /// Consecutive slow iterations that end the finest level (`stop_patience` ends the
-    /// others).
-    pub stop_patience_finest: usize,
     /// Residual iterations the coarsest level always gets (unless one is rejected).
     pub min_iters_coarsest: usize,
     /// A level ends after this many consecutive slow iterations (above its stop factor;
@@ -184,7 +181,6 @@ impl Default for Params {
             stop_factor_coarsest: 0.70,
             stop_factor: 0.95,
             stop_factor_finest: 0.92,
-            stop_patience_finest: 2,
             min_iters_coarsest: 3,
             stop_patience: 2,
             project: true,
@@ -276,7 +272,6 @@ impl Params {
             || self.l0_iters == 0
             || self.l0_levels == 0
             || self.stop_patience == 0
-            || self.stop_patience_finest == 0
             || self.mg_sweeps == 0
         {
             return Err(Error::invalid("iteration caps must be at least 1"));

@@ -279,14 +279,13 @@ pub fn register_owned<B: Backend>(
             error: start_error,
         });
         let coarsest = k == 0;
-        let (threshold, patience) = if coarsest {
-            (params.stop_factor_coarsest, params.stop_patience)
+        let threshold = if coarsest {
+            params.stop_factor_coarsest
         } else if l == 0 {
-            (params.stop_factor_finest, params.stop_patience_finest)
+            params.stop_factor_finest
         } else {
-            (params.stop_factor, params.stop_patience)
-        };
-        let threshold = threshold as f64;
+            params.stop_factor
+        } as f64;
         let mut iterations = Vec::new();
         let mut err = start_error;
         let mut slow = 0;
@@ -310,7 +309,7 @@ pub fn register_owned<B: Backend>(
             } else {
                 0
             };
-            if !accepted || slow >= patience {
+            if !accepted || slow >= params.stop_patience {
                 break;
             }
         }
