@@ -183,6 +183,96 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
     );
 }
 
+/// `l0_step_factor`: an increment ends at its first step (after the first) that gains less
+/// than the factor on the best so far. Checked against the same increment run every step
+/// (factor 1) with a growing step cap, whose best errors give each step's gain.
+pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
+    // The first increment of the bundled droplets at 16⁴ (band-clamped, the source's
+    // gradient): several steps that each lower the error, by different amounts.
+    let (a, b) = real_fields("droplets", 16);
+    let clamp = |f: &Field4| Field4::from_owned_array(f.view().mapv(|v| v.clamp(-5.0, 5.0)));
+    let (ga, gb) = (
+        be.upload_scalar(&clamp(&a)).unwrap(),
+        be.upload_scalar(&clamp(&b)).unwrap(),
+    );
+    let d = a.dims();
+    let mut g = be.vector(d).unwrap();
+    be.gradient(&ga, &mut g);
+    let u0 = be.vector(d).unwrap();
+    let run = |p: &Params, max_steps: usize| {
+        let (mut b, mut mask, mut du, mut best, mut warped) = (
+            be.vector(d).unwrap(),
+            be.mask(d).unwrap(),
+            be.vector(d).unwrap(),
+            be.vector(d).unwrap(),
+            be.scalar(d).unwrap(),
+        );
+        let mut w = LinearWork::new(be, d).unwrap();
+        let data = solve::l0::DataTerm {
+            g: &g,
+            source: &ga,
+            target: &gb,
+        };
+        let guard = solve::l0::Guard {
+            source: &ga,
+            u: &u0,
+        };
+        let mut scratch = solve::l0::Scratch {
+            b: &mut b,
+            mask: &mut mask,
+            du: &mut du,
+            best: &mut best,
+            warped: &mut warped,
+            lin: &mut w,
+        };
+        let current = f64::INFINITY; // every improving step counts
+        let s =
+            solve::l0::increment(be, p, &data, &guard, current, max_steps, &mut scratch).unwrap();
+        (s.steps, s.error)
+    };
+    let every = Params {
+        beta_s: Some(0.01),
+        l0_step_factor: 1.0,
+        ..Params::default()
+    };
+    // best[k] = the best error after k + 1 steps, every step run.
+    let cap = 6;
+    let best: Vec<f64> = (1..=cap).map(|k| run(&every, k).1).collect();
+    let (steps_all, _) = run(&every, cap);
+    // Each step's gain on the best before it; a factor between the smallest and the
+    // largest of them must end the increment early.
+    let ratios: Vec<f64> = (1..steps_all).map(|k| best[k] / best[k - 1]).collect();
+    assert!(
+        ratios.len() >= 2,
+        "the problem must run several improving steps (ran {steps_all})"
+    );
+    let lo = ratios.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = ratios.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        lo < hi,
+        "step gains {ratios:?} must differ to test a threshold"
+    );
+    let factor = ((lo + hi) / 2.0) as f32;
+    let want = 2 + ratios
+        .iter()
+        .position(|&r| r >= f64::from(factor))
+        .expect("some step gains less than the factor");
+    let (steps, err) = run(
+        &Params {
+            l0_step_factor: factor,
+            ..every.clone()
+        },
+        cap,
+    );
+    assert!(want < steps_all, "the factor must end the increment early");
+    assert_eq!(steps, want, "gains {ratios:?}, factor {factor}");
+    assert_eq!(
+        err,
+        best[want - 1],
+        "the small-gain step is kept when it is the best"
+    );
+}
+
 /// PCG reaches its tolerance, and Jacobi converges to the same solution.
 pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
     let (d, g, rhs, _, _) = smooth_problem(be);
@@ -759,6 +849,9 @@ macro_rules! backend_suite {
                 suite::multigrid_agrees_with_pcg(be)
             });
             t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
+            t!(l0_step_factor_ends_increment, |be| {
+                suite::l0_step_factor_ends_increment(be)
+            });
             t!(composition_law, |be| suite::composition_law(be));
             t!(far_drop_is_carried, |be| suite::far_drop_is_carried(be));
             t!(material_in_between, |be| suite::material_in_between(be));
@@ -793,6 +886,8 @@ pub fn stop_rule<B: Backend>(be: &B, size: usize) {
                 let coarsest = k == 0;
                 let threshold = if coarsest {
                     p.stop_factor_coarsest
+                } else if k + 1 == n {
+                    p.stop_factor_finest
                 } else {
                     p.stop_factor
                 } as f64;

@@ -107,6 +107,13 @@ pub struct Params {
     /// Cap on half-quadratic steps per increment (L0), on the `l0_levels` finest levels;
     /// coarser levels take one.
     pub l0_iters: usize,
+    /// A half-quadratic step (after an increment's first) that lowers the error by less
+    /// than this factor — its error above `l0_step_factor` × the best step's so far — is
+    /// the increment's last (kept when it is the best). The steps after the first cost a
+    /// guard warp and a few CG iterations each and gain fractions of a percent once the
+    /// kept cells settle, where a fresh residual iteration (re-linearised) gains several
+    /// percent; 1 runs every step while the error falls (`docs/tuning.md` §13).
+    pub l0_step_factor: f32,
     /// How many of the finest pyramid levels run the L0 half-quadratic steps (L0). The
     /// coarser levels take the first step only, with `v = 0`: the L2 increment at weight
     /// `β_A0`, whose smoothness finds the large motion (`docs/tuning.md` §8). 1 = the finest
@@ -171,6 +178,7 @@ impl Default for Params {
             kappa: 1.0,
             beta_max: 2.0,
             l0_iters: 6,
+            l0_step_factor: 0.98,
             l0_levels: 1,
             solver: LinearSolver::Pcg,
             tol: 1e-2,
@@ -249,6 +257,7 @@ impl Params {
         pos("stop_factor_coarsest", self.stop_factor_coarsest)?;
         pos("stop_factor", self.stop_factor)?;
         pos("stop_factor_finest", self.stop_factor_finest)?;
+        pos("l0_step_factor", self.l0_step_factor)?;
         if !(self.kappa >= 1.0 && self.kappa.is_finite()) {
             return Err(Error::invalid(format!(
                 "parameter kappa must be at least 1, got {}",

@@ -64,6 +64,10 @@ pub struct ParamArgs {
     /// use 0.95, the paper's.
     #[arg(long)]
     pub stop_factor_finest: Option<f32>,
+    /// An L0 half-quadratic step lowering the error by less than this factor on the best
+    /// step so far ends the increment (1 = every step while the error falls).
+    #[arg(long)]
+    pub l0_step_factor: Option<f32>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -113,6 +117,7 @@ impl ParamArgs {
             l0_levels,
             stop_patience,
             stop_factor_finest,
+            l0_step_factor,
             solver,
             max_residual_iters
         );

@@ -6,6 +6,7 @@
 //!          u-step  (g gᵀ + β_T I + β_A L) du = g r + β_A Dᵀv   (warm start)
 //!          β_A ← κ β_A
 //! until β_A > β_max or l0_iters steps   (κ = 1: β_A held, l0_iters steps)
+//!       or the error rises, or a step gains less than l0_step_factor
 //! ```
 //!
 //! [`increment`] runs that schedule with the paper's error guard; it is the one the
@@ -112,7 +113,9 @@ pub struct Scratch<'a, B: Backend> {
 /// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
 /// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
 /// go on only while the error falls ("increase β_A … after each iteration when error was
-/// reduced"). While no step has improved on the `current` error yet, with κ > 1 the
+/// reduced") and, after the first, only while a step gains at least `l0_step_factor` on
+/// the best so far (a step gaining less is kept, when best, and is the last: the level's
+/// next residual iteration, re-linearised, gains more for its time). While no step has improved on the `current` error yet, with κ > 1 the
 /// increment restarts from zero at the next, stiffer weight (a fresh solve rather than one
 /// anchored, v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
 /// When the returned error is below `current`, the best increment is in `s.best`.
@@ -149,10 +152,16 @@ pub fn increment<B: Backend>(
         // (a copy is a tenth of a composition's cost; the caller composes the best once).
         be.warp_composed(guard.source, guard.u, s.du, s.warped);
         let e = be.error(s.warped, data.target);
+        // A step that gains less than `l0_step_factor` on the best so far is the last.
+        let small_gain =
+            stats.steps > 1 && e < current && e >= f64::from(params.l0_step_factor) * stats.error;
         if e < stats.error {
             stats.error = e;
             stats.kept = kept;
             be.copy_vector(s.du, s.best);
+            if small_gain {
+                break;
+            }
         } else if stats.error < current {
             // The error rose after an improving step: no more steps.
             break;
