@@ -102,6 +102,42 @@ fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector, B::Scalar,
     (d, g, rhs, ga, gb)
 }
 
+/// One L0 increment from u = 0 between `source` and `target` (data-term gradient `g`), in
+/// fresh buffers, measured against a current error of ∞ (every improving step counts):
+/// what it did and its best increment.
+fn increment_from_zero<B: Backend>(
+    be: &B,
+    d: Dims,
+    p: &Params,
+    g: &B::Vector,
+    source: &B::Scalar,
+    target: &B::Scalar,
+    max_steps: usize,
+) -> (solve::l0::L0Stats, B::Vector) {
+    let (mut b, mut mask, mut du, mut best, mut warped) = (
+        be.vector(d).unwrap(),
+        be.mask(d).unwrap(),
+        be.vector(d).unwrap(),
+        be.vector(d).unwrap(),
+        be.scalar(d).unwrap(),
+    );
+    let mut w = LinearWork::new(be, d).unwrap();
+    let data = solve::l0::DataTerm { g, source, target };
+    let u0 = be.vector(d).unwrap();
+    let guard = solve::l0::Guard { source, u: &u0 };
+    let mut scratch = solve::l0::Scratch {
+        b: &mut b,
+        mask: &mut mask,
+        du: &mut du,
+        best: &mut best,
+        warped: &mut warped,
+        lin: &mut w,
+    };
+    let s =
+        solve::l0::increment(be, p, &data, &guard, f64::INFINITY, max_steps, &mut scratch).unwrap();
+    (s, best)
+}
+
 /// L2 is the L0 u-step with v ≡ 0 and β_A = β_S.
 pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
     let (d, g, rhs, ga, gb) = smooth_problem(be);
@@ -120,49 +156,16 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
         beta_max: p.beta_s(),
         ..p.clone()
     };
-    let (mut b, mut mask, mut du, mut du_l0, mut warped) = (
-        be.vector(d).unwrap(),
-        be.mask(d).unwrap(),
-        be.vector(d).unwrap(),
-        be.vector(d).unwrap(),
-        be.scalar(d).unwrap(),
-    );
-    let data = solve::l0::DataTerm {
-        g: &g,
-        source: &ga,
-        target: &gb,
-    };
     // The pipeline's schedule, measured from u = 0; any finite error improves on ∞, so
     // the one step is kept as the best increment.
-    let u0 = be.vector(d).unwrap();
-    let guard = solve::l0::Guard {
-        source: &ga,
-        u: &u0,
-    };
-    let mut scratch = solve::l0::Scratch {
-        b: &mut b,
-        mask: &mut mask,
-        du: &mut du,
-        best: &mut du_l0,
-        warped: &mut warped,
-        lin: &mut w,
-    };
-    let s = solve::l0::increment(
-        be,
-        &p0,
-        &data,
-        &guard,
-        f64::INFINITY,
-        p0.l0_iters,
-        &mut scratch,
-    )
-    .unwrap();
+    let (s, du_l0) = increment_from_zero(be, d, &p0, &g, &ga, &gb, p0.l0_iters);
     assert_eq!(s.steps, 1);
     assert!(s.error.is_finite());
     assert_eq!(s.kept, 0);
     // The step from du = 0 skips the v-step and Dᵀv; run them to show that they would keep
     // no cell and leave the right-hand side as it is.
     let zero = be.vector(d).unwrap();
+    let mut mask = be.mask(d).unwrap();
     assert_eq!(be.vstep_mask(&zero, p0.beta_s() / p0.beta_a0, &mut mask), 0);
     let mut b_dtv = be.vector(d).unwrap();
     be.copy_vector(&rhs, &mut b_dtv);
@@ -198,36 +201,8 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
     let d = a.dims();
     let mut g = be.vector(d).unwrap();
     be.gradient(&ga, &mut g);
-    let u0 = be.vector(d).unwrap();
     let run = |p: &Params, max_steps: usize| {
-        let (mut b, mut mask, mut du, mut best, mut warped) = (
-            be.vector(d).unwrap(),
-            be.mask(d).unwrap(),
-            be.vector(d).unwrap(),
-            be.vector(d).unwrap(),
-            be.scalar(d).unwrap(),
-        );
-        let mut w = LinearWork::new(be, d).unwrap();
-        let data = solve::l0::DataTerm {
-            g: &g,
-            source: &ga,
-            target: &gb,
-        };
-        let guard = solve::l0::Guard {
-            source: &ga,
-            u: &u0,
-        };
-        let mut scratch = solve::l0::Scratch {
-            b: &mut b,
-            mask: &mut mask,
-            du: &mut du,
-            best: &mut best,
-            warped: &mut warped,
-            lin: &mut w,
-        };
-        let current = f64::INFINITY; // every improving step counts
-        let s =
-            solve::l0::increment(be, p, &data, &guard, current, max_steps, &mut scratch).unwrap();
+        let (s, _) = increment_from_zero(be, d, p, &g, &ga, &gb, max_steps);
         (s.steps, s.error)
     };
     let every = Params {
