@@ -115,9 +115,10 @@ pub struct Scratch<'a, B: Backend> {
 /// go on only while the error falls ("increase β_A … after each iteration when error was
 /// reduced") and, after the first, only while a step gains at least `l0_step_factor` on
 /// the best so far (a step gaining less is kept, when best, and is the last: the level's
-/// next residual iteration, re-linearised, gains more for its time). While no step has improved on the `current` error yet, with κ > 1 the
-/// increment restarts from zero at the next, stiffer weight (a fresh solve rather than one
-/// anchored, v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
+/// next residual iteration, re-linearised, gains more for its time). While no step has
+/// improved on the `current` error yet, with κ > 1 the increment restarts from zero at the
+/// next, stiffer weight (a fresh solve rather than one anchored, v = D du, to the
+/// overshoot: a trust-region step); with κ = 1 it ends there.
 /// When the returned error is below `current`, the best increment is in `s.best`.
 #[allow(clippy::too_many_arguments)]
 pub fn increment<B: Backend>(
