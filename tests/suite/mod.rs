@@ -206,7 +206,6 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
         (s.steps, s.error)
     };
     let every = Params {
-        beta_s: Some(0.01),
         l0_step_factor: 1.0,
         ..Params::default()
     };
