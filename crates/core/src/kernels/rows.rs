@@ -14,6 +14,7 @@
 //! borders loop bounds, and the reductions still sum row by row, so a run gives the same
 //! bits as its rows (tests below).
 
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use crate::field::{Dims, VecField4};
@@ -202,8 +203,10 @@ impl Run {
 /// `sum[j] = Σ_n u_n` over the grid neighbours of every cell of run `r`, added in axis
 /// order (x−, x+, y−, y+, z−, z+, t−, t+) — the per-row [`neighbour_sum_row`] summed
 /// the same way, so the same bits. The x neighbours are added row by row (a row's ends
-/// have one), the others in one long pass over the whole run.
-#[inline]
+/// have one), the others in one long pass over the whole run. Compiled also for the
+/// wider vector units (multiversion picks one at run time): additions only, the same
+/// bits in every version.
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
 pub(crate) fn neighbour_sum_run(u: &[f32], d: Dims, r: Run, sum: &mut [f32]) {
     let nx = d.nx;
     let len = r.rows() * nx;

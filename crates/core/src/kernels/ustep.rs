@@ -6,6 +6,7 @@
 //! The same operator serves both methods: L2 uses `β = β_S`, the L0 u-step `β = β_A`.
 
 use glam::Vec4;
+use multiversion::multiversion;
 
 use super::rows::{
     add_row_sums, neighbour_sum_run, par_runs, rows4, rows_per_run, run_degrees, x_degrees, Run,
@@ -171,17 +172,24 @@ fn op_rows(
 
 /// `out = A x`; returns `x·out` (the fused dot product CG needs).
 pub fn apply(g: &VecField4, p: OpParams, x: &VecField4, out: &mut VecField4) -> f64 {
-    op_rows(g, x, out, true, |r, [o0, o1, o2, o3], tmp| {
-        let xr = &r.x;
-        for j in 0..r.deg.len() {
-            let v = r.op(p, j);
-            o0[j] = v[0];
-            o1[j] = v[1];
-            o2[j] = v[2];
-            o3[j] = v[3];
-            tmp[j] = xr[0][j] * v[0] + xr[1][j] * v[1] + xr[2][j] * v[2] + xr[3][j] * v[3];
-        }
-    })
+    op_rows(g, x, out, true, |r, o, tmp| apply_run(r, p, o, tmp))
+}
+
+/// [`apply`] on one run: `o = A x` and each cell's `x·(A x)` in `tmp`. Compiled also for
+/// the wider vector units (multiversion picks one at run time); the operations are the
+/// same element-wise ones (no fused multiply-add), so every version gives the same bits.
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn apply_run<'a>(r: &OpRow<'a>, p: OpParams, o: [&mut [f32]; 4], tmp: &mut [f32]) {
+    let [o0, o1, o2, o3] = o;
+    let xr = &r.x;
+    for j in 0..r.deg.len() {
+        let v = r.op(p, j);
+        o0[j] = v[0];
+        o1[j] = v[1];
+        o2[j] = v[2];
+        o3[j] = v[3];
+        tmp[j] = xr[0][j] * v[0] + xr[1][j] * v[1] + xr[2][j] * v[2] + xr[3][j] * v[3];
+    }
 }
 
 /// Scratch of the preconditioner kernels: each cell's `r·z` and `r·r` on a run, and the
@@ -216,7 +224,7 @@ pub fn precondition(g: &VecField4, p: OpParams, r: &VecField4, z: &mut VecField4
 /// `z = M⁻¹ r` on one run, with `[r·z, r·r]` added to `acc` row by row; `tmp` is scratch
 /// of three runs.
 #[allow(clippy::too_many_arguments)]
-#[inline(always)]
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
 fn precondition_run(
     d: Dims,
     run: Run,
@@ -273,26 +281,39 @@ pub fn cg_update(
         rows_per_run(d),
         [x, r, z],
         precondition_scratch(d),
-        |run, [xo, ro, zo], tmp, acc| {
+        |run, [mut xo, mut ro, zo], tmp, acc| {
             let len = run.rows() * nx;
             let (gr, dr, qr) = (
                 cut(rows4(g, run.range(nx)), len),
                 cut(rows4(dir, run.range(nx)), len),
                 cut(rows4(q, run.range(nx)), len),
             );
-            for c in 0..4 {
-                let (xc, rc, dc, qc) = (&mut xo[c][..len], &mut ro[c][..len], dr[c], qr[c]);
-                for j in 0..len {
-                    xc[j] += alpha * dc[j];
-                    rc[j] -= alpha * qc[j];
-                }
-            }
+            cg_step_run(alpha, dr, qr, &mut xo, &mut ro, len);
             let [r0, r1, r2, r3] = ro;
             let rr = [&r0[..len], &r1[..len], &r2[..len], &r3[..len]];
             let zz = cut_mut(zo, len);
             precondition_run(d, run, &dx, &gr, p, &rr, zz, tmp, acc);
         },
     )
+}
+
+/// `x += α d`, `r −= α q` on one run of `len` cells (multiversioned as [`apply_run`]).
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn cg_step_run(
+    alpha: f32,
+    d: [&[f32]; 4],
+    q: [&[f32]; 4],
+    x: &mut [&mut [f32]; 4],
+    r: &mut [&mut [f32]; 4],
+    len: usize,
+) {
+    for c in 0..4 {
+        let (xc, rc, dc, qc) = (&mut x[c][..len], &mut r[c][..len], d[c], q[c]);
+        for j in 0..len {
+            xc[j] += alpha * dc[j];
+            rc[j] -= alpha * qc[j];
+        }
+    }
 }
 
 /// `r = b − A x`; returns `r·r`.
@@ -303,23 +324,36 @@ pub fn residual(
     x: &VecField4,
     r: &mut VecField4,
 ) -> f64 {
-    op_rows(g, x, r, true, |row, [o0, o1, o2, o3], tmp| {
+    op_rows(g, x, r, true, |row, o, tmp| {
         let br = cut(rows4(b, row.range.clone()), row.deg.len());
-        for j in 0..row.deg.len() {
-            let v = row.op(p, j);
-            let rc = [
-                br[0][j] - v[0],
-                br[1][j] - v[1],
-                br[2][j] - v[2],
-                br[3][j] - v[3],
-            ];
-            o0[j] = rc[0];
-            o1[j] = rc[1];
-            o2[j] = rc[2];
-            o3[j] = rc[3];
-            tmp[j] = rc[0] * rc[0] + rc[1] * rc[1] + rc[2] * rc[2] + rc[3] * rc[3];
-        }
+        residual_run(row, p, br, o, tmp)
     })
+}
+
+/// [`residual`] on one run (multiversioned as [`apply_run`]).
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn residual_run<'a>(
+    row: &OpRow<'a>,
+    p: OpParams,
+    br: [&[f32]; 4],
+    o: [&mut [f32]; 4],
+    tmp: &mut [f32],
+) {
+    let [o0, o1, o2, o3] = o;
+    for j in 0..row.deg.len() {
+        let v = row.op(p, j);
+        let rc = [
+            br[0][j] - v[0],
+            br[1][j] - v[1],
+            br[2][j] - v[2],
+            br[3][j] - v[3],
+        ];
+        o0[j] = rc[0];
+        o1[j] = rc[1];
+        o2[j] = rc[2];
+        o3[j] = rc[3];
+        tmp[j] = rc[0] * rc[0] + rc[1] * rc[1] + rc[2] * rc[2] + rc[3] * rc[3];
+    }
 }
 
 /// One damped block-Jacobi sweep: `out = (1 − ω) x + ω M⁻¹ (b + β Σ_n x_n)`.
