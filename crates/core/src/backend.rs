@@ -103,6 +103,14 @@ pub trait MemoryOps: Buffers {
     /// (the frame-by-frame apply hands over a block of flows each block: 1.7 GB at 128³
     /// with the droplets' reach in time).
     fn upload_vector_owned(&self, f: VecField4) -> Result<Self::Vector>;
+    /// The host vector field `f` for kernels: the CPU backend lends `f` itself (no copy:
+    /// 268 MB a flow at 64⁴), a device backend uploads it.
+    fn lend_vector<'a>(&self, f: &'a VecField4) -> Result<Lent<'a, Self::Vector>>
+    where
+        Self::Vector: 'a,
+    {
+        Ok(Lent::Owned(self.upload_vector(f)?))
+    }
     /// Frames `range` of the host field `f`, for kernels reading frames from
     /// [`Frames::src`], and the frame of `f` the result begins at. The CPU backend lends
     /// `f` itself, whole (at 0): no copy, as the frame-by-frame apply's lookups read 20 to

@@ -53,6 +53,12 @@ impl MemoryOps for CpuBackend {
     fn upload_vector_owned(&self, f: VecField4) -> Result<VecField4> {
         Ok(f)
     }
+    fn lend_vector<'a>(&self, f: &'a VecField4) -> Result<Lent<'a, VecField4>>
+    where
+        VecField4: 'a,
+    {
+        Ok(Lent::Borrowed(f))
+    }
     fn lend_frames<'a>(
         &self,
         f: &'a Field4,

@@ -372,28 +372,32 @@ pub fn interpolate_with<B: Backend>(
                 .unwrap_or_default()
         )));
     }
-    let (ga, gb) = (be.upload_scalar(a)?, be.upload_scalar(b)?);
-    let gu = be.upload_vector(u12)?;
-    let gv = u21.map(|v| be.upload_vector(v)).transpose()?;
+    // Lent, not copied, where the backend can read the host's fields (the CPU: 670 MB of
+    // fresh copies at 64⁴ two-way, each α, before).
+    let (ga, _) = be.lend_frames(a, 0..d.nt)?;
+    let (gb, _) = be.lend_frames(b, 0..d.nt)?;
+    let gu = be.lend_vector(u12)?;
+    let gv = u21.map(|v| be.lend_vector(v)).transpose()?;
+    let (ga, gb, gu) = (&*ga, &*gb, &*gu);
     // One block: the whole animation is its own source and output.
     let at = Flows {
-        u12: &gu,
-        u21: gv.as_ref(),
+        u12: gu,
+        u21: gv.as_deref(),
     };
     let flows = match scheme {
         Scheme::Scaled => BlockFlows::Scaled(at),
         Scheme::Material => BlockFlows::Material {
             sources: SplatSources {
-                a: &ga,
-                b: &gb,
+                a: ga,
+                b: gb,
                 flows: at,
                 src: 0,
                 listed12: None,
                 listed21: None,
             },
-            fallback: &gu,
+            fallback: gu,
         },
     };
-    let out = interpolate_block(be, &ga, &gb, flows, alpha, Frames::whole(d.nt), d)?;
+    let out = interpolate_block(be, ga, gb, flows, alpha, Frames::whole(d.nt), d)?;
     be.download_scalar_owned(out)
 }

@@ -26,6 +26,7 @@
 
 use std::sync::atomic::{AtomicI32, AtomicU32, Ordering::Relaxed};
 
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use crate::field::{Dims, Field4, Frames, VecField4};
@@ -63,13 +64,10 @@ pub fn unordered(k: u32) -> f32 {
 pub fn fix(x: f32) -> i32 {
     // floor without the libm call (80 of them a source made it most of the accumulation
     // pass): truncate, step down where truncation went up. Saturates as `floor as i32`.
+    // Branch-free, so that a loop of them is a vector loop.
     let y = x * FIX + 0.5;
     let i = y as i32;
-    if (i as f32) > y {
-        i.saturating_sub(1)
-    } else {
-        i
-    }
+    i.saturating_sub(((i as f32) > y) as i32)
 }
 
 /// One cell's accumulators: the key, the four flow sums and the weight sum.
@@ -123,48 +121,6 @@ impl SplatBuffers {
     }
 }
 
-/// The 2⁴ corners a source at `pos` reaches on grid `d`: linear index and weight, corners
-/// outside the grid left out (weight 0). Axes of one cell take the one cell, weight 1.
-/// The weight is `wt·wz·wy·wx` in that order, as the shader multiplies it.
-#[inline(always)]
-fn corners(pos: [f32; 4], d: Dims) -> [(usize, f32); 16] {
-    let n = [d.nx, d.ny, d.nz, d.nt];
-    let stride = [1, d.nx, d.nx * d.ny, d.nx * d.ny * d.nz];
-    // Per axis, the two taps: offset in the grid, weight, inside the grid. Computed once
-    // per axis (not per corner): the splat's cost is here.
-    let mut ax = [[(0usize, 0f32, true); 2]; 4];
-    for a in 0..4 {
-        if n[a] > 1 {
-            // Clamped so that the shader's i32 conversion stays in range; no corner of a
-            // point beyond [−1, n] is inside either way.
-            let p = pos[a].clamp(-2.0, n[a] as f32 + 1.0);
-            let fl = floor_small(p);
-            let f = p - fl as f32;
-            for (bit, tap) in ax[a].iter_mut().enumerate() {
-                let c = fl + bit as i64;
-                let w = if bit == 1 { f } else { 1.0 - f };
-                let inside = c >= 0 && c < n[a] as i64;
-                *tap = (c.clamp(0, n[a] as i64 - 1) as usize * stride[a], w, inside);
-            }
-        } else {
-            ax[a] = [(0, 1.0, true), (0, 0.0, true)];
-        }
-    }
-    let mut out = [(0usize, 0f32); 16];
-    for (k, o) in out.iter_mut().enumerate() {
-        let [(ix, wx, vx), (iy, wy, vy), (iz, wz, vz), (it, wt, vt)] =
-            [0, 1, 2, 3].map(|a| ax[a][(k >> a) & 1]);
-        // wt·wz·wy·wx in that order, as the shader multiplies it.
-        let w = ((wt * wz) * wy) * wx;
-        *o = if vx && vy && vz && vt && w > 0.0 {
-            (it + iz + iy + ix, w)
-        } else {
-            (0, 0.0)
-        };
-    }
-    out
-}
-
 /// `floor(p)` for `p` in [−2, 2³¹), exactly, without the libm call `floor` is on x86-64
 /// targets lacking SSE4.1 (a tenth of the splat's time): truncate, then step down where
 /// truncation went up (negative non-integers). NaN gives 0, as `floor(NaN) as i64` does.
@@ -174,21 +130,13 @@ fn floor_small(p: f32) -> i64 {
     (if (i as f32) > p { i - 1 } else { i }) as i64
 }
 
-/// Where the source at cell `i` (coordinates `c`, t in the animation's time) lands.
-#[inline(always)]
-fn landing(c: [usize; 4], u: &VecField4, i: usize, shift: f32) -> [f32; 4] {
-    [0, 1, 2, 3].map(|a| c[a] as f32 - shift * u.comp(a)[i])
-}
-
 /// Key pass: every cell reached by a source keeps the lowest `ψ` among them. `psi` and
 /// `u` hold the source frames `f.src..` of an animation of `f.nt` frames, `s` the output
 /// frames `f.out..` ([`Frames`]); corners and weights are those of the whole animation's
 /// splat, so splatting every source frame whose material can reach an output block gives
 /// that block of the whole, bit for bit.
 pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
-    for_corners(s, psi, u, shift, f, |c, _w, v, _i, excl| {
-        min_u32(&s.cells[c].key, ordered(v), excl);
-    });
+    splat_block(s, psi, u, shift, f, Op::Key);
 }
 
 /// Accumulation pass: every source within `accept` cells of a cell's key adds
@@ -202,15 +150,17 @@ pub fn splat_accumulate(
     accept: f32,
     f: Frames,
 ) {
-    for_corners(s, psi, u, shift, f, |c, w, v, i, excl| {
-        let cell = &s.cells[c];
-        if v <= unordered(cell.key.load(Relaxed)) + accept {
-            for a in 0..4 {
-                add_i32(&cell.acc[a], fix(w * (gain * u.comp(a)[i])), excl);
-            }
-            add_i32(&cell.weight, fix(w), excl);
-        }
-    });
+    splat_block(s, psi, u, shift, f, Op::Accumulate { gain, accept });
+}
+
+/// What a pass does at the corners a source reaches.
+#[derive(Clone, Copy, Debug)]
+enum Op {
+    /// Each corner keeps the lowest key ([`splat_key`]).
+    Key,
+    /// The corners whose key the source is within `accept` of add `w·gain·u` and `w`
+    /// ([`splat_accumulate`]).
+    Accumulate { gain: f32, accept: f32 },
 }
 
 /// `a += v`: a plain load and store where the caller has the cell to itself (no other
@@ -235,8 +185,18 @@ fn min_u32(a: &AtomicU32, v: u32, exclusive: bool) {
     }
 }
 
-/// Calls `visit(cell of the output block, weight, ψ, source index, exclusive)` for every
-/// corner in the output block of every source of the source block.
+/// Which sources of a block a sweep takes, by how far they move in t.
+#[derive(Clone, Copy, Debug)]
+enum Reach {
+    /// Every source.
+    All,
+    /// Those with `|shift·u_t| ≤ c` (the striped sweeps).
+    Near(f32),
+    /// The others (NaN included).
+    Far(f32),
+}
+
+/// Splats the source block `psi`, `u` (frames `f.src..`) into `s` in pass `op`.
 ///
 /// Why stripes: atomic read-modify-writes (96 a source) made the CPU splat most of the
 /// in-between's time at 64⁴. The corners of a source of frame `s` that moves at most `c`
@@ -245,15 +205,8 @@ fn min_u32(a: &AtomicU32, v: u32, exclusive: bool) {
 /// parallel, then the odd ones, each cell written by one task at a time with plain loads
 /// and stores (`exclusive`); then the sources that move farther, with atomics. The sums
 /// are integers, so the order changes nothing. Too few stripes (short animations): one
-/// parallel pass with atomics.
-fn for_corners(
-    s: &SplatBuffers,
-    psi: &Field4,
-    u: &VecField4,
-    shift: f32,
-    f: Frames,
-    visit: impl Fn(usize, f32, f32, usize, bool) + Sync,
-) {
+/// parallel pass with atomics. Work is handed out by (t, z) planes of sources.
+fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames, op: Op) {
     let (ds, d) = (psi.dims(), s.dims);
     assert!(
         u.dims() == ds && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
@@ -263,41 +216,173 @@ fn for_corners(
         f.nt
     );
     let block = OutBlock::new(d, f);
-    let source = |i: usize, exclusive: bool| {
-        let [x, y, z, t] = ds.coords(i);
-        let pos = landing([x, y, z, f.src + t], u, i, shift);
-        block.corners(pos, |c, w| visit(c, w, psi.data()[i], i, exclusive));
+    let sweep = |planes: std::ops::Range<usize>, reach: Reach, exclusive: bool| {
+        let sources = Sources {
+            psi,
+            u,
+            shift,
+            src: f.src,
+        };
+        splat_planes(s, &block, &sources, planes, reach, op, exclusive);
     };
+    let nz = ds.nz;
     // Stripes of 2c + 1 frames, at least four a thread; the sources that move farther
     // than c frames (a few fast cells) go after them, atomically.
     let threads = rayon::current_num_threads().max(1);
     let c = ((ds.nt / (4 * threads)).max(3) - 1) / 2;
     let w = 2 * c + 1;
     let stripes = ds.nt.div_ceil(w);
-    let near = |i: usize| (shift * u.comp(3)[i]).abs() <= c as f32;
-    let n_src = ds.frame_len();
     if f.nt > 1 && stripes >= 4 {
         for color in 0..2 {
             (0..stripes)
                 .into_par_iter()
                 .filter(|j| j % 2 == color)
                 .for_each(|j| {
-                    let frames = j * w..((j + 1) * w).min(ds.nt);
-                    for i in frames.start * n_src..frames.end * n_src {
-                        if near(i) {
-                            source(i, true);
-                        }
-                    }
+                    let planes = j * w * nz..((j + 1) * w).min(ds.nt) * nz;
+                    sweep(planes, Reach::Near(c as f32), true);
                 });
         }
-        (0..ds.len()).into_par_iter().for_each(|i| {
-            if !near(i) {
-                source(i, false);
-            }
-        });
+        (0..ds.nt * nz)
+            .into_par_iter()
+            .for_each(|p| sweep(p..p + 1, Reach::Far(c as f32), false));
         return;
     }
-    (0..ds.len()).into_par_iter().for_each(|i| source(i, false));
+    (0..ds.nt * nz)
+        .into_par_iter()
+        .for_each(|p| sweep(p..p + 1, Reach::All, false));
+}
+
+/// A block of sources: level set and flow on frames `src..` of the animation, landing at
+/// `p − shift·u(p)`.
+struct Sources<'a> {
+    psi: &'a Field4,
+    u: &'a VecField4,
+    shift: f32,
+    src: usize,
+}
+
+/// The sources of (t, z) planes `planes` of a block that `reach` takes, splatted in pass
+/// `op`. Compiled also for the wider vector units (multiversion picks one at run time):
+/// the 16 corners' weights and fixed-point sums are computed side by side; the
+/// operations are the same element-wise ones, so every version gives the same integers.
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn splat_planes<'a>(
+    s: &SplatBuffers,
+    block: &OutBlock,
+    src: &Sources<'a>,
+    planes: std::ops::Range<usize>,
+    reach: Reach,
+    op: Op,
+    exclusive: bool,
+) {
+    let ds = src.psi.dims();
+    let (nx, ny, nz) = (ds.nx, ds.ny, ds.nz);
+    let [ux, uy, uz, ut] = [0, 1, 2, 3].map(|a| src.u.comp(a));
+    let psi = src.psi.data();
+    for plane in planes {
+        let (t, z) = (plane / nz, plane % nz);
+        for y in 0..ny {
+            let row = (plane * ny + y) * nx;
+            for x in 0..nx {
+                let i = row + x;
+                let dt = src.shift * ut[i];
+                let take = match reach {
+                    Reach::All => true,
+                    Reach::Near(c) => dt.abs() <= c,
+                    Reach::Far(c) => !(dt.abs() <= c),
+                };
+                if !take {
+                    continue;
+                }
+                let pos = [
+                    x as f32 - src.shift * ux[i],
+                    y as f32 - src.shift * uy[i],
+                    z as f32 - src.shift * uz[i],
+                    (src.src + t) as f32 - dt,
+                ];
+                let flow = [ux[i], uy[i], uz[i], ut[i]];
+                splat_source(&s.cells, block, pos, psi[i], flow, op, exclusive);
+            }
+        }
+    }
+}
+
+/// One source with level set `v` and flow `flow`, landing at `pos` (t in the animation's
+/// time), splatted into the output block in pass `op`.
+#[inline(always)]
+fn splat_source(
+    cells: &[Cell],
+    block: &OutBlock,
+    pos: [f32; 4],
+    v: f32,
+    flow: [f32; 4],
+    op: Op,
+    exclusive: bool,
+) {
+    let Some((idx, w)) = block.corners(pos) else {
+        return;
+    };
+    // The sources after this one in its row land, where the flow is smooth, on the cells
+    // after these: ask for them now, so that their misses overlap this source's work.
+    for k in (0..16).step_by(2) {
+        prefetch(cells, idx[k] + PREFETCH_AHEAD);
+    }
+    match op {
+        Op::Key => {
+            let key = ordered(v);
+            for k in 0..16 {
+                if w[k] > 0.0 {
+                    min_u32(&cells[idx[k]].key, key, exclusive);
+                }
+            }
+        }
+        Op::Accumulate { gain, accept } => {
+            // All 16 corners' sums first, side by side (a vector loop), then the few
+            // scattered adds.
+            let mut q = [[0i32; 16]; 5];
+            for a in 0..4 {
+                let gu = gain * flow[a];
+                for k in 0..16 {
+                    q[a][k] = fix(w[k] * gu);
+                }
+            }
+            for k in 0..16 {
+                q[4][k] = fix(w[k]);
+            }
+            for k in 0..16 {
+                if w[k] > 0.0 {
+                    let cell = &cells[idx[k]];
+                    if v <= unordered(cell.key.load(Relaxed)) + accept {
+                        for a in 0..4 {
+                            add_i32(&cell.acc[a], q[a][k], exclusive);
+                        }
+                        add_i32(&cell.weight, q[4][k], exclusive);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How many cells ahead of a source's corners [`splat_source`] prefetches.
+const PREFETCH_AHEAD: usize = 8;
+
+/// Asks the cache for the line holding `cells[i]`, when there is one: a hint, with no
+/// effect on any result.
+#[inline(always)]
+fn prefetch(cells: &[Cell], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(c) = cells.get(i) {
+        // SAFETY: a prefetch cannot fault and reads nothing into the program (the address
+        // is a live element's besides), and SSE, the only feature it needs, is part of
+        // the x86-64 baseline.
+        unsafe {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            _mm_prefetch::<_MM_HINT_T0>((c as *const Cell).cast::<i8>());
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (cells, i);
 }
 
 /// [`splat_key`] for sources given as a list instead of a block of frames: source `i` is
@@ -314,9 +399,7 @@ pub fn splat_key_list(
     shift: f32,
     f: Frames,
 ) {
-    for_listed_corners(s, psi, at, u, shift, f, |c, _w, v, _i| {
-        min_u32(&s.cells[c].key, ordered(v), false);
-    });
+    splat_list(s, psi, at, u, shift, f, Op::Key);
 }
 
 /// [`splat_accumulate`] for a list of sources, as [`splat_key_list`].
@@ -331,27 +414,18 @@ pub fn splat_accumulate_list(
     accept: f32,
     f: Frames,
 ) {
-    for_listed_corners(s, psi, at, u, shift, f, |c, w, v, i| {
-        let cell = &s.cells[c];
-        if v <= unordered(cell.key.load(Relaxed)) + accept {
-            for a in 0..4 {
-                add_i32(&cell.acc[a], fix(w * (gain * u.comp(a)[i])), false);
-            }
-            add_i32(&cell.weight, fix(w), false);
-        }
-    });
+    splat_list(s, psi, at, u, shift, f, Op::Accumulate { gain, accept });
 }
 
-/// [`for_corners`] over a list of sources (atomically: listed sources may land anywhere).
-#[allow(clippy::too_many_arguments)]
-fn for_listed_corners(
+/// [`splat_block`] over a list of sources (atomically: listed sources may land anywhere).
+fn splat_list(
     s: &SplatBuffers,
     psi: &Field4,
     at: &VecField4,
     u: &VecField4,
     shift: f32,
     f: Frames,
-    visit: impl Fn(usize, f32, f32, usize) + Sync,
+    op: Op,
 ) {
     let (dl, d) = (psi.dims(), s.dims);
     assert!(
@@ -363,46 +437,95 @@ fn for_listed_corners(
         f.nt
     );
     let block = OutBlock::new(d, f);
-    (0..dl.len()).into_par_iter().for_each(|i| {
-        let pos = [0, 1, 2, 3].map(|a| at.comp(a)[i] - shift * u.comp(a)[i]);
-        block.corners(pos, |c, w| visit(c, w, psi.data()[i], i));
+    const CHUNK: usize = 4096;
+    (0..dl.len().div_ceil(CHUNK)).into_par_iter().for_each(|c| {
+        for i in c * CHUNK..((c + 1) * CHUNK).min(dl.len()) {
+            let pos = [0, 1, 2, 3].map(|a| at.comp(a)[i] - shift * u.comp(a)[i]);
+            let flow = [0, 1, 2, 3].map(|a| u.comp(a)[i]);
+            splat_source(&s.cells, &block, pos, psi.data()[i], flow, op, false);
+        }
     });
 }
 
-/// The output block of a splat (frames `f.out..` of `d`), as a run of the cells of the
-/// animation's grid, where the corners are found.
+/// The output block of a splat: frames `out..out + nt_out` of an animation whose grid is
+/// `whole`, where the corners are found.
 struct OutBlock {
     whole: Dims,
-    cells: std::ops::Range<usize>,
+    out: usize,
+    nt_out: usize,
     first: f32,
     last: f32,
 }
 
+/// One axis's two taps around a landing coordinate: offset in the output block, weight,
+/// and whether the tap is inside.
+type Taps = ([usize; 2], [f32; 2], [bool; 2]);
+
 impl OutBlock {
     fn new(d: Dims, f: Frames) -> Self {
-        let n3 = d.frame_len();
         OutBlock {
             whole: Dims { nt: f.nt, ..d },
-            cells: f.out * n3..(f.out + d.nt) * n3,
+            out: f.out,
+            nt_out: d.nt,
             first: f.out as f32,
             last: (f.out + d.nt) as f32 - 1.0,
         }
     }
 
-    /// Calls `visit(cell of the block, weight)` for each weighted corner in the block of a
-    /// source landing at `pos` (t in the animation's time).
+    /// The taps along an axis of `n` cells of the whole grid, inside where they fall in
+    /// `lo..hi`, offsets `(c − lo)·stride`. An axis of one cell takes the one cell,
+    /// weight 1.
     #[inline(always)]
-    fn corners(&self, pos: [f32; 4], mut visit: impl FnMut(usize, f32)) {
-        // A source a frame or more outside the output block has no weighted corner in it
-        // (most sources of a window): skip its corners.
-        if self.whole.nt > 1 && (pos[3] < self.first - 1.0 || pos[3] > self.last + 1.0) {
-            return;
+    fn taps(p: f32, n: usize, lo: usize, hi: usize, stride: usize) -> Taps {
+        if n <= 1 {
+            return ([0, 0], [1.0, 0.0], [true, true]);
         }
-        for (c, w) in corners(pos, self.whole) {
-            if w > 0.0 && self.cells.contains(&c) {
-                visit(c - self.cells.start, w);
-            }
+        // Clamped so that the shader's i32 conversion stays in range; no corner of a
+        // point beyond [−1, n] is inside either way.
+        let p = p.clamp(-2.0, n as f32 + 1.0);
+        let fl = floor_small(p);
+        let f = p - fl as f32;
+        let tap = |c: i64| {
+            let inside = c >= lo as i64 && c < hi as i64;
+            let off = (c.clamp(lo as i64, hi as i64 - 1) - lo as i64) as usize * stride;
+            (off, inside)
+        };
+        let ((o0, in0), (o1, in1)) = (tap(fl), tap(fl + 1));
+        ([o0, o1], [1.0 - f, f], [in0, in1])
+    }
+
+    /// The 2⁴ corners in the block of a source landing at `pos` (t in the animation's
+    /// time): index in the block and quadrilinear weight, `wt·wz·wy·wx` in that order as
+    /// the shader multiplies it; a weight that is not > 0 (0, or NaN for a NaN landing)
+    /// for a corner outside the grid or the block, which callers skip. None for a source a frame or more outside the block (most sources of a window).
+    #[inline(always)]
+    fn corners(&self, pos: [f32; 4]) -> Option<([usize; 16], [f32; 16])> {
+        let d = self.whole;
+        if d.nt > 1 && (pos[3] < self.first - 1.0 || pos[3] > self.last + 1.0) {
+            return None;
         }
+        let n3 = d.frame_len();
+        let (ix, wx, vx) = Self::taps(pos[0], d.nx, 0, d.nx, 1);
+        let (iy, wy, vy) = Self::taps(pos[1], d.ny, 0, d.ny, d.nx);
+        let (iz, wz, vz) = Self::taps(pos[2], d.nz, 0, d.nz, d.nx * d.ny);
+        let (it, wt, vt) = Self::taps(pos[3], d.nt, self.out, self.out + self.nt_out, n3);
+        // A tap outside weighs 0, so that its corners' products are 0 (or NaN, for a NaN
+        // landing): dropped by the `w > 0` of the callers, as a corner outside must be.
+        // The products are built axis by axis, t first, in the shader's order.
+        let inside = |w: [f32; 2], v: [bool; 2]| [0, 1].map(|b| if v[b] { w[b] } else { 0.0 });
+        let (wx, wy, wz, wt) = (
+            inside(wx, vx),
+            inside(wy, vy),
+            inside(wz, vz),
+            inside(wt, vt),
+        );
+        let wtz: [f32; 4] = std::array::from_fn(|j| wt[j >> 1] * wz[j & 1]);
+        let wtzy: [f32; 8] = std::array::from_fn(|j| wtz[j >> 1] * wy[j & 1]);
+        let w: [f32; 16] = std::array::from_fn(|k| wtzy[k >> 1] * wx[k & 1]);
+        let itz: [usize; 4] = std::array::from_fn(|j| it[j >> 1] + iz[j & 1]);
+        let itzy: [usize; 8] = std::array::from_fn(|j| itz[j >> 1] + iy[j & 1]);
+        let idx: [usize; 16] = std::array::from_fn(|k| itzy[k >> 1] + ix[k & 1]);
+        Some((idx, w))
     }
 }
 
@@ -440,47 +563,50 @@ pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecFi
     assert_eq!(out.dims(), d, "fill_holes: dims");
     let n = [d.nx, d.ny, d.nz, d.nt];
     let stride = [1, d.nx, d.nx * d.ny, d.nx * d.ny * d.nz];
-    let vals: Vec<[f32; 4]> = (0..d.len())
-        .into_par_iter()
-        .map(|i| {
-            let here = src.at(i).to_array();
-            if !here[0].is_nan() {
-                return here;
-            }
-            let c = d.coords(i);
-            let mut sum = [0f32; 4];
-            let mut count = 0u32;
-            for a in 0..3 {
-                for up in [false, true] {
-                    let ok = if up { c[a] + 1 < n[a] } else { c[a] > 0 };
-                    if !ok {
-                        continue;
+    let value = |i: usize| {
+        let here = src.at(i).to_array();
+        if !here[0].is_nan() {
+            return here;
+        }
+        let c = d.coords(i);
+        let mut sum = [0f32; 4];
+        let mut count = 0u32;
+        for a in 0..3 {
+            for up in [false, true] {
+                let ok = if up { c[a] + 1 < n[a] } else { c[a] > 0 };
+                if !ok {
+                    continue;
+                }
+                let j = if up { i + stride[a] } else { i - stride[a] };
+                let v = src.at(j).to_array();
+                if !v[0].is_nan() {
+                    for k in 0..4 {
+                        sum[k] += v[k];
                     }
-                    let j = if up { i + stride[a] } else { i - stride[a] };
-                    let v = src.at(j).to_array();
-                    if !v[0].is_nan() {
-                        for k in 0..4 {
-                            sum[k] += v[k];
-                        }
-                        count += 1;
-                    }
+                    count += 1;
                 }
             }
-            if count > 0 {
-                sum.map(|s| s / count as f32)
-            } else if let Some(f) = fallback {
-                f.at(i).to_array()
-            } else {
-                [f32::NAN; 4]
-            }
-        })
-        .collect();
-    for a in 0..4 {
-        out.comp_mut(a)
-            .par_iter_mut()
-            .zip(vals.par_iter())
-            .for_each(|(o, v)| *o = v[a]);
-    }
+        }
+        if count > 0 {
+            sum.map(|s| s / count as f32)
+        } else if let Some(f) = fallback {
+            f.at(i).to_array()
+        } else {
+            [f32::NAN; 4]
+        }
+    };
+    // Written straight into the four components (a vector of the cells' values first
+    // was a fresh 16 bytes a cell each pass: page faults a tenth of the in-between).
+    let [ox, oy, oz, ot] = out.comps_mut();
+    ox.par_iter_mut()
+        .zip(oy.par_iter_mut())
+        .zip(oz.par_iter_mut())
+        .zip(ot.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (((x, y), z), t))| {
+            let [vx, vy, vz, vt] = value(i);
+            (*x, *y, *z, *t) = (vx, vy, vz, vt);
+        });
 }
 
 #[cfg(test)]
@@ -535,6 +661,53 @@ mod tests {
         assert_eq!(fix(f32::NAN), 0);
     }
 
+    /// The plain formulation of a source's corners on the whole grid `d` (linear index
+    /// and weight, 0 outside), per axis and then per corner: the reference the block's
+    /// corners are checked against.
+    fn reference_corners(pos: [f32; 4], d: Dims) -> [(usize, f32); 16] {
+        let n = [d.nx, d.ny, d.nz, d.nt];
+        let stride = [1, d.nx, d.nx * d.ny, d.nx * d.ny * d.nz];
+        let mut ax = [[(0usize, 0f32, true); 2]; 4];
+        for a in 0..4 {
+            if n[a] > 1 {
+                let p = pos[a].clamp(-2.0, n[a] as f32 + 1.0);
+                let fl = p.floor();
+                let f = p - fl;
+                for (bit, tap) in ax[a].iter_mut().enumerate() {
+                    let c = fl as i64 + bit as i64;
+                    let w = if bit == 1 { f } else { 1.0 - f };
+                    let inside = c >= 0 && c < n[a] as i64;
+                    *tap = (c.clamp(0, n[a] as i64 - 1) as usize * stride[a], w, inside);
+                }
+            } else {
+                ax[a] = [(0, 1.0, true), (0, 0.0, true)];
+            }
+        }
+        let mut out = [(0usize, 0f32); 16];
+        for (k, o) in out.iter_mut().enumerate() {
+            let [(ix, wx, vx), (iy, wy, vy), (iz, wz, vz), (it, wt, vt)] =
+                [0, 1, 2, 3].map(|a| ax[a][(k >> a) & 1]);
+            let w = ((wt * wz) * wy) * wx;
+            *o = if vx && vy && vz && vt && w > 0.0 {
+                (it + iz + iy + ix, w)
+            } else {
+                (0, 0.0)
+            };
+        }
+        out
+    }
+
+    /// The corners of the whole grid's block.
+    fn corners(pos: [f32; 4], d: Dims) -> [(usize, f32); 16] {
+        let block = OutBlock::new(d, Frames::whole(d.nt));
+        match block.corners(pos) {
+            Some((idx, w)) => {
+                std::array::from_fn(|k| if w[k] > 0.0 { (idx[k], w[k]) } else { (0, 0.0) })
+            }
+            None => [(0, 0.0); 16],
+        }
+    }
+
     #[test]
     fn corners_hold_the_quadrilinear_weights() {
         let d = Dims::new(4, 3, 2, 5);
@@ -548,6 +721,71 @@ mod tests {
         assert_eq!(hit[0].0, ((4 * 2 + 1) * 3 + 1) * 4 + 2);
         // Outside the grid: no corner.
         assert!(corners([-2.0, 1.0, 1.0, 1.0], d).iter().all(|c| c.1 == 0.0));
+    }
+
+    /// A block's corners are the whole grid's corners that fall in its frames, shifted
+    /// to the block's first cell, weights bit for bit: for landings inside, outside, on
+    /// cells and NaN, and for blocks at the start, middle and end of the animation.
+    #[test]
+    fn block_corners_are_the_whole_grids_in_the_block() {
+        for d in [
+            Dims::new(5, 4, 3, 9),
+            Dims::new(6, 1, 3, 7),
+            Dims::new(4, 3, 2, 1),
+        ] {
+            let n3 = d.frame_len();
+            let mut seed = 0x9e37_79b9u32;
+            let mut rand = move || {
+                seed ^= seed << 13;
+                seed ^= seed >> 17;
+                seed ^= seed << 5;
+                seed as f32 / u32::MAX as f32
+            };
+            let mut positions: Vec<[f32; 4]> = (0..400)
+                .map(|_| {
+                    let n = [d.nx, d.ny, d.nz, d.nt];
+                    std::array::from_fn(|a| (rand() * 1.4 - 0.2) * n[a] as f32)
+                })
+                .collect();
+            positions.push([1.0, 2.0, 1.0, 3.0]);
+            positions.push([f32::NAN, 1.0, 1.0, 1.0]);
+            positions.push([1.0, 1.0, 1.0, f32::NAN]);
+            positions.push([-1.0, -1.0, 0.5, -0.5]);
+            let blocks: Vec<(usize, usize)> = if d.nt == 1 {
+                vec![(0, 1)]
+            } else {
+                vec![(0, d.nt), (0, 2), (3, 3), (d.nt - 1, 1)]
+            };
+            for (out, nt_out) in blocks {
+                let f = Frames {
+                    src: 0,
+                    out,
+                    nt: d.nt,
+                };
+                let block = OutBlock::new(Dims { nt: nt_out, ..d }, f);
+                let cells = out * n3..(out + nt_out) * n3;
+                for &pos in &positions {
+                    let want = reference_corners(pos, d).map(|(c, w)| {
+                        if w > 0.0 && cells.contains(&c) {
+                            (c - cells.start, w.to_bits())
+                        } else {
+                            (0, 0)
+                        }
+                    });
+                    let got = match block.corners(pos) {
+                        Some((idx, w)) => std::array::from_fn(|k| {
+                            if w[k] > 0.0 {
+                                (idx[k], w[k].to_bits())
+                            } else {
+                                (0, 0)
+                            }
+                        }),
+                        None => [(0, 0); 16],
+                    };
+                    assert_eq!(got, want, "{d}, block {out}+{nt_out}, landing {pos:?}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -657,8 +895,9 @@ mod tests {
         let mut acc = vec![[0i32; 5]; d.len()];
         for pass in 0..2 {
             for i in 0..d.len() {
-                let pos = landing(d.coords(i), &u, i, shift);
-                for (c, w) in corners(pos, d) {
+                let c = d.coords(i);
+                let pos = [0, 1, 2, 3].map(|a| c[a] as f32 - shift * u.comp(a)[i]);
+                for (c, w) in reference_corners(pos, d) {
                     if w <= 0.0 {
                         continue;
                     }
