@@ -342,10 +342,14 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
     if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
         anyhow::bail!("--alpha {bad} is outside [0, 1]");
     }
-    // Each flow file is read once. Flows solved on a coarser grid (which may map takes of
-    // different sizes) take the streaming path; so does --stream.
-    let fab = npy::read_flow_file(&a.flow_ab)?;
-    let fba = a.flow_ba.as_deref().map(npy::read_flow_file).transpose()?;
+    // Each flow file is read once, the two side by side (a 64⁴ flow is 268 MB). Flows
+    // solved on a coarser grid (which may map takes of different sizes) take the
+    // streaming path; so does --stream.
+    let (fab, fba) = rayon::join(
+        || npy::read_flow_file(&a.flow_ab),
+        || a.flow_ba.as_deref().map(npy::read_flow_file).transpose(),
+    );
+    let (fab, fba) = (fab?, fba?);
     let coarse = |f: &npy::FlowFile| f.full != f.u.dims();
     let mut stream =
         a.stream || a.output_frames.is_some() || coarse(&fab) || fba.as_ref().is_some_and(coarse);

@@ -8,8 +8,8 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use ndarray::{Array4, Array5, Dimension};
-use ndarray_npy::{NpzWriter, ReadNpyError, ReadNpyExt, WriteNpyExt};
+use ndarray::{Array4, Dimension};
+use ndarray_npy::{NpzWriter, ReadNpyError, ReadNpyExt, ViewNpyExt, WriteNpyExt};
 
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, VecField4};
@@ -92,6 +92,11 @@ fn npz_member(path: &Path, archive: &[u8], preferred: &[&str]) -> Result<(String
         None => MAX_MEMBER,
     };
     let already = bytes.len() as u64;
+    // One allocation for the data (growing by doubling copied a 268 MB flow nine times).
+    // Only address space: a lying size that cannot be had is skipped, not an abort, and
+    // what is never read is never touched.
+    let want = limit.min(member.size()).saturating_sub(already);
+    let _ = bytes.try_reserve_exact(usize::try_from(want).unwrap_or(0));
     std::io::Read::read_to_end(
         &mut std::io::Read::take(&mut member, (limit + 1).saturating_sub(already)),
         &mut bytes,
@@ -266,10 +271,25 @@ pub fn read_flow(path: &Path) -> Result<VecField4> {
 /// Decodes a deformation from the bytes of a flow `.npz` (or `.npy`); `path` only names
 /// it in errors. Never panics (fuzzed: `fuzz/`).
 pub fn decode_flow(path: &Path, bytes: &[u8]) -> Result<VecField4> {
-    let bytes = npy_bytes(path, bytes, &["u"])?;
-    check_npy_size(path, &bytes)?;
-    let a: Array5<f32> = read_f32_array(&bytes)
-        .map_err(|e| Error::file(path, npy_problem(e, "a flow's u is (4, T, Z, Y, X)")))?;
+    decode_flow_npy(path, &npy_bytes(path, bytes, &["u"])?)
+}
+
+/// [`decode_flow`] of the `.npy` bytes of `u`.
+fn decode_flow_npy(path: &Path, bytes: &[u8]) -> Result<VecField4> {
+    check_npy_size(path, bytes)?;
+    // The usual file (little-endian f32, C order, aligned) is viewed where it lies and
+    // copied once into the components; anything else is read as before (f64, other
+    // layouts, and every error message).
+    let viewed = ndarray::ArrayView5::<f32>::view_npy(bytes);
+    let read;
+    let a = match viewed {
+        Ok(v) => v,
+        Err(_) => {
+            read = read_f32_array::<ndarray::Ix5>(bytes)
+                .map_err(|e| Error::file(path, npy_problem(e, "a flow's u is (4, T, Z, Y, X)")))?;
+            read.view()
+        }
+    };
     if a.shape()[0] != 4 {
         return Err(Error::file(
             path,
@@ -279,7 +299,7 @@ pub fn decode_flow(path: &Path, bytes: &[u8]) -> Result<VecField4> {
             ),
         ));
     }
-    let u = VecField4::from_array(a.view()).map_err(|e| Error::file(path, e.to_string()))?;
+    let u = VecField4::from_array(a).map_err(|e| Error::file(path, e.to_string()))?;
     if let Some((c, i)) = u.first_non_finite() {
         return Err(Error::file(
             path,
@@ -317,8 +337,7 @@ impl FlowFile {
 /// Reads a flow file with its full-resolution grid (`full_dims`, when present).
 pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let u = decode_flow(path, &bytes)?;
-    let mut full = u.dims();
+    let mut full = None;
     let mut refine = None;
     if is_zip(&bytes) {
         if let Some(b) = npz_exact(path, &bytes, "full_dims")? {
@@ -331,7 +350,12 @@ pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
                     format!("full_dims {n:?} is not four positive cell counts (X, Y, Z, T)"),
                 ));
             }
-            full = Dims::new(n[0] as usize, n[1] as usize, n[2] as usize, n[3] as usize);
+            full = Some(Dims::new(
+                n[0] as usize,
+                n[1] as usize,
+                n[2] as usize,
+                n[3] as usize,
+            ));
         }
         if let Some(b) = npz_exact(path, &bytes, "refine")? {
             let a = ndarray::Array1::<f32>::read_npy(Cursor::new(&b[..]))
@@ -349,6 +373,17 @@ pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
             });
         }
     }
+    // The archive is let go before `u` is made from its member: the peak of a read is
+    // two copies of the flow, not three (two flows are read side by side).
+    let npy = if is_zip(&bytes) {
+        let member = npz_member(path, &bytes, &["u"])?.1;
+        drop(bytes);
+        member
+    } else {
+        bytes
+    };
+    let u = decode_flow_npy(path, &npy)?;
+    let full = full.unwrap_or(u.dims());
     Ok(FlowFile { u, full, refine })
 }
 
@@ -407,4 +442,59 @@ pub fn is_npz(path: &Path) -> bool {
 pub fn is_npy(path: &Path) -> bool {
     path.extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("npy"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flow() -> VecField4 {
+        VecField4::from_fn(Dims::new(3, 4, 2, 5), |[x, y, z, t]| {
+            glam::Vec4::new(
+                x as f32 * 0.5,
+                y as f32 - 1.25,
+                z as f32 + 0.25 * t as f32,
+                -(t as f32) / 3.0,
+            )
+        })
+    }
+
+    fn same(a: &VecField4, b: &VecField4) {
+        assert_eq!(a.dims(), b.dims());
+        for c in 0..4 {
+            let bits = |v: &VecField4| v.comp(c).iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(a), bits(b), "component {c}");
+        }
+    }
+
+    /// The usual file (an f32 `.npz` as `register` writes it) is viewed in place; the
+    /// others (f64, data not aligned for f32) take the reading path: all give the flow.
+    #[test]
+    fn every_layout_of_a_flow_reads_as_written() {
+        let u = flow();
+        let dir = std::env::temp_dir().join(format!("l0flow-npy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("u.npz");
+        write_flow(&path, &u).unwrap();
+        let file = read_flow_file(&path).unwrap();
+        same(&file.u, &u);
+        assert_eq!(file.full, u.dims());
+
+        let mut f64_npy = Vec::new();
+        u.to_array()
+            .mapv(f64::from)
+            .write_npy(&mut f64_npy)
+            .unwrap();
+        same(&decode_flow(&path, &f64_npy).unwrap(), &u);
+
+        let mut npy = Vec::new();
+        u.to_array().write_npy(&mut npy).unwrap();
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(&npy);
+        let at = shifted.as_ptr() as usize + 1;
+        assert_ne!(at % 4, 0, "the test needs the data misaligned");
+        same(&decode_flow(&path, &shifted[1..]).unwrap(), &u);
+        same(&decode_flow(&path, &npy).unwrap(), &u);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
