@@ -190,10 +190,9 @@ fn min_u32(a: &AtomicU32, v: u32, exclusive: bool) {
 enum Reach {
     /// Every source.
     All,
-    /// Those with `|shift·u_t| ≤ c` (the striped sweeps).
+    /// Those with `|shift·u_t| ≤ c` (the striped sweeps; the others are bucketed,
+    /// [`far_buckets`]).
     Near(f32),
-    /// The others (NaN included).
-    Far(f32),
 }
 
 /// Splats the source block `psi`, `u` (frames `f.src..`) into `s` in pass `op`.
@@ -203,9 +202,13 @@ enum Reach {
 /// frames (`|shift·u_t| ≤ c`) lie in frames `s − c ..= s + c + 1`, so stripes of
 /// `2c + 1` source frames two apart write disjoint frames: the even stripes run in
 /// parallel, then the odd ones, each cell written by one task at a time with plain loads
-/// and stores (`exclusive`); then the sources that move farther, with atomics. The sums
-/// are integers, so the order changes nothing. Too few stripes (short animations): one
-/// parallel pass with atomics. Work is handed out by (t, z) planes of sources.
+/// and stores (`exclusive`). The sources that move farther (a few fast cells) go after
+/// them, bucketed by the frame they land in: one landing at frame `L` (floor) writes
+/// frames `L` and `L + 1`, so buckets of `2c + 1` landing frames two apart write
+/// disjoint frames too, with plain loads and stores (atomics for them were a ninth of
+/// the 64⁴ in-between). The sums are integers, so the order changes nothing. Too few
+/// stripes (short animations): one parallel pass with atomics. Work is handed out by
+/// (t, z) planes of sources.
 fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames, op: Op) {
     let (ds, d) = (psi.dims(), s.dims);
     assert!(
@@ -216,18 +219,17 @@ fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Fra
         f.nt
     );
     let block = OutBlock::new(d, f);
+    let sources = Sources {
+        psi,
+        u,
+        shift,
+        src: f.src,
+    };
     let sweep = |planes: std::ops::Range<usize>, reach: Reach, exclusive: bool| {
-        let sources = Sources {
-            psi,
-            u,
-            shift,
-            src: f.src,
-        };
         splat_planes(s, &block, &sources, planes, reach, op, exclusive);
     };
     let nz = ds.nz;
-    // Stripes of 2c + 1 frames, at least four a thread; the sources that move farther
-    // than c frames (a few fast cells) go after them, atomically.
+    // Stripes of 2c + 1 frames, at least four a thread.
     let threads = rayon::current_num_threads().max(1);
     let c = ((ds.nt / (4 * threads)).max(3) - 1) / 2;
     let w = 2 * c + 1;
@@ -242,14 +244,82 @@ fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Fra
                     sweep(planes, Reach::Near(c as f32), true);
                 });
         }
-        (0..ds.nt * nz)
-            .into_par_iter()
-            .for_each(|p| sweep(p..p + 1, Reach::Far(c as f32), false));
+        let buckets = far_buckets(&sources, c as f32, w, f.nt);
+        for color in 0..2 {
+            buckets
+                .par_iter()
+                .enumerate()
+                .filter(|(j, _)| j % 2 == color)
+                .for_each(|(_, list)| splat_indices(s, &block, &sources, list, op));
+        }
         return;
     }
     (0..ds.nt * nz)
         .into_par_iter()
         .for_each(|p| sweep(p..p + 1, Reach::All, false));
+}
+
+/// The sources of a block that move more than `c` frames (`!(|shift·u_t| ≤ c)`, NaN
+/// included), bucketed by the frame they land in (floor, clamped as the corners clamp it,
+/// then into the animation's `nt` frames): bucket `j` holds those landing in frames
+/// `j·w .. (j + 1)·w`, and writes frames `j·w ..= (j + 1)·w` only.
+fn far_buckets(src: &Sources<'_>, c: f32, w: usize, nt: usize) -> Vec<Vec<usize>> {
+    let ds = src.psi.dims();
+    let (n3, nb) = (ds.frame_len(), nt.div_ceil(w));
+    let ut = src.u.comp(3);
+    (0..ds.nt)
+        .into_par_iter()
+        .fold(
+            || vec![Vec::new(); nb],
+            |mut acc, t| {
+                for i in t * n3..(t + 1) * n3 {
+                    let dt = src.shift * ut[i];
+                    if !(dt.abs() <= c) {
+                        let p = ((src.src + t) as f32 - dt).clamp(-2.0, nt as f32 + 1.0);
+                        let landing = floor_small(p).clamp(0, nt as i64 - 1) as usize;
+                        acc[landing / w].push(i);
+                    }
+                }
+                acc
+            },
+        )
+        .reduce(
+            || vec![Vec::new(); nb],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    x.extend(y);
+                }
+                a
+            },
+        )
+}
+
+/// The sources `list` (indices into the block) splatted in pass `op`, with plain loads
+/// and stores: the caller has the frames they write to itself. Compiled as
+/// [`splat_planes`].
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn splat_indices<'a>(
+    s: &SplatBuffers,
+    block: &OutBlock,
+    src: &Sources<'a>,
+    list: &[usize],
+    op: Op,
+) {
+    let ds = src.psi.dims();
+    let [ux, uy, uz, ut] = [0, 1, 2, 3].map(|a| src.u.comp(a));
+    let psi = src.psi.data();
+    for &i in list {
+        let [x, y, z, t] = ds.coords(i);
+        let dt = src.shift * ut[i];
+        let pos = [
+            x as f32 - src.shift * ux[i],
+            y as f32 - src.shift * uy[i],
+            z as f32 - src.shift * uz[i],
+            (src.src + t) as f32 - dt,
+        ];
+        let flow = [ux[i], uy[i], uz[i], ut[i]];
+        splat_source(&s.cells, block, pos, psi[i], flow, op, true);
+    }
 }
 
 /// A block of sources: level set and flow on frames `src..` of the animation, landing at
@@ -289,7 +359,6 @@ fn splat_planes<'a>(
                 let take = match reach {
                     Reach::All => true,
                     Reach::Near(c) => dt.abs() <= c,
-                    Reach::Far(c) => !(dt.abs() <= c),
                 };
                 if !take {
                     continue;
@@ -871,9 +940,17 @@ mod tests {
     }
 
     /// The striped passes (plain loads and stores in disjoint frames) give the integers
-    /// of a plain sequential splat, on an animation long enough for stripes.
+    /// of a plain sequential splat, on an animation long enough for stripes: with sources
+    /// that move a frame or two in t, and with many that move farther than a stripe
+    /// (the bucketed pass).
     #[test]
     fn the_striped_splat_is_the_sequential_one() {
+        for speed in [1.7, 9.0] {
+            striped_against_sequential(speed);
+        }
+    }
+
+    fn striped_against_sequential(speed: f32) {
         let d = Dims::new(5, 4, 3, 24);
         let psi = Field4::from_fn(d, |[x, y, z, t]| {
             (x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32
@@ -883,14 +960,15 @@ mod tests {
                 (y as f32 + t as f32).sin() * 2.0,
                 (x as f32 * 0.7).cos(),
                 0.3 * z as f32,
-                (x as f32 + t as f32 * 0.5).sin() * 1.7,
+                (x as f32 + t as f32 * 0.5).sin() * speed,
             )
         });
         let (shift, gain, accept) = (0.6, -1.0, 0.8);
         let s = SplatBuffers::new(d);
         splat_key(&s, &psi, &u, shift, Frames::whole(d.nt));
         splat_accumulate(&s, &psi, &u, shift, gain, accept, Frames::whole(d.nt));
-        // c = ⌈0.6·1.7⌉ = 2: stripes of 5 frames, 5 of them.
+        // 24 frames: stripes of 3 or 5 frames (c = 1 or 2, by the thread count), at least
+        // 5 of them; |0.6·u_t| reaches 1.02 at speed 1.7 (a few far sources), 5.4 at 9.
         let mut key = vec![NO_KEY; d.len()];
         let mut acc = vec![[0i32; 5]; d.len()];
         for pass in 0..2 {
