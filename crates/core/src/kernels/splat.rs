@@ -64,10 +64,21 @@ pub fn unordered(k: u32) -> f32 {
 pub fn fix(x: f32) -> i32 {
     // floor without the libm call (80 of them a source made it most of the accumulation
     // pass): truncate, step down where truncation went up. Saturates as `floor as i32`.
-    // Branch-free, so that a loop of them is a vector loop.
+    // Branch-free and without `as i32`'s per-lane saturation (which the compiler does
+    // one lane at a time, a sixth of the in-between), so that a loop of them is a vector
+    // loop: the saturated and NaN cases are selected around a plain conversion.
     let y = x * FIX + 0.5;
-    let i = y as i32;
-    i.saturating_sub(((i as f32) > y) as i32)
+    const MIN: f32 = i32::MIN as f32; // −2³¹, exact
+    let big = y >= 2_147_483_648.0; // 2³¹: saturates to i32::MAX
+    let yc = if y.is_nan() || big { 0.0 } else { y.max(MIN) };
+    // SAFETY: `yc` is finite and in [−2³¹, 2³¹), where truncation to i32 is defined.
+    let i = unsafe { yc.to_int_unchecked::<i32>() };
+    let i = i - ((i as f32) > yc) as i32;
+    if big {
+        i32::MAX
+    } else {
+        i
+    }
 }
 
 /// One cell's accumulators: the key, the four flow sums and the weight sum.
@@ -724,7 +735,30 @@ mod tests {
             1.0 / 32768.0,
             7.5,
             1e9,
+            -131072.0,
+            131071.99,
+            1e12,
+            -1e12,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN,
         ] {
+            assert_eq!(fix(x), (x * FIX + 0.5).floor() as i32, "fix({x})");
+        }
+        // Every float around the i32 range's ends, and a sweep of small ones.
+        for b in [i32::MIN as f32, 2_147_483_648.0f32] {
+            let mut x = b / FIX;
+            for _ in 0..64 {
+                x = f32::from_bits(x.to_bits() - 1);
+            }
+            for _ in 0..128 {
+                assert_eq!(fix(x), (x * FIX + 0.5).floor() as i32, "fix({x})");
+                x = f32::from_bits(x.to_bits() + 1);
+            }
+        }
+        for k in -4000..4000 {
+            let x = k as f32 * 1.37e-5;
             assert_eq!(fix(x), (x * FIX + 0.5).floor() as i32, "fix({x})");
         }
         assert_eq!(fix(f32::NAN), 0);
