@@ -132,13 +132,22 @@ impl SplatBuffers {
     }
 }
 
-/// `floor(p)` for `p` in [−2, 2³¹), exactly, without the libm call `floor` is on x86-64
+/// `floor(p)` for `p` in [−2, 2·10⁹], exactly, without the libm call `floor` is on x86-64
 /// targets lacking SSE4.1 (a tenth of the splat's time): truncate, then step down where
 /// truncation went up (negative non-integers). NaN gives 0, as `floor(NaN) as i64` does.
 #[inline(always)]
 fn floor_small(p: f32) -> i64 {
-    let i = p as i32;
-    (if (i as f32) > p { i - 1 } else { i }) as i64
+    // Without `as i32`'s saturation checks, as in [`fix`]: NaN is selected to 0, and the
+    // range is clamped once more (a no-op on the callers' [−2, n + 1]) so that the
+    // conversion below is defined for every input.
+    let pc = if p.is_nan() {
+        0.0
+    } else {
+        p.clamp(-2.0, 2.0e9)
+    };
+    // SAFETY: `pc` is finite and in [−2, 2·10⁹], inside i32's range.
+    let i = unsafe { pc.to_int_unchecked::<i32>() };
+    (i - ((i as f32) > pc) as i32) as i64
 }
 
 /// Key pass: every cell reached by a source keeps the lowest `ψ` among them. `psi` and
