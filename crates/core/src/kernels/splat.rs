@@ -326,19 +326,9 @@ fn splat_indices<'a>(
     op: Op,
 ) {
     let ds = src.psi.dims();
-    let [ux, uy, uz, ut] = [0, 1, 2, 3].map(|a| src.u.comp(a));
-    let psi = src.psi.data();
     for &i in list {
-        let [x, y, z, t] = ds.coords(i);
-        let dt = src.shift * ut[i];
-        let pos = [
-            x as f32 - src.shift * ux[i],
-            y as f32 - src.shift * uy[i],
-            z as f32 - src.shift * uz[i],
-            (src.src + t) as f32 - dt,
-        ];
-        let flow = [ux[i], uy[i], uz[i], ut[i]];
-        splat_source(&s.cells, block, pos, psi[i], flow, op, true);
+        let (pos, flow) = src.landing(ds.coords(i), i);
+        splat_source(&s.cells, block, pos, src.psi.data()[i], flow, op, true);
     }
 }
 
@@ -349,6 +339,21 @@ struct Sources<'a> {
     u: &'a VecField4,
     shift: f32,
     src: usize,
+}
+
+impl Sources<'_> {
+    /// Where source `i` (cell `c` of the block) lands, t in the animation's time, and its
+    /// flow: one expression for every sweep, so that a source lands on the same bits
+    /// whichever pass takes it.
+    #[inline(always)]
+    fn landing(&self, c: [usize; 4], i: usize) -> ([f32; 4], [f32; 4]) {
+        let flow = [0, 1, 2, 3].map(|a| self.u.comp(a)[i]);
+        let at = [c[0], c[1], c[2], self.src + c[3]];
+        (
+            std::array::from_fn(|a| at[a] as f32 - self.shift * flow[a]),
+            flow,
+        )
+    }
 }
 
 /// The sources of (t, z) planes `planes` of a block that `reach` takes, splatted in pass
@@ -367,7 +372,7 @@ fn splat_planes<'a>(
 ) {
     let ds = src.psi.dims();
     let (nx, ny, nz) = (ds.nx, ds.ny, ds.nz);
-    let [ux, uy, uz, ut] = [0, 1, 2, 3].map(|a| src.u.comp(a));
+    let ut = src.u.comp(3);
     let psi = src.psi.data();
     for plane in planes {
         let (t, z) = (plane / nz, plane % nz);
@@ -375,21 +380,14 @@ fn splat_planes<'a>(
             let row = (plane * ny + y) * nx;
             for x in 0..nx {
                 let i = row + x;
-                let dt = src.shift * ut[i];
                 let take = match reach {
                     Reach::All => true,
-                    Reach::Near(c) => dt.abs() <= c,
+                    Reach::Near(c) => (src.shift * ut[i]).abs() <= c,
                 };
                 if !take {
                     continue;
                 }
-                let pos = [
-                    x as f32 - src.shift * ux[i],
-                    y as f32 - src.shift * uy[i],
-                    z as f32 - src.shift * uz[i],
-                    (src.src + t) as f32 - dt,
-                ];
-                let flow = [ux[i], uy[i], uz[i], ut[i]];
+                let (pos, flow) = src.landing([x, y, z, t], i);
                 splat_source(&s.cells, block, pos, psi[i], flow, op, exclusive);
             }
         }
