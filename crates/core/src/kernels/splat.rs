@@ -620,6 +620,23 @@ impl OutBlock {
 /// landed — the holes [`fill_holes`] fills.
 pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {
     assert_eq!(out.dims(), s.dims, "splat_resolve: dims");
+    set_cells(out, |i| {
+        let cell = &s.cells[i];
+        let w = cell.weight.load(Relaxed);
+        std::array::from_fn(|a| {
+            if w > 0 {
+                cell.acc[a].load(Relaxed) as f32 / w as f32
+            } else {
+                f32::NAN
+            }
+        })
+    });
+}
+
+/// Every cell `i` of `out` set to `value(i)`, in parallel, straight into the four
+/// components (a vector of the cells' values first was a fresh 16 bytes a cell each
+/// call: page faults a tenth of the in-between).
+fn set_cells(out: &mut VecField4, value: impl Fn(usize) -> [f32; 4] + Sync + Send) {
     let [ox, oy, oz, ot] = out.comps_mut();
     ox.par_iter_mut()
         .zip(oy.par_iter_mut())
@@ -627,16 +644,8 @@ pub fn splat_resolve(s: &SplatBuffers, out: &mut VecField4) {
         .zip(ot.par_iter_mut())
         .enumerate()
         .for_each(|(i, (((x, y), z), t))| {
-            let cell = &s.cells[i];
-            let w = cell.weight.load(Relaxed);
-            let v = |a: usize| {
-                if w > 0 {
-                    cell.acc[a].load(Relaxed) as f32 / w as f32
-                } else {
-                    f32::NAN
-                }
-            };
-            (*x, *y, *z, *t) = (v(0), v(1), v(2), v(3));
+            let [vx, vy, vz, vt] = value(i);
+            (*x, *y, *z, *t) = (vx, vy, vz, vt);
         });
 }
 
@@ -682,18 +691,7 @@ pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecFi
             [f32::NAN; 4]
         }
     };
-    // Written straight into the four components (a vector of the cells' values first
-    // was a fresh 16 bytes a cell each pass: page faults a tenth of the in-between).
-    let [ox, oy, oz, ot] = out.comps_mut();
-    ox.par_iter_mut()
-        .zip(oy.par_iter_mut())
-        .zip(oz.par_iter_mut())
-        .zip(ot.par_iter_mut())
-        .enumerate()
-        .for_each(|(i, (((x, y), z), t))| {
-            let [vx, vy, vz, vt] = value(i);
-            (*x, *y, *z, *t) = (vx, vy, vz, vt);
-        });
+    set_cells(out, value);
 }
 
 #[cfg(test)]
