@@ -150,6 +150,16 @@ fn floor_small(p: f32) -> i64 {
     (i - ((i as f32) > pc) as i32) as i64
 }
 
+/// A landing coordinate on an axis of `n` cells, clamped, and its floor: what the taps
+/// are made from, and what the far sources are bucketed by ([`far_buckets`] must see the
+/// frames the corners will write). Clamped so that the shader's i32 conversion stays in
+/// range; no corner of a point beyond [−1, n] is inside either way.
+#[inline(always)]
+fn clamped_floor(p: f32, n: usize) -> (f32, i64) {
+    let p = p.clamp(-2.0, n as f32 + 1.0);
+    (p, floor_small(p))
+}
+
 /// Key pass: every cell reached by a source keeps the lowest `ψ` among them. `psi` and
 /// `u` hold the source frames `f.src..` of an animation of `f.nt` frames, `s` the output
 /// frames `f.out..` ([`Frames`]); corners and weights are those of the whole animation's
@@ -293,11 +303,9 @@ fn far_buckets(src: &Sources<'_>, c: f32, w: usize, nt: usize) -> Vec<Vec<usize>
             || vec![Vec::new(); nb],
             |mut acc, t| {
                 for i in t * n3..(t + 1) * n3 {
-                    let dt = src.shift * ut[i];
-                    if !(dt.abs() <= c) {
-                        let p = ((src.src + t) as f32 - dt).clamp(-2.0, nt as f32 + 1.0);
-                        let landing = floor_small(p).clamp(0, nt as i64 - 1) as usize;
-                        acc[landing / w].push(i);
+                    if !((src.shift * ut[i]).abs() <= c) {
+                        let (_, fl) = clamped_floor(src.landing_t(t, i), nt);
+                        acc[fl.clamp(0, nt as i64 - 1) as usize / w].push(i);
                     }
                 }
                 acc
@@ -348,11 +356,14 @@ impl Sources<'_> {
     #[inline(always)]
     fn landing(&self, c: [usize; 4], i: usize) -> ([f32; 4], [f32; 4]) {
         let flow = [0, 1, 2, 3].map(|a| self.u.comp(a)[i]);
-        let at = [c[0], c[1], c[2], self.src + c[3]];
-        (
-            std::array::from_fn(|a| at[a] as f32 - self.shift * flow[a]),
-            flow,
-        )
+        let pos = [0, 1, 2].map(|a| c[a] as f32 - self.shift * flow[a]);
+        ([pos[0], pos[1], pos[2], self.landing_t(c[3], i)], flow)
+    }
+
+    /// [`Sources::landing`]'s t alone, for source `i` of block frame `t`.
+    #[inline(always)]
+    fn landing_t(&self, t: usize, i: usize) -> f32 {
+        (self.src + t) as f32 - self.shift * self.u.comp(3)[i]
     }
 }
 
@@ -567,10 +578,7 @@ impl OutBlock {
         if n <= 1 {
             return ([0, 0], [1.0, 0.0], [true, true]);
         }
-        // Clamped so that the shader's i32 conversion stays in range; no corner of a
-        // point beyond [−1, n] is inside either way.
-        let p = p.clamp(-2.0, n as f32 + 1.0);
-        let fl = floor_small(p);
+        let (p, fl) = clamped_floor(p, n);
         let f = p - fl as f32;
         let tap = |c: i64| {
             let inside = c >= lo as i64 && c < hi as i64;
