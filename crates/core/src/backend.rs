@@ -380,6 +380,15 @@ pub trait LevelSetOps: Buffers {
         fallback: Option<&Self::Vector>,
         out: &mut Self::Vector,
     );
+    /// `passes` hole-filling passes on `u`, the last with `fallback`: the bits of
+    /// [`LevelSetOps::fill_holes`] back and forth through a second vector
+    /// ([`crate::kernels::splat::fill_holes_in_place`] on the CPU, which needs none).
+    fn fill_holes_passes(
+        &self,
+        u: &mut Self::Vector,
+        passes: usize,
+        fallback: &Self::Vector,
+    ) -> Result<()>;
 }
 
 /// A compute backend: every family of operations. Implement the families; this trait

@@ -294,6 +294,15 @@ impl LevelSetOps for CpuBackend {
     fn fill_holes(&self, src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
         kernels::splat::fill_holes(src, fallback, out)
     }
+    fn fill_holes_passes(
+        &self,
+        u: &mut VecField4,
+        passes: usize,
+        fallback: &VecField4,
+    ) -> Result<()> {
+        kernels::splat::fill_holes_in_place(u, passes, fallback);
+        Ok(())
+    }
 }
 
 /// Available host memory in bytes (Linux `MemAvailable`), if known.

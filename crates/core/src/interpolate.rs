@@ -248,12 +248,7 @@ impl<B: Backend> Carry<B> {
         let mut ua = be.vector(self.out)?;
         be.splat_resolve(&self.splat, &mut ua);
         drop(self.splat);
-        let mut tmp = be.vector(self.out)?;
-        for k in 0..FILL_PASSES {
-            let last = k + 1 == FILL_PASSES;
-            be.fill_holes(&ua, last.then_some(fallback), &mut tmp);
-            std::mem::swap(&mut ua, &mut tmp);
-        }
+        be.fill_holes_passes(&mut ua, FILL_PASSES, fallback)?;
         Ok(ua)
     }
 }

@@ -438,6 +438,12 @@ forward!(LEVEL_SET_OPS: LevelSetOps {
         fallback: Option<&Self::Vector>,
         out: &mut Self::Vector
     ) => [bytes self.cells_v(src) * traffic::FILL_HOLES as f64];
+    fn fill_holes_passes(
+        &self,
+        u: &mut Self::Vector,
+        passes: usize,
+        fallback: &Self::Vector
+    ) -> Result<()> => [bytes self.cells_v(fallback) * (passes as f64 * traffic::FILL_HOLES as f64)];
 });
 
 /// Every backend operation by family: (trait, its methods).

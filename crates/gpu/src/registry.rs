@@ -269,7 +269,7 @@ pub const KERNELS: &[Kernel] = &[
         entry: "fill_holes",
         file: "splat.wgsl",
         cpu_twin: "kernels::splat::fill_holes",
-        ops: &["fill_holes"],
+        ops: &["fill_holes", "fill_holes_passes"],
         scalars: &[("last_pass", D)],
         // out, src, fallback.
         binds: "wwww rrrr rrrr",

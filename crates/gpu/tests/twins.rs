@@ -649,10 +649,15 @@ fn splat_kernels() {
                     be.fill_holes(&r, None, &mut f1);
                     let mut f2 = be.vector(d).unwrap();
                     be.fill_holes(&f1, Some(&gu), &mut f2);
-                    (
+                    // The passes in one call (in place on the CPU) give the same field.
+                    be.fill_holes_passes(&mut r, 2, &gu).unwrap();
+                    let (two, f2) = (
                         be.download_vector(&r).unwrap(),
                         be.download_vector(&f2).unwrap(),
-                    )
+                    );
+                    close_v("fill_holes_passes", &two, &f2, 0.0);
+                    be.splat_resolve(&s, &mut r);
+                    (be.download_vector(&r).unwrap(), f2)
                 }};
             }
             if be_cpu {

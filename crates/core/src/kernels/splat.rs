@@ -657,49 +657,92 @@ fn set_cells(out: &mut VecField4, value: impl Fn(usize) -> [f32; 4] + Sync + Sen
         });
 }
 
+/// The mean of the spatial face neighbours of cell `i` of `src` that are not holes (x, y,
+/// z, − before +), or `None` where all are: one hole's value in a filling pass.
+#[inline(always)]
+fn hole_value(src: &VecField4, i: usize) -> Option<[f32; 4]> {
+    let d = src.dims();
+    let n = [d.nx, d.ny, d.nz];
+    let stride = [1, d.nx, d.nx * d.ny];
+    let c = d.coords(i);
+    let mut sum = [0f32; 4];
+    let mut count = 0u32;
+    for a in 0..3 {
+        for up in [false, true] {
+            let ok = if up { c[a] + 1 < n[a] } else { c[a] > 0 };
+            if !ok {
+                continue;
+            }
+            let j = if up { i + stride[a] } else { i - stride[a] };
+            let v = src.at(j).to_array();
+            if !v[0].is_nan() {
+                for k in 0..4 {
+                    sum[k] += v[k];
+                }
+                count += 1;
+            }
+        }
+    }
+    (count > 0).then(|| sum.map(|s| s / count as f32))
+}
+
 /// One hole-filling pass: a hole (NaN) of `src` takes the mean of its spatial face
 /// neighbours that are not holes (x, y, z, − before +; not along t, so that a frame is
 /// filled from itself alone and the frame-by-frame path makes the same frames); one with
 /// none stays a hole, or takes `fallback` when given (the last pass). Other cells are
 /// copied.
 pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecField4) {
-    let d = src.dims();
-    assert_eq!(out.dims(), d, "fill_holes: dims");
-    let n = [d.nx, d.ny, d.nz, d.nt];
-    let stride = [1, d.nx, d.nx * d.ny, d.nx * d.ny * d.nz];
-    let value = |i: usize| {
+    assert_eq!(out.dims(), src.dims(), "fill_holes: dims");
+    set_cells(out, |i| {
         let here = src.at(i).to_array();
         if !here[0].is_nan() {
             return here;
         }
-        let c = d.coords(i);
-        let mut sum = [0f32; 4];
-        let mut count = 0u32;
-        for a in 0..3 {
-            for up in [false, true] {
-                let ok = if up { c[a] + 1 < n[a] } else { c[a] > 0 };
-                if !ok {
-                    continue;
-                }
-                let j = if up { i + stride[a] } else { i - stride[a] };
-                let v = src.at(j).to_array();
-                if !v[0].is_nan() {
-                    for k in 0..4 {
-                        sum[k] += v[k];
+        hole_value(src, i).unwrap_or_else(|| match fallback {
+            Some(f) => f.at(i).to_array(),
+            None => [f32::NAN; 4],
+        })
+    });
+}
+
+/// `passes` passes of [`fill_holes`] on `u` in place, the last with `fallback`: the same
+/// bits as passing `u` back and forth through a second field, in time and memory that
+/// follow the holes rather than the grid (a pass copied every cell, 4 passes of 16 bytes
+/// a cell and a second field of the grid's size, where a few per cent are holes).
+pub fn fill_holes_in_place(u: &mut VecField4, passes: usize, fallback: &VecField4) {
+    assert_eq!(fallback.dims(), u.dims(), "fill_holes_in_place: dims");
+    let mut holes: Vec<usize> = u
+        .comp(0)
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, v)| v.is_nan().then_some(i))
+        .collect();
+    for pass in 0..passes {
+        if holes.is_empty() {
+            break;
+        }
+        let last = pass + 1 == passes;
+        // Every hole's value from the field as the pass found it, then written: a pass
+        // reads its source whole before any hole changes, as the two-field passes do.
+        let values: Vec<[f32; 4]> = holes
+            .par_iter()
+            .map(|&i| {
+                hole_value(u, i).unwrap_or_else(|| {
+                    if last {
+                        fallback.at(i).to_array()
+                    } else {
+                        [f32::NAN; 4]
                     }
-                    count += 1;
-                }
+                })
+            })
+            .collect();
+        for (&i, v) in holes.iter().zip(&values) {
+            for (c, &x) in v.iter().enumerate() {
+                u.comp_mut(c)[i] = x;
             }
         }
-        if count > 0 {
-            sum.map(|s| s / count as f32)
-        } else if let Some(f) = fallback {
-            f.at(i).to_array()
-        } else {
-            [f32::NAN; 4]
-        }
-    };
-    set_cells(out, value);
+        holes.retain(|&i| u.comp(0)[i].is_nan());
+    }
 }
 
 #[cfg(test)]
@@ -930,6 +973,53 @@ mod tests {
         assert!(!filled.comp(0)[12].is_nan());
         // The inner holes (no neighbour yet) take the fallback on a last pass.
         assert_eq!(filled.comp(0)[13], u.comp(0)[13]);
+    }
+
+    /// In-place filling is the two-field passes bit for bit: holes of every size (one
+    /// cell, a slab wider than the passes reach, a whole frame), NaN in every component.
+    #[test]
+    fn filling_in_place_is_the_passes_back_and_forth() {
+        let d = Dims::new(13, 9, 7, 3);
+        let mut u = VecField4::from_fn(d, |[x, y, z, t]| {
+            glam::Vec4::new(
+                (x as f32 * 0.37).sin() + y as f32,
+                z as f32 - 0.5 * t as f32,
+                (x * y) as f32 * 0.01,
+                -(t as f32),
+            )
+        });
+        let fallback = VecField4::from_fn(d, |[x, y, z, t]| {
+            glam::Vec4::splat((x + 2 * y + 3 * z + 5 * t) as f32 * 0.125)
+        });
+        for i in 0..d.len() {
+            let [x, y, z, t] = d.coords(i);
+            let slab = (3..11).contains(&x) && (1..8).contains(&y) && (2..6).contains(&z);
+            let speck = (x * 7 + y * 3 + z * 5) % 11 == 0;
+            if t == 2 || (t == 1 && slab) || (t == 0 && speck) {
+                for c in 0..4 {
+                    u.comp_mut(c)[i] = f32::NAN;
+                }
+            }
+        }
+        for passes in [1, 2, 4, 9] {
+            let mut want = u.clone();
+            let mut tmp = VecField4::zeros(d);
+            for k in 0..passes {
+                let last = k + 1 == passes;
+                fill_holes(&want, last.then_some(&fallback), &mut tmp);
+                std::mem::swap(&mut want, &mut tmp);
+            }
+            let mut got = u.clone();
+            fill_holes_in_place(&mut got, passes, &fallback);
+            for c in 0..4 {
+                let (g, w) = (got.comp(c), want.comp(c));
+                assert!(
+                    g.iter().zip(w).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{passes} passes, component {c}"
+                );
+            }
+            assert!(got.comp(0).iter().all(|v| !v.is_nan()), "{passes} passes");
+        }
     }
 
     /// A block of output frames splatted from a block of source frames that holds every

@@ -153,4 +153,19 @@ impl LevelSetOps for GpuBackend {
             &b,
         );
     }
+
+    fn fill_holes_passes(
+        &self,
+        u: &mut GpuVector,
+        passes: usize,
+        fallback: &GpuVector,
+    ) -> Result<()> {
+        let mut tmp = self.vector(u.dims)?;
+        for k in 0..passes {
+            let last = k + 1 == passes;
+            self.fill_holes(u, last.then_some(fallback), &mut tmp);
+            std::mem::swap(u, &mut tmp);
+        }
+        Ok(())
+    }
 }
