@@ -334,43 +334,159 @@ impl FlowFile {
     }
 }
 
+/// `full_dims` of a flow file from its `.npy` bytes.
+fn parse_full_dims(path: &Path, b: &[u8]) -> Result<Dims> {
+    let a = ndarray::Array1::<i64>::read_npy(Cursor::new(b))
+        .map_err(|e| Error::file(path, npy_problem(e, "full_dims is (X, Y, Z, T)")))?;
+    let n: Vec<i64> = a.to_vec();
+    if n.len() != 4 || n.iter().any(|&v| !(1..=1 << 20).contains(&v)) {
+        return Err(Error::file(
+            path,
+            format!("full_dims {n:?} is not four positive cell counts (X, Y, Z, T)"),
+        ));
+    }
+    Ok(Dims::new(
+        n[0] as usize,
+        n[1] as usize,
+        n[2] as usize,
+        n[3] as usize,
+    ))
+}
+
+/// `refine` of a flow file from its `.npy` bytes.
+fn parse_refine(path: &Path, b: &[u8]) -> Result<crate::resolution::Refine> {
+    let a = ndarray::Array1::<f32>::read_npy(Cursor::new(b))
+        .map_err(|e| Error::file(path, npy_problem(e, "refine is (passes, max_step)")))?;
+    let r = a.to_vec();
+    if r.len() != 2 || !(0.0..=100.0).contains(&r[0]) || !(r[1] > 0.0 && r[1] <= 10.0) {
+        return Err(Error::file(
+            path,
+            format!("refine {r:?} is not (passes 0..=100, max_step in (0, 10] cells)"),
+        ));
+    }
+    Ok(crate::resolution::Refine {
+        passes: r[0] as usize,
+        max_step: r[1],
+    })
+}
+
+/// [`read_flow_file`]'s direct path, or `None` where it does not apply or anything fails
+/// (the whole-file path then reads it, or says what is wrong): the archive is read from
+/// the file, `u`'s header must be exactly a little-endian float32 C-order
+/// `(4, T, Z, Y, X)`, and its data is read into the four components, one copy from the
+/// page cache (reading the file, then the member, then the components was three fresh
+/// buffers of the flow's size: 800 MB of pages a 64⁴ flow).
+fn stream_flow_file(path: &Path) -> Option<FlowFile> {
+    use std::io::Read;
+    if cfg!(target_endian = "big") {
+        return None;
+    }
+    let file = std::fs::File::open(path).ok()?;
+    let mut zip = zip::ZipArchive::new(std::io::BufReader::new(file)).ok()?;
+    let mut small = |name: &str| -> Option<Option<Vec<u8>>> {
+        if zip.file_names().any(|n| n == name) {
+            return None; // a member without its .npy suffix: the whole-file path's case
+        }
+        let Ok(mut m) = zip.by_name(&format!("{name}.npy")) else {
+            return Some(None);
+        };
+        let mut b = Vec::new();
+        m.by_ref().take(1 << 16).read_to_end(&mut b).ok()?;
+        Some(Some(b))
+    };
+    let full = match small("full_dims")? {
+        Some(b) => Some(parse_full_dims(path, &b).ok()?),
+        None => None,
+    };
+    let refine = match small("refine")? {
+        Some(b) => Some(parse_refine(path, &b).ok()?),
+        None => None,
+    };
+    let mut m = zip.by_name("u.npy").ok()?;
+    let mut pre = [0u8; 10];
+    m.read_exact(&mut pre).ok()?;
+    if !pre.starts_with(b"\x93NUMPY\x01\x00") {
+        return None;
+    }
+    let mut header = vec![0u8; u16::from_le_bytes([pre[8], pre[9]]) as usize];
+    m.read_exact(&mut header).ok()?;
+    let shape = plain_f32_shape(std::str::from_utf8(&header).ok()?)?;
+    let [4, nt, nz, ny, nx] = shape[..] else {
+        return None;
+    };
+    // What the header declares must be what the member holds, before it is allocated.
+    let n = [nx, ny, nz, nt]
+        .iter()
+        .try_fold(1usize, |p, &k| p.checked_mul(k))?;
+    if (n as u64)
+        .checked_mul(16)?
+        .checked_add(10 + header.len() as u64)?
+        != m.size()
+    {
+        return None;
+    }
+    let d = Dims::new(nx, ny, nz, nt);
+    let mut comps: [Vec<f32>; 4] = Default::default();
+    for c in comps.iter_mut() {
+        c.try_reserve_exact(n).ok()?;
+        c.resize(n, 0.0);
+        // SAFETY: the slice covers exactly the `n` initialised f32 of `c` as bytes (u8
+        // has alignment 1, any byte pattern is a valid f32), lives no longer than this
+        // statement, and the host is little-endian (checked above), as the file is.
+        let bytes = unsafe { std::slice::from_raw_parts_mut(c.as_mut_ptr().cast::<u8>(), 4 * n) };
+        m.read_exact(bytes).ok()?;
+    }
+    // Reading to the end checks the member's CRC.
+    if m.read(&mut [0u8; 1]).ok()? != 0 {
+        return None;
+    }
+    let u = VecField4::from_components(d, comps).ok()?;
+    if u.first_non_finite().is_some() {
+        return None;
+    }
+    let full = full.unwrap_or(d);
+    Some(FlowFile { u, full, refine })
+}
+
+/// The shape of an `.npy` header that declares exactly little-endian float32 in C order
+/// (`{'descr': '<f4', 'fortran_order': False, 'shape': (…), }`, any spacing), else `None`.
+fn plain_f32_shape(header: &str) -> Option<Vec<usize>> {
+    let h: String = header.chars().filter(|c| !c.is_whitespace()).collect();
+    let rest = h.strip_prefix("{'descr':'<f4','fortran_order':False,'shape':(")?;
+    let rest = rest
+        .strip_suffix(")}")
+        .or_else(|| rest.strip_suffix("),}"))?;
+    let dims: Option<Vec<usize>> = rest
+        .split(',')
+        .filter(|p| !p.is_empty())
+        .map(|p| p.parse().ok().filter(|&v| v > 0))
+        .collect();
+    dims
+}
+
 /// Reads a flow file with its full-resolution grid (`full_dims`, when present).
+///
+/// The usual file (an `.npz` whose `u` is little-endian float32 in C order) is read
+/// straight from the file into the flow's components; any other, and any file that fails
+/// there, is read whole and decoded as before, which gives every error its message.
 pub fn read_flow_file(path: &Path) -> Result<FlowFile> {
+    if let Some(f) = stream_flow_file(path) {
+        return Ok(f);
+    }
+    read_flow_file_whole(path)
+}
+
+/// [`read_flow_file`] from the file's bytes in memory: the path of every file and error.
+fn read_flow_file_whole(path: &Path) -> Result<FlowFile> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let mut full = None;
     let mut refine = None;
     if is_zip(&bytes) {
         if let Some(b) = npz_exact(path, &bytes, "full_dims")? {
-            let a = ndarray::Array1::<i64>::read_npy(Cursor::new(&b[..]))
-                .map_err(|e| Error::file(path, npy_problem(e, "full_dims is (X, Y, Z, T)")))?;
-            let n: Vec<i64> = a.to_vec();
-            if n.len() != 4 || n.iter().any(|&v| !(1..=1 << 20).contains(&v)) {
-                return Err(Error::file(
-                    path,
-                    format!("full_dims {n:?} is not four positive cell counts (X, Y, Z, T)"),
-                ));
-            }
-            full = Some(Dims::new(
-                n[0] as usize,
-                n[1] as usize,
-                n[2] as usize,
-                n[3] as usize,
-            ));
+            full = Some(parse_full_dims(path, &b)?);
         }
         if let Some(b) = npz_exact(path, &bytes, "refine")? {
-            let a = ndarray::Array1::<f32>::read_npy(Cursor::new(&b[..]))
-                .map_err(|e| Error::file(path, npy_problem(e, "refine is (passes, max_step)")))?;
-            let r = a.to_vec();
-            if r.len() != 2 || !(0.0..=100.0).contains(&r[0]) || !(r[1] > 0.0 && r[1] <= 10.0) {
-                return Err(Error::file(
-                    path,
-                    format!("refine {r:?} is not (passes 0..=100, max_step in (0, 10] cells)"),
-                ));
-            }
-            refine = Some(crate::resolution::Refine {
-                passes: r[0] as usize,
-                max_step: r[1],
-            });
+            refine = Some(parse_refine(path, &b)?);
         }
     }
     // The archive is let go before `u` is made from its member: the peak of a read is
@@ -496,5 +612,71 @@ mod tests {
         same(&decode_flow(&path, &shifted[1..]).unwrap(), &u);
         same(&decode_flow(&path, &npy).unwrap(), &u);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A flow file as `register` writes it is read straight into the components, with its
+    /// grids and refinement, as the whole-file path reads it; a file that is not the usual
+    /// one, or not sound, is left to that path (and its errors).
+    #[test]
+    fn the_usual_flow_file_is_read_directly() {
+        let u = flow();
+        let dir = std::env::temp_dir().join(format!("l0flow-npy-direct-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("u.npz");
+        let full = Dims::new(6, 8, 4, 10);
+        let refine = crate::resolution::Refine {
+            passes: 3,
+            max_step: 0.5,
+        };
+        write_flow_for(&path, &u, full, Some(refine)).unwrap();
+        let direct = stream_flow_file(&path).expect("the usual file takes the direct path");
+        let whole = read_flow_file_whole(&path).unwrap();
+        same(&direct.u, &u);
+        same(&whole.u, &u);
+        assert_eq!((direct.full, whole.full), (full, full));
+        assert_eq!(direct.refine, Some(refine));
+        assert_eq!(whole.refine, Some(refine));
+
+        // Truncated anywhere: no direct result, and the whole-file path's error.
+        let bytes = std::fs::read(&path).unwrap();
+        for cut in [bytes.len() - 1, bytes.len() / 2, 200] {
+            let short = dir.join(format!("short{cut}.npz"));
+            std::fs::write(&short, &bytes[..cut]).unwrap();
+            assert!(stream_flow_file(&short).is_none(), "cut at {cut}");
+            assert!(read_flow_file(&short).is_err(), "cut at {cut}");
+        }
+        // A flipped data byte fails the member's CRC: refused, not read.
+        let mut bad = bytes.clone();
+        let at = bytes.windows(6).position(|w| w == b"\x93NUMPY").unwrap() + 200;
+        bad[at] ^= 0x40;
+        let flipped = dir.join("flipped.npz");
+        std::fs::write(&flipped, &bad).unwrap();
+        assert!(stream_flow_file(&flipped).is_none());
+        // A non-finite value: the whole-file path names it.
+        let mut nan = u.clone();
+        nan.comp_mut(2)[7] = f32::NAN;
+        let nan_path = dir.join("nan.npz");
+        write_flow(&nan_path, &nan).unwrap();
+        assert!(stream_flow_file(&nan_path).is_none());
+        let e = read_flow_file(&nan_path).unwrap_err().to_string();
+        assert!(e.contains("non-finite"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn only_a_plain_f32_header_is_read_directly() {
+        let h = "{'descr': '<f4', 'fortran_order': False, 'shape': (4, 2, 3, 4, 5), }   \n";
+        assert_eq!(plain_f32_shape(h), Some(vec![4, 2, 3, 4, 5]));
+        let h = "{'descr': '<f4', 'fortran_order': False, 'shape': (4, 64, 64, 64, 64)}  \n";
+        assert_eq!(plain_f32_shape(h), Some(vec![4, 64, 64, 64, 64]));
+        for other in [
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (4, 2, 3, 4, 5), }",
+            "{'descr': '>f4', 'fortran_order': False, 'shape': (4, 2, 3, 4, 5), }",
+            "{'descr': '<f4', 'fortran_order': True, 'shape': (4, 2, 3, 4, 5), }",
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (4, 0, 3, 4, 5), }",
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (4, x, 3, 4, 5), }",
+        ] {
+            assert_eq!(plain_f32_shape(other), None, "{other}");
+        }
     }
 }
