@@ -583,13 +583,19 @@ mod tests {
         }
     }
 
-    /// The usual file (an f32 `.npz` as `register` writes it) is viewed in place; the
-    /// others (f64, data not aligned for f32) take the reading path: all give the flow.
+    /// A fresh folder for one test's files.
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("l0flow-npy-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    /// The usual file (an f32 `.npz` as `register` writes it) reads as written, and so do
+    /// `.npy` bytes viewed in place (aligned f32) or parsed (f64, data not aligned).
     #[test]
     fn every_layout_of_a_flow_reads_as_written() {
         let u = flow();
-        let dir = std::env::temp_dir().join(format!("l0flow-npy-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = scratch("layouts");
         let path = dir.join("u.npz");
         write_flow(&path, &u).unwrap();
         let file = read_flow_file(&path).unwrap();
@@ -620,8 +626,7 @@ mod tests {
     #[test]
     fn the_usual_flow_file_is_read_directly() {
         let u = flow();
-        let dir = std::env::temp_dir().join(format!("l0flow-npy-direct-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = scratch("direct");
         let path = dir.join("u.npz");
         let full = Dims::new(6, 8, 4, 10);
         let refine = crate::resolution::Refine {
