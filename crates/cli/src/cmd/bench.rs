@@ -306,6 +306,26 @@ impl Job for BenchJob {
                 traffic::FILL_HOLES as f64,
                 &mut || be.fill_holes(&v, Some(&gu), &mut v2),
             );
+            // The in-between's passes as it runs them (in place, over the holes, on the
+            // CPU), from a copy of the resolved flow so that every repetition fills the
+            // same holes: counted at the copy's bytes, the holes' traffic on top.
+            let mut v3 = be.vector(d)?;
+            let mut failed = None;
+            row(
+                &mut rows,
+                "copy + fill holes ×4",
+                traffic::COPY_VECTOR as f64,
+                &mut || {
+                    be.copy_vector(&v, &mut v3);
+                    let passes = l0flow_core::interpolate::FILL_PASSES;
+                    if let Err(e) = be.fill_holes_passes(&mut v3, passes, &gu) {
+                        failed = Some(e);
+                    }
+                },
+            );
+            if let Some(e) = failed {
+                return Err(e.into());
+            }
         }
         let mut coarse = be.scalar(d.halved())?;
         row(&mut rows, "restrict", traffic::RESTRICT, &mut || {
