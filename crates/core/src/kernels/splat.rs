@@ -707,8 +707,9 @@ pub fn fill_holes(src: &VecField4, fallback: Option<&VecField4>, out: &mut VecFi
 
 /// `passes` passes of [`fill_holes`] on `u` in place, the last with `fallback`: the same
 /// bits as passing `u` back and forth through a second field, in time and memory that
-/// follow the holes rather than the grid (a pass copied every cell, 4 passes of 16 bytes
-/// a cell and a second field of the grid's size, where a few per cent are holes).
+/// follow the holes rather than the grid (each two-field pass read and wrote every cell,
+/// 32 bytes a cell, through a second field of the grid's size, where a few per cent are
+/// holes).
 pub fn fill_holes_in_place(u: &mut VecField4, passes: usize, fallback: &VecField4) {
     assert_eq!(fallback.dims(), u.dims(), "fill_holes_in_place: dims");
     let mut holes: Vec<usize> = u
