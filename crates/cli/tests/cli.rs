@@ -56,11 +56,42 @@ fn assert_clean_failure(o: &Output, what: &str) {
     );
 }
 
-fn tmpdir(name: &str) -> PathBuf {
+/// A fresh folder for one test, removed when the test passes and kept when it fails, to
+/// be looked at (every run used to leave its folders behind).
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Scratch {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn tmpdir(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("l0flow-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// Copies the bundled droplets A frames `first..=last` into a fresh folder.
@@ -941,7 +972,6 @@ fn interpolate_writes_openvdb_for_blender_and_houdini() {
         .filter(|n| n.ends_with(".partial"))
         .collect();
     assert!(partial.is_empty(), "half-written files left: {partial:?}");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
