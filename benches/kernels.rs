@@ -118,15 +118,6 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
             out
         })
     });
-    // warp through a composition: reads du (16), u1 (16) and ψ (4), writes 4
-    grp.throughput(Throughput::Bytes(40 * cells));
-    grp.bench_function(BenchmarkId::new("warp_composed", name), |bch| {
-        bch.iter(|| {
-            let out = be.warp_composed(&ga, &gu, &gg, &mut s);
-            be.finish();
-            out
-        })
-    });
     // restriction: reads the fine field (4 per fine cell), writes 1/16 of it
     let mut coarse = be.scalar(d.halved()).unwrap();
     grp.throughput(Throughput::Bytes(4 * cells + cells / 4));

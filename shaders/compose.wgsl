@@ -1,6 +1,5 @@
 // Composition of backward maps (SPEC §5): out(p) = du(p) + u1(p - du(p)).
-// CPU twin: kernels::compose::compose. warp_composed samples psi through the composed map
-// without storing it: W(psi, compose(u1, du)); CPU twin kernels::compose::warp_composed.
+// CPU twin: kernels::compose::compose.
 
 @group(0) @binding(1) var<storage, read> ax: array<f32>;
 @group(0) @binding(2) var<storage, read> ay: array<f32>;
@@ -14,9 +13,6 @@
 @group(0) @binding(10) var<storage, read_write> oy: array<f32>;
 @group(0) @binding(11) var<storage, read_write> oz: array<f32>;
 @group(0) @binding(12) var<storage, read_write> ot: array<f32>;
-
-@group(0) @binding(13) var<storage, read> psi: array<f32>;
-@group(0) @binding(14) var<storage, read_write> wdst: array<f32>;
 
 // du(p) + u1(p - du(p)) at cell i.
 fn composed_at(i: u32) -> vec4<f32> {
@@ -54,16 +50,4 @@ fn compose(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     oy[i] = u.y;
     oz[i] = u.z;
     ot[i] = u.w;
-}
-
-@compute @workgroup_size(256)
-fn warp_composed(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let i = cell_id(wid, nwg, lid);
-    if (i >= P.n) { return; }
-    let s = stencil(vec4<f32>(coords(i)) - composed_at(i), dims());
-    var acc = 0.0;
-    for (var k = 0u; k < 8u; k++) {
-        acc += s.w[k] * ((1.0 - s.fx) * psi[s.row[k] + s.x0] + s.fx * psi[s.row[k] + s.x1]);
-    }
-    wdst[i] = acc;
 }

@@ -196,15 +196,6 @@ pub trait SamplingOps: Buffers {
     fn prolong(&self, coarse: &Self::Vector, fine: &mut Self::Vector);
     /// `out(p) = du(p) + u1(p − du(p))` ([`crate::kernels::compose`]).
     fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector);
-    /// `out = W(ψ, compose(u1, du))` without storing the composed map
-    /// ([`crate::kernels::compose::warp_composed`]).
-    fn warp_composed(
-        &self,
-        psi: &Self::Scalar,
-        u1: &Self::Vector,
-        du: &Self::Vector,
-        out: &mut Self::Scalar,
-    );
 }
 
 /// Linear algebra: the u-step's matrix-free operator, its preconditioner and smoother,

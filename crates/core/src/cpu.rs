@@ -143,9 +143,6 @@ impl SamplingOps for CpuBackend {
     fn compose(&self, u1: &VecField4, du: &VecField4, out: &mut VecField4) {
         kernels::compose::compose(u1, du, out)
     }
-    fn warp_composed(&self, psi: &Field4, u1: &VecField4, du: &VecField4, out: &mut Field4) {
-        kernels::compose::warp_composed(psi, u1, du, out)
-    }
 }
 
 impl LinearOps for CpuBackend {

@@ -116,9 +116,11 @@ struct LevelWork<B: Backend> {
     base: B::Scalar,
     /// W(src, trial u): the error checks.
     warped: B::Scalar,
+    /// The data term's gradient; with [`GradientChoice::Target`] made once a level.
     g: B::Vector,
-    /// The target's gradient, for the mean gradient only (not allocated otherwise).
-    g_tmp: Option<B::Vector>,
+    /// The target's gradient, for the mean gradient only (not allocated otherwise), made
+    /// once a level: the target does not move.
+    g_tgt: Option<B::Vector>,
     b: B::Vector,
     du: B::Vector,
     u: B::Vector,
@@ -140,17 +142,27 @@ impl<B: Backend> LevelWork<B> {
         let mut tgt = be.scalar(dims)?;
         be.clamp_band(raw_src, band, &mut src);
         be.clamp_band(raw_tgt, band, &mut tgt);
+        let mut g = be.vector(dims)?;
+        let g_tgt = match gradient {
+            GradientChoice::Mean => {
+                let mut g_tgt = be.vector(dims)?;
+                be.gradient(&tgt, &mut g_tgt);
+                Some(g_tgt)
+            }
+            GradientChoice::Target => {
+                be.gradient(&tgt, &mut g);
+                None
+            }
+            GradientChoice::Source => None,
+        };
         Ok(LevelWork {
             dims,
             src,
             tgt,
             base: be.scalar(dims)?,
             warped: be.scalar(dims)?,
-            g: be.vector(dims)?,
-            g_tmp: match gradient {
-                GradientChoice::Mean => Some(be.vector(dims)?),
-                _ => None,
-            },
+            g,
+            g_tgt,
             b: be.vector(dims)?,
             du: be.vector(dims)?,
             u: be.vector(dims)?,
@@ -410,13 +422,13 @@ fn residual_iteration<B: Backend>(
     }
     let t0 = Instant::now();
     be.warp(&w.src, &w.u, 1.0, &mut w.base);
-    match (params.gradient, &mut w.g_tmp) {
-        (GradientChoice::Mean, Some(g_tmp)) => {
-            be.gradient(&w.tgt, g_tmp);
+    // The target's gradient was made with the level's buffers.
+    match (params.gradient, &w.g_tgt) {
+        (GradientChoice::Mean, Some(g_tgt)) => {
             be.gradient(&w.base, &mut w.b);
-            be.mean_vector(g_tmp, &w.b, &mut w.g);
+            be.mean_vector(g_tgt, &w.b, &mut w.g);
         }
-        (GradientChoice::Target, _) => be.gradient(&w.tgt, &mut w.g),
+        (GradientChoice::Target, _) => {}
         _ => be.gradient(&w.base, &mut w.g),
     }
     let (linear_iters, l0_steps, kept, new_err) = match params.method {
@@ -479,12 +491,6 @@ fn l0_increment<B: Backend>(
         lin: &mut w.lin,
     };
     let s = solve::l0::increment(be, params, &data, &guard, current, max_steps, &mut scratch)?;
-    if s.error < current {
-        // `b` is free once the steps are done: it takes the best increment, and `u_new`
-        // the deformation composed with it.
-        std::mem::swap(&mut w.b, &mut w.u_new);
-        be.compose(&w.u, &w.b, &mut w.u_new);
-    }
     Ok((s.linear_iters, s.steps, s.kept, s.error))
 }
 

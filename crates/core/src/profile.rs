@@ -54,8 +54,6 @@ pub mod traffic {
     pub const PROLONG: u64 = 17;
     /// Composition: read du 16 and u1 16 (taps cached), write 16.
     pub const COMPOSE: u64 = 48;
-    /// Warp through a composition: read du 16, u1 16 and ψ 4 (taps cached), write 4.
-    pub const WARP_COMPOSED: u64 = 40;
     /// SPEC §6 error: read two scalars.
     pub const ERROR: u64 = 8;
     /// Blend: read two scalars, write one.
@@ -300,13 +298,6 @@ forward!(SAMPLING_OPS: SamplingOps {
         => [bytes self.cells_v(fine) * traffic::PROLONG as f64];
     fn compose(&self, u1: &Self::Vector, du: &Self::Vector, out: &mut Self::Vector)
         => [bytes self.cells_v(u1) * traffic::COMPOSE as f64];
-    fn warp_composed(
-        &self,
-        psi: &Self::Scalar,
-        u1: &Self::Vector,
-        du: &Self::Vector,
-        out: &mut Self::Scalar
-    ) => [bytes self.cells_s(psi) * traffic::WARP_COMPOSED as f64];
 });
 
 forward!(LINEAR_OPS: LinearOps {

@@ -145,15 +145,6 @@ pub const KERNELS: &[Kernel] = &[
         binds: "rrrr rrrr wwww",
         twin_tests: &[INTERPOLATING],
     },
-    Kernel {
-        entry: "warp_composed",
-        file: "compose.wgsl",
-        cpu_twin: "kernels::compose::warp_composed",
-        ops: &["warp_composed"],
-        scalars: &[],
-        binds: "rrrr rrrr r w",
-        twin_tests: &[INTERPOLATING],
-    },
     // metric.wgsl
     Kernel {
         entry: "error_partials",

@@ -183,14 +183,6 @@ fn interpolating_kernels() {
         c.compose(&u, &du, &mut cv);
         g.compose(&gu, &gdu, &mut gv);
         close_v("compose", &cv, &g.download_vector(&gv).unwrap(), STENCIL);
-        c.warp_composed(&a, &u, &du, &mut co);
-        g.warp_composed(&ga, &gu, &gdu, &mut go);
-        close_s(
-            "warp_composed",
-            &co,
-            &g.download_scalar(&go).unwrap(),
-            STENCIL,
-        );
         c.project_step(&a, &b, 1.5, 0.5, &mut cv);
         g.project_step(&ga, &gb, 1.5, 0.5, &mut gv);
         close_v(

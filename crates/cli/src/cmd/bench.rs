@@ -188,12 +188,6 @@ impl Job for BenchJob {
         row(&mut rows, "compose", traffic::COMPOSE as f64, &mut || {
             be.compose(&gu, &g, &mut v)
         });
-        row(
-            &mut rows,
-            "warp ∘ compose",
-            traffic::WARP_COMPOSED as f64,
-            &mut || be.warp_composed(&ga, &gu, &v2, &mut s),
-        );
         row(&mut rows, "gradient", traffic::GRADIENT as f64, &mut || {
             be.gradient(&ga, &mut v)
         });

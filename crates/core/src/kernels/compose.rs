@@ -4,8 +4,8 @@
 use multiversion::multiversion;
 
 use super::gather::{Gather, RowTaps};
-use super::{par_planes4_init, par_planes_init};
-use crate::field::{Field4, VecField4};
+use super::par_planes4_init;
+use crate::field::VecField4;
 
 /// `out(p) = du(p) + u1(p − du(p))`, so that `W(W(ψ, u1), du) = W(ψ, out)`.
 ///
@@ -62,67 +62,6 @@ fn compose_row(
             *o += v;
         }
     }
-}
-
-/// Scratch of [`warp_composed`]: the taps, and the four components of the composed
-/// displacement of a row.
-struct ComposedScratch {
-    taps: RowTaps,
-    w: [Vec<f32>; 4],
-}
-
-/// `out(p) = ψ(p − w(p))` with `w(p) = du(p) + u1(p − du(p))`: `W(ψ, compose(u1, du))`
-/// without storing the composed map — what the L0 loop measures for every trial step,
-/// composing for real only the steps it keeps. Equal, bit for bit, to [`compose`]
-/// followed by [`super::warp::warp`] with α = 1.
-pub fn warp_composed(psi: &Field4, u1: &VecField4, du: &VecField4, out: &mut Field4) {
-    let d = u1.dims();
-    assert_eq!(du.dims(), d);
-    assert_eq!(psi.dims(), d);
-    assert_eq!(out.dims(), d);
-    let src = psi.data();
-    let gather = Gather::new(d);
-    let c = u1.comps();
-    let u1c = [&c[0][..], &c[1][..], &c[2][..], &c[3][..]];
-    par_planes_init(
-        d,
-        out.data_mut(),
-        || ComposedScratch {
-            taps: RowTaps::new(d.nx),
-            w: std::array::from_fn(|_| vec![0.0; d.nx]),
-        },
-        |t, z, plane, s| {
-            for y in 0..d.ny {
-                let (j0, nx) = (d.idx(0, y, z, t), d.nx);
-                let v: [&[f32]; 4] = std::array::from_fn(|c| &du.comp(c)[j0..j0 + nx]);
-                let out = &mut plane[y * nx..(y + 1) * nx];
-                warp_composed_row(&gather, [y, z, t], src, u1c, v, s, out);
-            }
-        },
-    );
-}
-
-/// One row of [`warp_composed`] (multiversioned as `warp_row` is).
-#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
-fn warp_composed_row(
-    gather: &Gather,
-    row: [usize; 3],
-    src: &[f32],
-    u1: [&[f32]; 4],
-    du: [&[f32]; 4],
-    s: &mut ComposedScratch,
-    out: &mut [f32],
-) {
-    let nx = out.len();
-    gather.taps(row, 1.0, du, &mut s.taps);
-    gather.sample4(&mut s.taps, u1, s.w.each_mut().map(|w| &mut w[..nx]));
-    for (w, v) in s.w.iter_mut().zip(du) {
-        for (w, v) in w[..nx].iter_mut().zip(v) {
-            *w += v; // = du + u1(p − du), bit for bit (IEEE addition commutes)
-        }
-    }
-    gather.taps(row, 1.0, s.w.each_ref().map(|w| &w[..nx]), &mut s.taps);
-    gather.sample(&mut s.taps, src, out);
 }
 
 #[cfg(test)]
@@ -200,28 +139,5 @@ mod tests {
             let want = if y % 2 == 1 { all.at(i) } else { u1.at(i) };
             assert_eq!(got.at(i), want, "cell {i}");
         }
-    }
-
-    #[test]
-    fn warp_composed_is_compose_then_warp() {
-        let d = Dims::new(7, 6, 5, 4);
-        let psi = Field4::from_fn(d, |[x, y, z, t]| {
-            (x as f32 * 0.7).sin() * 3.0 + y as f32 - 0.5 * z as f32 + 0.25 * t as f32
-        });
-        let u1 = smooth_u1(d);
-        let du = VecField4::from_fn(d, |[x, y, z, t]| {
-            Vec4::new(
-                0.2 * t as f32,
-                -(x as f32 * 0.3).sin(),
-                0.5,
-                0.1 * y as f32 - 0.2 * z as f32,
-            )
-        });
-        let mut u = VecField4::zeros(d);
-        compose(&u1, &du, &mut u);
-        let (mut want, mut got) = (Field4::zeros(d), Field4::zeros(d));
-        crate::kernels::warp::warp(&psi, &u, 1.0, &mut want);
-        warp_composed(&psi, &u1, &du, &mut got);
-        assert_eq!(got, want);
     }
 }

@@ -1,5 +1,4 @@
-//! Quadrilinear sampling a whole x-row at a time, for the gather kernels (warp, compose,
-//! the warp through a composition).
+//! Quadrilinear sampling a whole x-row at a time, for the gather kernels (warp, compose).
 //!
 //! [`super::Stencil`] samples one cell: it clamps four coordinates, builds eight row
 //! indices and eight weights, then loads sixteen taps. Done cell by cell that is a long

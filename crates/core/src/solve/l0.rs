@@ -85,7 +85,7 @@ fn step<B: Backend>(
 }
 
 /// Where each step is measured (the paper's error guard): `W(source, compose(u, du))`
-/// against the data term's target, `warped` the scratch for the warped field.
+/// against the data term's target.
 pub struct Guard<'a, B: Backend> {
     /// The level's source (band-clamped), not yet warped.
     pub source: &'a B::Scalar,
@@ -94,15 +94,17 @@ pub struct Guard<'a, B: Backend> {
 }
 
 /// The buffers an increment works in: `b` and `mask` are scratch, `du` the current step,
-/// `best` the best increment so far and `warped` the guard's warped source.
+/// `best` the deformation composed with the best step so far and `warped` the guard's
+/// warped source.
 pub struct Scratch<'a, B: Backend> {
-    /// The right-hand side (scratch).
+    /// The right-hand side, then the step's composed deformation (scratch).
     pub b: &'a mut B::Vector,
     /// The v-step's kept cells (scratch).
     pub mask: &'a mut B::Mask,
     /// The increment of the current step.
     pub du: &'a mut B::Vector,
-    /// The best increment, when [`L0Stats::error`] improves on the current error.
+    /// `compose(u, du)` of the best step, when [`L0Stats::error`] improves on the
+    /// current error.
     pub best: &'a mut B::Vector,
     /// `W(source, compose(u, du))` of the last step.
     pub warped: &'a mut B::Scalar,
@@ -119,7 +121,8 @@ pub struct Scratch<'a, B: Backend> {
 /// improved on the `current` error yet, with κ > 1 the increment restarts from zero at the
 /// next, stiffer weight (a fresh solve rather than one anchored, v = D du, to the
 /// overshoot: a trust-region step); with κ = 1 it ends there.
-/// When the returned error is below `current`, the best increment is in `s.best`.
+/// When the returned error is below `current`, `u` composed with the best step is in
+/// `s.best`.
 #[allow(clippy::too_many_arguments)]
 pub fn increment<B: Backend>(
     be: &B,
@@ -149,9 +152,11 @@ pub fn increment<B: Backend>(
                 "the L0 u-step produced non-finite values (β_A = {beta_a})"
             )));
         }
-        // Measure the step through the composition, and keep a copy of the best increment
-        // (a copy is a tenth of a composition's cost; the caller composes the best once).
-        be.warp_composed(guard.source, guard.u, s.du, s.warped);
+        // Measure the step through the composition, made in `b` (free until the next
+        // step's right-hand side); the best composition is kept by swapping buffers, so a
+        // kept step costs neither a copy nor a second composition.
+        be.compose(guard.u, s.du, s.b);
+        be.warp(guard.source, s.b, 1.0, s.warped);
         let e = be.error(s.warped, data.target);
         // A step that gains less than `l0_step_factor` on the best so far is the last.
         let small_gain =
@@ -159,7 +164,7 @@ pub fn increment<B: Backend>(
         if e < stats.error {
             stats.error = e;
             stats.kept = kept;
-            be.copy_vector(s.du, s.best);
+            std::mem::swap(s.b, s.best);
             if small_gain {
                 break;
             }

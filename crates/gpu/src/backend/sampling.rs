@@ -97,11 +97,4 @@ impl SamplingOps for GpuBackend {
             &vec_bufs(&[u1, du, out]),
         );
     }
-
-    fn warp_composed(&self, psi: &GpuScalar, u1: &GpuVector, du: &GpuVector, out: &mut GpuScalar) {
-        let mut b = vec_bufs(&[u1, du]);
-        b.push(&psi.buf);
-        b.push(&out.buf);
-        self.run("warp_composed", Params::grid(psi.dims), &[], &b);
-    }
 }
