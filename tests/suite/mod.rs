@@ -133,9 +133,58 @@ fn increment_from_zero<B: Backend>(
         warped: &mut warped,
         lin: &mut w,
     };
-    let s =
-        solve::l0::increment(be, p, &data, &guard, f64::INFINITY, max_steps, &mut scratch).unwrap();
+    let s = solve::l0::increment(
+        be,
+        p,
+        &data,
+        &guard,
+        f64::INFINITY,
+        p.beta_a0,
+        max_steps,
+        &mut scratch,
+    )
+    .unwrap();
     (s, best)
+}
+
+/// `beta_coarse` is the weight of the levels coarser than `l0_levels` and of nothing else:
+/// with L0 on every level it changes no bit; on a two-level pyramid with L0 on the finest
+/// it changes the result; and a coarse weight above `beta_max` (which caps the growth of
+/// β_A only) still runs each coarse increment's one step.
+pub fn beta_coarse_acts_on_the_coarse_levels_only<B: Backend>(be: &B) {
+    let d = Dims::cube(16);
+    let a = ball4(d, [7.0, 7.5, 8.0, 7.5], 4.5);
+    let b = ball4(d, [9.0, 7.0, 8.0, 8.5], 4.5);
+    let run = |l0_levels: usize, beta_coarse: f32| {
+        let p = Params {
+            levels: Some(2),
+            l0_levels,
+            beta_coarse,
+            beta_max: Params::default().beta_a0,
+            project: false,
+            ..Params::default()
+        };
+        register(be, &a, &b, &p, &mut |_| {}).unwrap()
+    };
+    let (every_1, every_3) = (run(2, 1.0), run(2, 3.0));
+    assert_eq!(
+        every_1.u, every_3.u,
+        "L0 on every level: no level is coarse"
+    );
+    let (finest_1, finest_3) = (run(1, 1.0), run(1, 3.0));
+    assert_ne!(
+        finest_1.u, finest_3.u,
+        "the coarse level's weight must matter"
+    );
+    for r in [&finest_1, &finest_3] {
+        let coarse = &r.report.levels[0];
+        assert!(!coarse.iterations.is_empty());
+        for it in &coarse.iterations {
+            assert_eq!(it.l0_steps, 1, "one step a coarse increment");
+            assert!(it.linear_iters > 0, "the step above beta_max ran: {it:?}");
+        }
+        assert!(r.report.final_error < 0.5 * r.report.initial_error);
+    }
 }
 
 /// L2 is the L0 u-step with v ≡ 0 and β_A = β_S.
@@ -818,6 +867,9 @@ macro_rules! backend_suite {
                 [1.0, -1.5, 0.5, 1.0]
             ));
             t!(l2_is_l0_with_v_zero, |be| suite::l2_is_l0_with_v_zero(be));
+            t!(beta_coarse_acts_on_the_coarse_levels_only, |be| {
+                suite::beta_coarse_acts_on_the_coarse_levels_only(be)
+            });
             t!(pcg_and_jacobi_agree, |be| suite::pcg_and_jacobi_agree(be));
             t!(multigrid_agrees_with_pcg, |be| {
                 suite::multigrid_agrees_with_pcg(be)

@@ -119,6 +119,13 @@ pub struct Params {
     /// `β_A0`, whose smoothness finds the large motion (`docs/tuning.md` §8). 1 = the finest
     /// level only (the default); a number ≥ the level count = every level.
     pub l0_levels: usize,
+    /// The smoothness weight of the levels coarser than `l0_levels` (L0): their one step
+    /// is the L2 increment at this weight instead of `β_A0`. Stiffer than the finest
+    /// level's, so that the coarse levels find the large motion as one smooth field and
+    /// the finest level's steps add the detail: in-betweens 19–25 % closer to the
+    /// simulated half-way take on the droplets, registrations as close or closer, at
+    /// about the finest level's cost (`docs/tuning.md` §14; 4 lost the droplets' drop).
+    pub beta_coarse: f32,
     /// Linear solver of the u-step.
     pub solver: LinearSolver,
     /// Relative residual tolerance of the linear solve.
@@ -180,6 +187,7 @@ impl Default for Params {
             l0_iters: 6,
             l0_step_factor: 0.98,
             l0_levels: 1,
+            beta_coarse: 1.0,
             solver: LinearSolver::Pcg,
             tol: 1e-2,
             max_linear_iters: 200,
@@ -251,6 +259,7 @@ impl Params {
         pos("beta_s", self.beta_s())?;
         pos("beta_t", self.beta_t)?;
         pos("beta_a0", self.beta_a0)?;
+        pos("beta_coarse", self.beta_coarse)?;
         pos("beta_max", self.beta_max)?;
         pos("tol", self.tol)?;
         pos("project_max_step", self.project_max_step)?;

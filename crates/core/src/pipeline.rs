@@ -439,13 +439,14 @@ fn residual_iteration<B: Backend>(
             (s.iterations, 1, 0, w.error_of(be, true))
         }
         Method::L0 => {
-            // Levels coarser than `l0_levels` take the first (v = 0) step only.
-            let steps = if level < params.l0_levels {
-                params.l0_iters
+            // Levels coarser than `l0_levels` take the first (v = 0) step only, at the
+            // coarse levels' weight.
+            let (beta_a0, steps) = if level < params.l0_levels {
+                (params.beta_a0, params.l0_iters)
             } else {
-                1
+                (params.beta_coarse, 1)
             };
-            l0_increment(be, params, w, err, steps)?
+            l0_increment(be, params, w, err, beta_a0, steps)?
         }
     };
     let accepted = new_err < err;
@@ -471,6 +472,7 @@ fn l0_increment<B: Backend>(
     params: &Params,
     w: &mut LevelWork<B>,
     current: f64,
+    beta_a0: f32,
     max_steps: usize,
 ) -> Result<(usize, usize, usize, f64)> {
     let data = solve::l0::DataTerm {
@@ -490,7 +492,16 @@ fn l0_increment<B: Backend>(
         warped: &mut w.warped,
         lin: &mut w.lin,
     };
-    let s = solve::l0::increment(be, params, &data, &guard, current, max_steps, &mut scratch)?;
+    let s = solve::l0::increment(
+        be,
+        params,
+        &data,
+        &guard,
+        current,
+        beta_a0,
+        max_steps,
+        &mut scratch,
+    )?;
     Ok((s.linear_iters, s.steps, s.kept, s.error))
 }
 

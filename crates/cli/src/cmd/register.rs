@@ -52,9 +52,14 @@ pub struct ParamArgs {
     #[arg(long)]
     pub l0_iters: Option<usize>,
     /// How many of the finest pyramid levels run the L0 steps (L0; coarser levels take
-    /// the L2 increment at β_A0). 1 = the finest only; 99 = every level, as in the paper.
+    /// the L2 increment at --beta-coarse). 1 = the finest only; 99 = every level, as in
+    /// the paper.
     #[arg(long)]
     pub l0_levels: Option<usize>,
+    /// Smoothness weight of the levels coarser than --l0-levels (L0; default 1, twice
+    /// β_A0: the large motion found as one smooth field).
+    #[arg(long)]
+    pub beta_coarse: Option<f32>,
     /// Consecutive slow residual iterations (error ratio above the level's stop factor)
     /// that end a level; 1 = the paper's rule. Default 2.
     #[arg(long)]
@@ -115,6 +120,7 @@ impl ParamArgs {
             kappa,
             l0_iters,
             l0_levels,
+            beta_coarse,
             stop_patience,
             stop_factor_finest,
             l0_step_factor,

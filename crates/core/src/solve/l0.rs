@@ -113,7 +113,7 @@ pub struct Scratch<'a, B: Backend> {
 }
 
 /// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
-/// with β_A growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
+/// with β_A from `beta_a0` growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
 /// go on only while the error falls ("increase β_A … after each iteration when error was
 /// reduced") and, after the first, only while a step gains at least `l0_step_factor` on
 /// the best so far (a step gaining less is kept, when best, and is the last: the level's
@@ -130,17 +130,21 @@ pub fn increment<B: Backend>(
     data: &DataTerm<'_, B>,
     guard: &Guard<'_, B>,
     current: f64,
+    beta_a0: f32,
     max_steps: usize,
     s: &mut Scratch<'_, B>,
 ) -> Result<L0Stats> {
-    let mut beta_a = params.beta_a0;
+    let mut beta_a = beta_a0;
     let mut stats = L0Stats {
         error: f64::INFINITY,
         ..L0Stats::default()
     };
     // The first step starts from du = 0 (and sets it), as does a restart.
     let mut from_zero = true;
-    while stats.steps < max_steps && beta_a <= params.beta_max * (1.0 + 1e-6) {
+    // β_max caps the growth only: the first step runs at `beta_a0` whatever it is (a
+    // coarse level's weight may exceed it).
+    while stats.steps < max_steps && (stats.steps == 0 || beta_a <= params.beta_max * (1.0 + 1e-6))
+    {
         let (kept, it) = step(
             be, params, beta_a, data, s.b, s.mask, s.du, from_zero, s.lin,
         )?;
