@@ -113,14 +113,14 @@ pub struct Scratch<'a, B: Backend> {
 }
 
 /// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps
-/// with β_A from `beta_a0` growing by κ (or held, κ = 1), each composed with `u` and measured; the steps
-/// go on only while the error falls ("increase β_A … after each iteration when error was
-/// reduced") and, after the first, only while a step gains at least `l0_step_factor` on
-/// the best so far (a step gaining less is kept, when best, and is the last: the level's
-/// next residual iteration, re-linearised, gains more for its time). While no step has
-/// improved on the `current` error yet, with κ > 1 the increment restarts from zero at the
-/// next, stiffer weight (a fresh solve rather than one anchored, v = D du, to the
-/// overshoot: a trust-region step); with κ = 1 it ends there.
+/// with β_A from `beta_a0` growing by κ (or held, κ = 1), each composed with `u` and
+/// measured; the steps go on only while the error falls ("increase β_A … after each
+/// iteration when error was reduced") and, after the first, only while a step gains at
+/// least `l0_step_factor` on the best so far (a step gaining less is kept, when best, and
+/// is the last: the level's next residual iteration, re-linearised, gains more for its
+/// time). While no step has improved on the `current` error yet, with κ > 1 the increment
+/// restarts from zero at the next, stiffer weight (a fresh solve rather than one anchored,
+/// v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
 /// When the returned error is below `current`, `u` composed with the best step is in
 /// `s.best`.
 #[allow(clippy::too_many_arguments)]
