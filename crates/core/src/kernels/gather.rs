@@ -4,10 +4,10 @@
 //! indices and eight weights, then loads sixteen taps. Done cell by cell that is a long
 //! chain of scalar work per cell — measured, the warp through a composition ran at 27 ns a
 //! cell at 64⁴ on 2 threads, a twentieth of the copy bandwidth. Here the same arithmetic
-//! runs in passes over the cells of a row, in structure-of-arrays form: one pass makes
-//! every cell's taps (a base index and four fractions), then one pass per (t, z, y) tap row
-//! loads and accumulates. The passes are straight loops that the compiler vectorises, and
-//! the bound is checked once per row instead of once per cell.
+//! is split in two passes over the cells of a row: one makes every cell's taps (a base
+//! index and four fractions) in straight loops the compiler vectorises, the other loads
+//! and sums each cell's sixteen taps with the weights in registers; the bound is checked
+//! once per row instead of once per cell.
 //!
 //! Every value is computed by the same floating-point operations in the same order as
 //! [`super::Stencil::new`] and [`super::Stencil::apply`] (unit tests compare bit for bit),
@@ -18,25 +18,36 @@ use crate::field::Dims;
 /// One cell's taps along an axis of `n` cells: the lower tap and the weight of the upper
 /// one, for `pos` clamped to `[0, n − 1]` — [`super::taps`], whose upper tap is always the
 /// lower one plus one cell (or the same cell on an axis of one cell).
+///
+/// The same numbers as `taps`, in operations that vectorise: `taps` truncates through a
+/// saturating `as i32`, which LLVM lowers to compares and branches per lane (measured,
+/// half of the warp's time at 64⁴ went to this pass); here the clamped position is made
+/// finite first and truncated without the saturation, in 32-bit integers.
 #[inline(always)]
-fn axis_tap(pos: f32, n: usize) -> (usize, f32) {
+fn axis_tap(pos: f32, n: usize) -> (u32, f32) {
     if n <= 1 {
         return (0, 0.0);
     }
     let p = pos.clamp(0.0, (n - 1) as f32);
-    // As in `taps`: p ≥ 0 (NaN casts to 0), so the truncation is a floor.
-    let i0 = (p as i32 as usize).min(n - 2);
+    // NaN passes the clamp and casts to 0 in `taps`: the same lower tap, and its weight
+    // stays NaN below (`p − 0`).
+    let q = if p.is_nan() { 0.0 } else { p };
+    // SAFETY: 0 ≤ q ≤ n − 1, and an axis of `Gather` is shorter than 2³¹ cells (its grid
+    // has at most 2³² − 1 cells, checked in `Gather::new`), so q is finite and its
+    // truncation fits an i32 — `to_int_unchecked`'s requirement.
+    let i = unsafe { q.to_int_unchecked::<i32>() } as u32;
+    // As in `taps`: p ≥ 0, so the truncation is a floor.
+    let i0 = i.min((n - 2) as u32);
     (i0, p - i0 as f32)
 }
 
 /// The taps of the cells of one row: every cell's lower tap as a linear index, and its
 /// four fractions (the weights of the upper taps along x, y, z, t).
 pub(crate) struct RowTaps {
-    base: Vec<usize>,
+    /// 32-bit (the grid's cell count fits, `Gather::new`): the pass that makes them
+    /// vectorises in 32-bit lanes.
+    base: Vec<u32>,
     frac: [Vec<f32>; 4],
-    /// The weights of the eight (t, z, y) tap rows of every cell, made by
-    /// [`Gather::weights`] for [`Gather::sample4`], which shares them among the components.
-    w: [Vec<f32>; 8],
 }
 
 impl RowTaps {
@@ -45,7 +56,6 @@ impl RowTaps {
         RowTaps {
             base: vec![0; nx],
             frac: std::array::from_fn(|_| vec![0.0; nx]),
-            w: std::array::from_fn(|_| vec![0.0; nx]),
         }
     }
 }
@@ -62,6 +72,8 @@ pub(crate) struct Gather {
     /// The offset of the upper tap along each axis: the axis' stride, or 0 on an axis of
     /// one cell (where both taps are the same cell, as in `taps`).
     step: [usize; 4],
+    /// The strides of y, z and t, 32-bit (see `RowTaps::base`).
+    stride: [u32; 3],
     /// The offset of each of the eight (t, z, y) tap rows from the lower tap, in the
     /// summation order of `Stencil`: t, then z, then y.
     row_offset: [usize; 8],
@@ -70,7 +82,15 @@ pub(crate) struct Gather {
 
 impl Gather {
     /// Sampling on `dims`.
+    ///
+    /// # Panics
+    /// If the grid has 2³² cells or more (a 4D field of 16 GiB a component: the tap
+    /// indices are 32-bit).
     pub fn new(dims: Dims) -> Self {
+        assert!(
+            u32::try_from(dims.len()).is_ok(),
+            "gather: grid {dims} has 2³² cells or more"
+        );
         let s = dims.strides();
         let n = dims.as_array();
         let step: [usize; 4] = std::array::from_fn(|a| if n[a] > 1 { s[a] } else { 0 });
@@ -80,6 +100,7 @@ impl Gather {
         Gather {
             dims,
             step,
+            stride: [s[1], s[2], s[3]].map(|s| s as u32),
             row_offset,
             max_offset: step.iter().sum(),
         }
@@ -92,17 +113,20 @@ impl Gather {
     pub fn taps(&self, [y, z, t]: [usize; 3], alpha: f32, disp: [&[f32]; 4], out: &mut RowTaps) {
         let nx = disp[0].len();
         let d = self.dims;
-        let s = d.strides();
+        let [sy, sz, st] = self.stride;
         let [dx, dy, dz, dt] = disp.map(|r| &r[..nx]);
         let base = &mut out.base[..nx];
         let [fx, fy, fz, ft] = out.frac.each_mut().map(|f| &mut f[..nx]);
         let (yf, zf, tf) = (y as f32, z as f32, t as f32);
         for j in 0..nx {
-            let (x0, wx) = axis_tap(j as f32 - alpha * dx[j], d.nx);
+            // j < nx < 2³¹: through i32, the same value as `j as f32`, in a vector lane.
+            let xf = j as i32 as f32;
+            let (x0, wx) = axis_tap(xf - alpha * dx[j], d.nx);
             let (y0, wy) = axis_tap(yf - alpha * dy[j], d.ny);
             let (z0, wz) = axis_tap(zf - alpha * dz[j], d.nz);
             let (t0, wt) = axis_tap(tf - alpha * dt[j], d.nt);
-            base[j] = t0 * s[3] + z0 * s[2] + y0 * s[1] + x0;
+            // Below the cell count (each tap ≤ its axis' last cell), so no wrap.
+            base[j] = t0 * st + z0 * sz + y0 * sy + x0;
             fx[j] = wx;
             fy[j] = wy;
             fz[j] = wz;
@@ -115,7 +139,7 @@ impl Gather {
     /// go unchecked).
     #[inline(always)]
     fn check(&self, taps: &RowTaps, nx: usize, len: usize) {
-        let top = taps.base[..nx].iter().copied().max().unwrap_or(0);
+        let top = taps.base[..nx].iter().copied().max().unwrap_or(0) as usize;
         assert!(
             nx <= taps.base.len() && top.checked_add(self.max_offset).is_some_and(|m| m < len),
             "gather: field smaller than its grid"
@@ -134,7 +158,14 @@ impl Gather {
         self.sample_fields(taps, data, out);
     }
 
-    /// Samples `C` fields at the same taps, the tap rows' weights made once for all.
+    /// Samples `C` fields at the same taps, one field after the other, each in one pass
+    /// over the cells: a cell's eight tap-row weights made in registers, its sixteen taps
+    /// summed in `Stencil`'s order. Why one pass: as eight passes (one per tap row, the
+    /// weights in scratch) every tap row re-read and re-wrote the output and re-read the
+    /// fractions, the weight and the base — twice the memory operations of the loads
+    /// themselves. Why one field at a time: the components are separate allocations whose
+    /// tap rows fall in the same first-level cache sets (the strides are powers of two),
+    /// and all four fields' at once evicted each other (measured, compose 2.6× slower).
     #[inline(always)]
     fn sample_fields<const C: usize>(
         &self,
@@ -145,53 +176,29 @@ impl Gather {
         let Some(nx) = out.first().map(|o| o.len()) else {
             return;
         };
-        Self::weights(taps, nx);
+        let base = &taps.base[..nx];
+        let [fx, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
+        let (off, sx) = (self.row_offset, self.step[0]);
         for (d, o) in data.into_iter().zip(out) {
-            let o = &mut o[..nx];
             self.check(taps, nx, d.len());
-            o.fill(0.0);
-            for k in 0..8 {
-                // SAFETY: `check` proved base[j] + max_offset < d.len() for j < nx, and
-                // row_offset[k] + step[0] ≤ max_offset.
-                unsafe { self.accumulate(taps, k, d, o) };
-            }
-        }
-    }
-
-    /// Stores the weight `(w_t·w_z)·w_y` of each of the eight tap rows of the first `nx`
-    /// cells in `taps.w`: the weights and the operations of `Stencil`.
-    #[inline(always)]
-    fn weights(taps: &mut RowTaps, nx: usize) {
-        let [_, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
-        for (k, wk) in taps.w.iter_mut().enumerate() {
-            let wk = &mut wk[..nx];
-            let (hi_t, hi_z, hi_y) = (k >> 2 & 1 == 1, k >> 1 & 1 == 1, k & 1 == 1);
+            let o = &mut o[..nx];
             for j in 0..nx {
-                let wt = if hi_t { ft[j] } else { 1.0 - ft[j] };
-                let wz = if hi_z { fz[j] } else { 1.0 - fz[j] };
-                let wy = if hi_y { fy[j] } else { 1.0 - fy[j] };
-                wk[j] = wt * wz * wy;
+                let (wx, wy, wz, wt) = (fx[j], fy[j], fz[j], ft[j]);
+                let b = base[j] as usize;
+                let mut acc = 0.0f32;
+                for (k, off) in off.iter().enumerate() {
+                    // The weight (w_t·w_z)·w_y of tap row k, in Stencil's order (t, z, y).
+                    let wt = if k >> 2 & 1 == 1 { wt } else { 1.0 - wt };
+                    let wz = if k >> 1 & 1 == 1 { wz } else { 1.0 - wz };
+                    let wy = if k & 1 == 1 { wy } else { 1.0 - wy };
+                    let i = b + off;
+                    // SAFETY: `check` proved base[j] + max_offset < d.len(), and
+                    // off + sx ≤ max_offset.
+                    let (a, c) = unsafe { (*d.get_unchecked(i), *d.get_unchecked(i + sx)) };
+                    acc += wt * wz * wy * ((1.0 - wx) * a + wx * c);
+                }
+                o[j] = acc;
             }
-        }
-    }
-
-    /// `out[j] += w_k(j)·((1 − fx)·data[i] + fx·data[i + step_x])`, `i` = base[j] plus
-    /// tap row k's offset, `w_k` from [`weights`](Self::weights): one (t, z, y) row of
-    /// every cell's stencil, in `Stencil`'s order.
-    ///
-    /// # Safety
-    /// `base[j] + max_offset < data.len()` for every `j < out.len()`.
-    #[inline(always)]
-    unsafe fn accumulate(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
-        let nx = out.len();
-        let off = self.row_offset[k];
-        let sx = self.step[0];
-        let (base, fx, w) = (&taps.base[..nx], &taps.frac[0][..nx], &taps.w[k][..nx]);
-        for j in 0..nx {
-            let i = base[j] + off;
-            // SAFETY: i + sx ≤ base[j] + max_offset < data.len() (the caller's promise).
-            let (a, b) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
-            out[j] += w[j] * ((1.0 - fx[j]) * a + fx[j] * b);
         }
     }
 }

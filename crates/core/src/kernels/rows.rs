@@ -206,8 +206,76 @@ impl Run {
 /// have one), the others in one long pass over the whole run. Compiled also for the
 /// wider vector units (multiversion picks one at run time): additions only, the same
 /// bits in every version.
+///
+/// Most runs lie inside the grid along z and t, and most of their rows inside along y:
+/// those rows take [`neighbour_sum_inside`], one pass of eight loads and one store a cell,
+/// where the passes below load and store the sum once for each neighbour (measured, the
+/// neighbour sums were 17 % of a 64⁴ registration, most of it those loads and stores).
 #[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
 pub(crate) fn neighbour_sum_run(u: &[f32], d: Dims, r: Run, sum: &mut [f32]) {
+    let nx = d.nx;
+    if r.rows() == 0 || nx == 0 {
+        return;
+    }
+    let inside_zt = r.z > 0 && r.z + 1 < d.nz && r.t > 0 && r.t + 1 < d.nt;
+    // The run's rows with both y neighbours: ya..yb.
+    let (ya, yb) = (r.y0.max(1), r.y1.min(d.ny.saturating_sub(1)));
+    if !(inside_zt && nx >= 2 && ya < yb) {
+        return neighbour_sum_passes(u, d, r, sum);
+    }
+    let (a, b) = ((ya - r.y0) * nx, (yb - r.y0) * nx);
+    neighbour_sum_inside(u, d, r.i0 + a, &mut sum[a..b]);
+    // The rows at the grid's y borders (at most the run's first and last).
+    let sub = |y0: usize, y1: usize| Run {
+        i0: r.i0 + (y0 - r.y0) * nx,
+        y0,
+        y1,
+        ..r
+    };
+    if r.y0 < ya {
+        neighbour_sum_passes(u, d, sub(r.y0, ya), &mut sum[..a]);
+    }
+    if yb < r.y1 {
+        neighbour_sum_passes(u, d, sub(yb, r.y1), &mut sum[b..]);
+    }
+}
+
+/// [`neighbour_sum_run`] on the whole rows of cells `i0..i0 + sum.len()`, every one of
+/// which has both neighbours along y, z and t (rows of at least two cells): one pass adds
+/// the eight neighbours in axis order, then each row's two ends, which lack one x
+/// neighbour, are summed again without it — the passes' operations, so the same bits.
+#[inline(always)]
+fn neighbour_sum_inside(u: &[f32], d: Dims, i0: usize, sum: &mut [f32]) {
+    let n = sum.len();
+    let [_, sy, sz, st] = d.strides();
+    let at = |off: isize| {
+        let start = (i0 as isize + off) as usize;
+        &u[start..start + n]
+    };
+    let (xm, xp, ym, yp) = (at(-1), at(1), at(-(sy as isize)), at(sy as isize));
+    let (zm, zp, tm, tp) = (
+        at(-(sz as isize)),
+        at(sz as isize),
+        at(-(st as isize)),
+        at(st as isize),
+    );
+    for j in 0..n {
+        sum[j] = xm[j] + xp[j] + ym[j] + yp[j] + zm[j] + zp[j] + tm[j] + tp[j];
+    }
+    let rest = |j: usize, x: f32| x + ym[j] + yp[j] + zm[j] + zp[j] + tm[j] + tp[j];
+    let nx = d.nx;
+    for row in (0..n).step_by(nx) {
+        // x = 0 has no x− neighbour: the passes start it from 0 and add x+.
+        sum[row] = rest(row, 0.0 + xp[row]);
+        // x = nx − 1 has no x+ neighbour: the passes start it from x−.
+        let last = row + nx - 1;
+        sum[last] = rest(last, xm[last]);
+    }
+}
+
+/// [`neighbour_sum_run`] as passes over the run, one neighbour at a time: any run.
+#[inline(always)]
+fn neighbour_sum_passes(u: &[f32], d: Dims, r: Run, sum: &mut [f32]) {
     let nx = d.nx;
     let len = r.rows() * nx;
     if len == 0 {
@@ -349,7 +417,9 @@ mod tests {
     use super::*;
 
     /// A run's neighbour sums and degrees are its rows', bit for bit, on grids with
-    /// one-cell axes and with runs that end before a plane does.
+    /// one-cell axes, with interiors (the one-pass path) and with runs that end before a
+    /// plane does. The values are not sums of a few binary digits, so a different
+    /// summation order would change bits.
     #[test]
     fn runs_are_their_rows_bit_for_bit() {
         for d in [
@@ -357,9 +427,11 @@ mod tests {
             Dims::new(1, 6, 2, 3),
             Dims::new(4, 1, 3, 2),
             Dims::new(3, 5, 1, 1),
+            Dims::new(2, 4, 3, 3),
+            Dims::new(6, 5, 4, 4),
         ] {
             let u: Vec<f32> = (0..d.len())
-                .map(|i| ((i as f32 * 0.61).sin() * 7.0).round() * 0.25)
+                .map(|i| (i as f32 * 0.61).sin() * 7.0 + 1.0 / (1.0 + i as f32))
                 .collect();
             let dx = x_degrees(d.nx);
             for rows in [1, 2, 3, d.ny] {
