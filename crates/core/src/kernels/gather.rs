@@ -48,6 +48,9 @@ pub(crate) struct RowTaps {
     /// vectorises in 32-bit lanes.
     base: Vec<u32>,
     frac: [Vec<f32>; 4],
+    /// The weights of the eight (t, z, y) tap rows of every cell, made by
+    /// [`Gather::weights`] for [`Gather::sample4`], which shares them among the components.
+    w: [Vec<f32>; 8],
 }
 
 impl RowTaps {
@@ -56,6 +59,7 @@ impl RowTaps {
         RowTaps {
             base: vec![0; nx],
             frac: std::array::from_fn(|_| vec![0.0; nx]),
+            w: std::array::from_fn(|_| vec![0.0; nx]),
         }
     }
 }
@@ -158,14 +162,18 @@ impl Gather {
         self.sample_fields(taps, data, out);
     }
 
-    /// Samples `C` fields at the same taps, one field after the other, each in one pass
-    /// over the cells: a cell's eight tap-row weights made in registers, its sixteen taps
-    /// summed in `Stencil`'s order. Why one pass: as eight passes (one per tap row, the
+    /// Samples `C` fields at the same taps, one field after the other, in `Stencil`'s
+    /// order. One field (the warp) is summed in one pass over the cells, each cell's
+    /// eight tap-row weights made in registers: as eight passes (one per tap row, the
     /// weights in scratch) every tap row re-read and re-wrote the output and re-read the
     /// fractions, the weight and the base — twice the memory operations of the loads
-    /// themselves. Why one field at a time: the components are separate allocations whose
-    /// tap rows fall in the same first-level cache sets (the strides are powers of two),
-    /// and all four fields' at once evicted each other (measured, compose 2.6× slower).
+    /// themselves (measured, the warp at 64⁴ in half the time). Several fields (compose's
+    /// four components) keep the passes: their tap-row weights are made once in a
+    /// vectorised pass and shared, and the passes' arithmetic vectorises, where one pass a
+    /// cell runs it in scalar lanes four times over (measured at 64⁴, compose 1.6× slower so).
+    /// Either way one field at a time: the components are separate allocations whose tap
+    /// rows fall in the same first-level cache sets (the strides are powers of two), and
+    /// all four fields' at once evicted each other (measured, compose 2.6× slower).
     #[inline(always)]
     fn sample_fields<const C: usize>(
         &self,
@@ -176,6 +184,20 @@ impl Gather {
         let Some(nx) = out.first().map(|o| o.len()) else {
             return;
         };
+        if C > 1 {
+            Self::weights(taps, nx);
+            for (d, o) in data.into_iter().zip(out) {
+                let o = &mut o[..nx];
+                self.check(taps, nx, d.len());
+                o.fill(0.0);
+                for k in 0..8 {
+                    // SAFETY: `check` proved base[j] + max_offset < d.len() for j < nx,
+                    // and row_offset[k] + step[0] ≤ max_offset.
+                    unsafe { self.accumulate(taps, k, d, o) };
+                }
+            }
+            return;
+        }
         let base = &taps.base[..nx];
         let [fx, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
         let (off, sx) = (self.row_offset, self.step[0]);
@@ -199,6 +221,43 @@ impl Gather {
                 }
                 o[j] = acc;
             }
+        }
+    }
+
+    /// Stores the weight `(w_t·w_z)·w_y` of each of the eight tap rows of the first `nx`
+    /// cells in `taps.w`: the weights and the operations of `Stencil`.
+    #[inline(always)]
+    fn weights(taps: &mut RowTaps, nx: usize) {
+        let [_, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
+        for (k, wk) in taps.w.iter_mut().enumerate() {
+            let wk = &mut wk[..nx];
+            let (hi_t, hi_z, hi_y) = (k >> 2 & 1 == 1, k >> 1 & 1 == 1, k & 1 == 1);
+            for j in 0..nx {
+                let wt = if hi_t { ft[j] } else { 1.0 - ft[j] };
+                let wz = if hi_z { fz[j] } else { 1.0 - fz[j] };
+                let wy = if hi_y { fy[j] } else { 1.0 - fy[j] };
+                wk[j] = wt * wz * wy;
+            }
+        }
+    }
+
+    /// `out[j] += w_k(j)·((1 − fx)·data[i] + fx·data[i + step_x])`, `i` = base[j] plus
+    /// tap row k's offset, `w_k` from [`weights`](Self::weights): one (t, z, y) row of
+    /// every cell's stencil, in `Stencil`'s order.
+    ///
+    /// # Safety
+    /// `base[j] + max_offset < data.len()` for every `j < out.len()`.
+    #[inline(always)]
+    unsafe fn accumulate(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
+        let nx = out.len();
+        let off = self.row_offset[k];
+        let sx = self.step[0];
+        let (base, fx, w) = (&taps.base[..nx], &taps.frac[0][..nx], &taps.w[k][..nx]);
+        for j in 0..nx {
+            let i = base[j] as usize + off;
+            // SAFETY: i + sx ≤ base[j] + max_offset < data.len() (the caller's promise).
+            let (a, b) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
+            out[j] += w[j] * ((1.0 - fx[j]) * a + fx[j] * b);
         }
     }
 }

@@ -262,14 +262,14 @@ fn neighbour_sum_inside(u: &[f32], d: Dims, i0: usize, sum: &mut [f32]) {
     for j in 0..n {
         sum[j] = xm[j] + xp[j] + ym[j] + yp[j] + zm[j] + zp[j] + tm[j] + tp[j];
     }
-    let rest = |j: usize, x: f32| x + ym[j] + yp[j] + zm[j] + zp[j] + tm[j] + tp[j];
     let nx = d.nx;
     for row in (0..n).step_by(nx) {
-        // x = 0 has no x− neighbour: the passes start it from 0 and add x+.
-        sum[row] = rest(row, 0.0 + xp[row]);
-        // x = nx − 1 has no x+ neighbour: the passes start it from x−.
+        // x = 0 has no x− neighbour: the passes start it from 0 and add x+; x = nx − 1
+        // has no x+ neighbour: the passes start it from x−.
         let last = row + nx - 1;
-        sum[last] = rest(last, xm[last]);
+        for (j, x) in [(row, 0.0 + xp[row]), (last, xm[last])] {
+            sum[j] = x + ym[j] + yp[j] + zm[j] + zp[j] + tm[j] + tp[j];
+        }
     }
 }
 
