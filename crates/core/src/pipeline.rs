@@ -98,6 +98,19 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
 const LEVEL_SCALARS: u64 = 4;
 const LEVEL_VECTORS: u64 = 10;
 
+/// Refuses a grid of 2³² cells or more: the gather kernels index cells in 32 bits (one
+/// field of such a grid is 16 GiB, so no machine this runs on registers one whole).
+fn check_indexable(dims: Dims) -> Result<()> {
+    if u32::try_from(dims.len()).is_ok() {
+        return Ok(());
+    }
+    Err(Error::invalid(format!(
+        "cannot register a grid of {dims} ({} cells): at most 2³² − 1 cells; choose a \
+         coarser one with --grid",
+        dims.len()
+    )))
+}
+
 /// Peak backend memory of a registration of `dims`: the raw pyramids of both inputs
 /// (≤ 16/15 of the finest grid each) plus the finest level's work buffers.
 pub fn memory_estimate(dims: Dims, mask_bytes: u64) -> u64 {
@@ -229,6 +242,7 @@ pub fn register_owned<B: Backend>(
     if dims.is_empty() {
         return Err(Error::invalid("cannot register an empty grid"));
     }
+    check_indexable(dims)?;
     be.check_memory(memory_estimate(dims, be.mask_bytes()))?;
     let t0 = Instant::now();
     let (mut source, mut target) = (source, target);
@@ -574,6 +588,13 @@ mod tests {
                 .unwrap(),
             &Dims::new(8, 8, 8, 1)
         );
+    }
+
+    #[test]
+    fn a_grid_of_2_32_cells_is_refused_with_its_size() {
+        assert!(check_indexable(Dims::new(65535, 65537, 1, 1)).is_ok());
+        let e = check_indexable(Dims::new(65536, 65536, 1, 1)).unwrap_err();
+        assert!(e.to_string().contains("4294967296 cells"), "{e}");
     }
 
     #[test]
