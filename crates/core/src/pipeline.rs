@@ -98,15 +98,17 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
 const LEVEL_SCALARS: u64 = 4;
 const LEVEL_VECTORS: u64 = 10;
 
-/// Refuses a grid of 2³² cells or more: the gather kernels index cells in 32 bits (one
-/// field of such a grid is 16 GiB, so no machine this runs on registers one whole).
+/// Refuses a grid of 2³² cells or more, or with an axis of more than 2²⁴ cells: the
+/// gather kernels index cells in 32 bits and take coordinates in f32 (one field of such a
+/// grid is 16 GiB, so no machine this runs on registers one whole).
 fn check_indexable(dims: Dims) -> Result<()> {
-    if u32::try_from(dims.len()).is_ok() {
+    let max_axis = crate::kernels::gather::MAX_AXIS;
+    if u32::try_from(dims.len()).is_ok() && dims.as_array().iter().all(|&n| n <= max_axis) {
         return Ok(());
     }
     Err(Error::invalid(format!(
-        "cannot register a grid of {dims} ({} cells): at most 2³² − 1 cells; choose a \
-         coarser one with --grid",
+        "cannot register a grid of {dims} ({} cells): at most 2³² − 1 cells and {max_axis} \
+         along an axis; choose a coarser one with --grid",
         dims.len()
     )))
 }
@@ -595,6 +597,8 @@ mod tests {
         assert!(check_indexable(Dims::new(65535, 65537, 1, 1)).is_ok());
         let e = check_indexable(Dims::new(65536, 65536, 1, 1)).unwrap_err();
         assert!(e.to_string().contains("4294967296 cells"), "{e}");
+        assert!(check_indexable(Dims::new(1 << 24, 2, 1, 1)).is_ok());
+        assert!(check_indexable(Dims::new(2, (1 << 24) + 1, 1, 1)).is_err());
     }
 
     #[test]

@@ -4,10 +4,11 @@
 //! indices and eight weights, then loads sixteen taps. Done cell by cell that is a long
 //! chain of scalar work per cell — measured, the warp through a composition ran at 27 ns a
 //! cell at 64⁴ on 2 threads, a twentieth of the copy bandwidth. Here the same arithmetic
-//! is split in two passes over the cells of a row: one makes every cell's taps (a base
-//! index and four fractions) in straight loops the compiler vectorises, the other loads
-//! and sums each cell's sixteen taps with the weights in registers; the bound is checked
-//! once per row instead of once per cell.
+//! runs in passes over the cells of a row: one makes every cell's taps (a base index and
+//! four fractions) in straight loops the compiler vectorises, then the taps are loaded and
+//! summed — for one field in one more pass, for several in one pass per (t, z, y) tap row
+//! with the weights shared (`Gather::sample_fields` says why). The bound is checked once
+//! per row instead of once per cell.
 //!
 //! Every value is computed by the same floating-point operations in the same order as
 //! [`super::Stencil::new`] and [`super::Stencil::apply`] (unit tests compare bit for bit),
@@ -32,14 +33,17 @@ fn axis_tap(pos: f32, n: usize) -> (u32, f32) {
     // NaN passes the clamp and casts to 0 in `taps`: the same lower tap, and its weight
     // stays NaN below (`p − 0`).
     let q = if p.is_nan() { 0.0 } else { p };
-    // SAFETY: 0 ≤ q ≤ n − 1, and an axis of `Gather` is shorter than 2³¹ cells (its grid
-    // has at most 2³² − 1 cells, checked in `Gather::new`), so q is finite and its
+    // SAFETY: 0 ≤ q ≤ (n − 1) as f32, and an axis of `Gather` has at most 2²⁴ cells
+    // (checked in `Gather::new`), so n − 1 is exact in f32, q is finite and its
     // truncation fits an i32 — `to_int_unchecked`'s requirement.
     let i = unsafe { q.to_int_unchecked::<i32>() } as u32;
     // As in `taps`: p ≥ 0, so the truncation is a floor.
     let i0 = i.min((n - 2) as u32);
     (i0, p - i0 as f32)
 }
+
+/// The longest axis the gathers sample: 2²⁴ cells, every integer coordinate exact in f32.
+pub(crate) const MAX_AXIS: usize = 1 << 24;
 
 /// The taps of the cells of one row: every cell's lower tap as a linear index, and its
 /// four fractions (the weights of the upper taps along x, y, z, t).
@@ -89,11 +93,11 @@ impl Gather {
     ///
     /// # Panics
     /// If the grid has 2³² cells or more (a 4D field of 16 GiB a component: the tap
-    /// indices are 32-bit).
+    /// indices are 32-bit), or an axis of more than [`MAX_AXIS`] cells.
     pub fn new(dims: Dims) -> Self {
         assert!(
-            u32::try_from(dims.len()).is_ok(),
-            "gather: grid {dims} has 2³² cells or more"
+            u32::try_from(dims.len()).is_ok() && dims.as_array().iter().all(|&n| n <= MAX_AXIS),
+            "gather: grid {dims} has 2³² cells or more, or an axis of more than 2²⁴"
         );
         let s = dims.strides();
         let n = dims.as_array();
@@ -123,7 +127,7 @@ impl Gather {
         let [fx, fy, fz, ft] = out.frac.each_mut().map(|f| &mut f[..nx]);
         let (yf, zf, tf) = (y as f32, z as f32, t as f32);
         for j in 0..nx {
-            // j < nx < 2³¹: through i32, the same value as `j as f32`, in a vector lane.
+            // j < nx ≤ 2²⁴: through i32, the same value as `j as f32`, in a vector lane.
             let xf = j as i32 as f32;
             let (x0, wx) = axis_tap(xf - alpha * dx[j], d.nx);
             let (y0, wy) = axis_tap(yf - alpha * dy[j], d.ny);

@@ -17,7 +17,7 @@ pub mod blend;
 pub mod compose;
 pub mod diff;
 pub mod dot;
-mod gather;
+pub(crate) mod gather;
 pub mod grad;
 pub mod metric;
 pub mod project;
