@@ -102,10 +102,11 @@ const LEVEL_VECTORS: u64 = 10;
 /// gather kernels index cells in 32 bits and take coordinates in f32 (one field of such a
 /// grid is 16 GiB, so no machine this runs on registers one whole).
 fn check_indexable(dims: Dims) -> Result<()> {
-    let max_axis = crate::kernels::gather::MAX_AXIS;
-    if u32::try_from(dims.len()).is_ok() && dims.as_array().iter().all(|&n| n <= max_axis) {
+    use crate::kernels::gather;
+    if gather::samples(dims) {
         return Ok(());
     }
+    let max_axis = gather::MAX_AXIS;
     Err(Error::invalid(format!(
         "cannot register a grid of {dims} ({} cells): at most 2³² − 1 cells and {max_axis} \
          along an axis; choose a coarser one with --grid",

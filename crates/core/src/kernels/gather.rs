@@ -45,6 +45,12 @@ fn axis_tap(pos: f32, n: usize) -> (u32, f32) {
 /// The longest axis the gathers sample: 2²⁴ cells, every integer coordinate exact in f32.
 pub(crate) const MAX_AXIS: usize = 1 << 24;
 
+/// Whether the gathers can sample `dims`: fewer than 2³² cells (the taps are 32-bit
+/// indices) and no axis longer than [`MAX_AXIS`].
+pub(crate) fn samples(dims: Dims) -> bool {
+    u32::try_from(dims.len()).is_ok() && dims.as_array().iter().all(|&n| n <= MAX_AXIS)
+}
+
 /// The taps of the cells of one row: every cell's lower tap as a linear index, and its
 /// four fractions (the weights of the upper taps along x, y, z, t).
 pub(crate) struct RowTaps {
@@ -96,7 +102,7 @@ impl Gather {
     /// indices are 32-bit), or an axis of more than [`MAX_AXIS`] cells.
     pub fn new(dims: Dims) -> Self {
         assert!(
-            u32::try_from(dims.len()).is_ok() && dims.as_array().iter().all(|&n| n <= MAX_AXIS),
+            samples(dims),
             "gather: grid {dims} has 2³² cells or more, or an axis of more than 2²⁴"
         );
         let s = dims.strides();
