@@ -75,7 +75,16 @@ pub fn vstep_mask(u: &VecField4, threshold: f32, mask: &mut [u8]) -> usize {
 }
 
 /// `b += β_A Dᵀv` with `v_a(q) = mask_q · (D_a u)_q`:
-/// `(Dᵀv)_p = Σ_a [p_a > 0]·v_a(p − e_a) − v_a(p)`.
+/// `(Dᵀv)_p = Σ_a [p_a > 0]·v_a(p − e_a) − v_a(p)`. `u` must be finite (the L0 step
+/// checks every `du` it makes).
+///
+/// Kept cells are few (at most a few percent on the finest level, none on most rows), so
+/// a row whose mask and whose lower neighbour rows' masks are all 0 gets `b += 0` alone:
+/// the value the full formula gives there (`β_A · 0`, added; an added `+0` also turns a
+/// `−0` into `+0`, so those bits agree too). The other rows multiply by the mask instead of
+/// branching on it: `1 · v = v`, and `0 · v` (`±0`) leaves every partial sum as it was,
+/// since a sum that starts at `+0` never becomes `−0`. So the bits are those of the
+/// per-cell formula summed in the same order.
 pub fn add_dtv(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
     let d = u.dims();
     let nx = d.nx;
@@ -83,51 +92,92 @@ pub fn add_dtv(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
     par_rows(
         d,
         [b],
-        || vec![0.0f32; nx],
-        |r, [mut o], acc| {
+        || vec![0.0f32; 5 * nx],
+        |r, [mut o], scratch| {
             let i0 = r.i0;
             let (c3, n3) = ([r.y, r.z, r.t], [d.ny, d.nz, d.nt]);
             let m = &mask[i0..i0 + nx];
+            // The row's own mask, then each axis's lower neighbour row's (when it exists).
+            let lower: [Option<&[u8]>; 3] = std::array::from_fn(|a| {
+                (c3[a] > 0).then(|| &mask[i0 - s[a + 1]..i0 - s[a + 1] + nx])
+            });
+            let any = |m: &[u8]| m.iter().any(|&k| k != 0);
+            if !any(m) && lower.iter().flatten().all(|ml| !any(ml)) {
+                for oc in o.iter_mut() {
+                    for oj in oc.iter_mut() {
+                        *oj += beta_a * 0.0;
+                    }
+                }
+                return [];
+            }
+            let (acc, mf) = scratch.split_at_mut(nx);
+            let (mf, mlf) = mf.split_at_mut(nx);
+            for (f, &k) in mf.iter_mut().zip(m) {
+                *f = k as f32;
+            }
+            let mut lows: [&[f32]; 3] = [&[]; 3];
+            let mut rest = mlf;
+            for a in 0..3 {
+                let (head, tail) = rest.split_at_mut(nx);
+                if let Some(ml) = lower[a] {
+                    for (f, &k) in head.iter_mut().zip(ml) {
+                        *f = k as f32;
+                    }
+                }
+                lows[a] = head;
+                rest = tail;
+            }
             for (c, oc) in o.iter_mut().enumerate() {
                 let uc = u.comp(c);
-                let row = &uc[i0..i0 + nx];
-                acc.fill(0.0);
-                for j in 1..nx {
-                    if m[j - 1] != 0 {
-                        acc[j] += row[j] - row[j - 1];
-                    }
-                }
-                for j in 0..nx.saturating_sub(1) {
-                    if m[j] != 0 {
-                        acc[j] -= row[j + 1] - row[j];
-                    }
-                }
-                for a in 0..3 {
-                    let st = s[a + 1];
-                    if c3[a] > 0 {
-                        let (lo, ml) = (&uc[i0 - st..i0 - st + nx], &mask[i0 - st..i0 - st + nx]);
-                        for j in 0..nx {
-                            if ml[j] != 0 {
-                                acc[j] += row[j] - lo[j];
-                            }
-                        }
-                    }
-                    if c3[a] + 1 < n3[a] {
-                        let up = &uc[i0 + st..i0 + st + nx];
-                        for j in 0..nx {
-                            if m[j] != 0 {
-                                acc[j] -= up[j] - row[j];
-                            }
-                        }
-                    }
-                }
+                dtv_row(uc, i0, nx, s, c3, n3, mf, &lows, acc);
                 for (oj, aj) in oc.iter_mut().zip(acc.iter()) {
-                    *oj += beta_a * aj;
+                    *oj += beta_a * *aj;
                 }
             }
             []
         },
     );
+}
+
+/// `acc = (Dᵀv)` of component data `uc` on the row starting at `i0`, the masks as 0/1
+/// floats: the row's own `m`, and each axis's lower neighbour row's in `lows` (used only
+/// where that row exists).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn dtv_row(
+    uc: &[f32],
+    i0: usize,
+    nx: usize,
+    s: [usize; 4],
+    c3: [usize; 3],
+    n3: [usize; 3],
+    m: &[f32],
+    lows: &[&[f32]; 3],
+    acc: &mut [f32],
+) {
+    let row = &uc[i0..i0 + nx];
+    acc.fill(0.0);
+    for j in 1..nx {
+        acc[j] += m[j - 1] * (row[j] - row[j - 1]);
+    }
+    for j in 0..nx.saturating_sub(1) {
+        acc[j] -= m[j] * (row[j + 1] - row[j]);
+    }
+    for a in 0..3 {
+        let st = s[a + 1];
+        if c3[a] > 0 {
+            let (lo, ml) = (&uc[i0 - st..i0 - st + nx], &lows[a][..nx]);
+            for j in 0..nx {
+                acc[j] += ml[j] * (row[j] - lo[j]);
+            }
+        }
+        if c3[a] + 1 < n3[a] {
+            let up = &uc[i0 + st..i0 + st + nx];
+            for j in 0..nx {
+                acc[j] -= m[j] * (up[j] - row[j]);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -235,6 +285,88 @@ mod tests {
             }
             for (w, g) in want.iter().zip(b.comp(c)) {
                 assert!((w - g).abs() < 1e-4);
+            }
+        }
+    }
+
+    /// The branching form `add_dtv` replaced: each kept cell's differences added where
+    /// its mask is set, every row computed.
+    fn add_dtv_branching(u: &VecField4, mask: &[u8], beta_a: f32, b: &mut VecField4) {
+        let d = u.dims();
+        let s = d.strides();
+        for i in 0..d.len() {
+            let [x, y, z, t] = d.coords(i);
+            let c3 = [x, y, z, t];
+            let n4 = [d.nx, d.ny, d.nz, d.nt];
+            for c in 0..4 {
+                let uc = u.comp(c);
+                let mut acc = 0.0f32;
+                // x first, lower then upper, then y, z, t: the row kernel's order.
+                for a in 0..4 {
+                    if a == 0 {
+                        if x > 0 && mask[i - 1] != 0 {
+                            acc += uc[i] - uc[i - 1];
+                        }
+                        if x + 1 < d.nx && mask[i] != 0 {
+                            acc -= uc[i + 1] - uc[i];
+                        }
+                        continue;
+                    }
+                    if c3[a] > 0 && mask[i - s[a]] != 0 {
+                        acc += uc[i] - uc[i - s[a]];
+                    }
+                    if c3[a] + 1 < n4[a] && mask[i] != 0 {
+                        acc -= uc[i + s[a]] - uc[i];
+                    }
+                }
+                b.comp_mut(c)[i] += beta_a * acc;
+            }
+        }
+    }
+
+    #[test]
+    fn dtv_rows_are_the_branching_form_bit_for_bit() {
+        // Few kept cells in clusters (most rows none), values of both signs, and −0 in b
+        // where the rows without kept cells must still turn it into +0.
+        for d in [
+            Dims::new(7, 5, 4, 3),
+            Dims::new(1, 4, 3, 5),
+            Dims::new(9, 1, 2, 2),
+        ] {
+            let u = VecField4::from_fn(d, |[x, y, z, t]| {
+                let h = |k: usize| ((x * 31 + y * 17 + z * 7 + t * 3 + k * 11) % 13) as f32;
+                Vec4::new(
+                    h(0) * 0.37 - 2.0,
+                    h(1) * -0.11,
+                    h(2) * 0.013 - 0.07,
+                    h(3) * 1.7,
+                )
+            });
+            let mask: Vec<u8> = (0..d.len())
+                .map(|i| {
+                    let [x, y, z, t] = d.coords(i);
+                    (x <= 2 && (x + 2 * y + 3 * z + 5 * t) % 11 == 0) as u8
+                })
+                .collect();
+            assert!(mask.iter().any(|&m| m != 0));
+            let b0 = VecField4::from_fn(d, |[x, y, _, t]| match (x + y + t) % 3 {
+                0 => Vec4::splat(-0.0),
+                1 => Vec4::new(0.5, -0.25, 3.0, -0.0),
+                _ => Vec4::ZERO,
+            });
+            for beta in [0.5f32, 1.3] {
+                let (mut got, mut want) = (b0.clone(), b0.clone());
+                add_dtv(&u, &mask, beta, &mut got);
+                add_dtv_branching(&u, &mask, beta, &mut want);
+                for c in 0..4 {
+                    for (i, (g, w)) in got.comp(c).iter().zip(want.comp(c)).enumerate() {
+                        assert_eq!(
+                            g.to_bits(),
+                            w.to_bits(),
+                            "{d:?} comp {c} cell {i}: {g} vs {w}"
+                        );
+                    }
+                }
             }
         }
     }
