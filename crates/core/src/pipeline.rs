@@ -132,6 +132,10 @@ struct LevelWork<B: Backend> {
     base: B::Scalar,
     /// W(src, trial u): the error checks.
     warped: B::Scalar,
+    /// `warped` is W(src, u) (for the current `u`): the next residual iteration or
+    /// projection pass takes it instead of warping again (the same kernel on the same
+    /// inputs, so the same values).
+    warped_is_u: bool,
     /// The data term's gradient; with [`GradientChoice::Target`] made once a level.
     g: B::Vector,
     /// The target's gradient, for the mean gradient only (not allocated otherwise), made
@@ -177,6 +181,7 @@ impl<B: Backend> LevelWork<B> {
             tgt,
             base: be.scalar(dims)?,
             warped: be.scalar(dims)?,
+            warped_is_u: false,
             g,
             g_tgt,
             b: be.vector(dims)?,
@@ -188,11 +193,33 @@ impl<B: Backend> LevelWork<B> {
         })
     }
 
-    /// Error of W(src, u) against the target; leaves W(src, u) in `warped`.
+    /// Error of W(src, u) (`which_new`: of W(src, u_new)) against the target; leaves
+    /// that warp in `warped`.
     fn error_of(&mut self, be: &B, which_new: bool) -> f64 {
         let u = if which_new { &self.u_new } else { &self.u };
         be.warp(&self.src, u, 1.0, &mut self.warped);
+        self.warped_is_u = !which_new;
         be.error(&self.warped, &self.tgt)
+    }
+
+    /// Keeps `u_new` as `u` (an accepted step), whose warp is in `warped` when
+    /// `warped_is_new`.
+    fn accept_new(&mut self, warped_is_new: bool) {
+        std::mem::swap(&mut self.u, &mut self.u_new);
+        self.warped_is_u = warped_is_new;
+    }
+
+    /// W(src, u) into `base`, the data term's source: the warp an error check left in
+    /// `warped` when there is one (the buffers swap), else a warp.
+    fn warp_base(&mut self, be: &B) {
+        if self.warped_is_u {
+            #[cfg(test)]
+            tests::check_reused_warp(be, &self.src, &self.u, &self.warped);
+            std::mem::swap(&mut self.base, &mut self.warped);
+        } else {
+            be.warp(&self.src, &self.u, 1.0, &mut self.base);
+        }
+        self.warped_is_u = false;
     }
 }
 
@@ -360,6 +387,7 @@ pub fn register_owned<B: Backend>(
     // Errors are reported on the raw finest grids (the levels work on band-clamped ones).
     let raw_error = |w: &mut LevelWork<B>| {
         be.warp(&raw_src[0], &w.u, 1.0, &mut w.warped);
+        w.warped_is_u = false;
         be.error(&w.warped, &raw_tgt[0])
     };
     let projection = if params.project {
@@ -438,7 +466,7 @@ fn residual_iteration<B: Backend>(
         return Err(Error::Interrupted);
     }
     let t0 = Instant::now();
-    be.warp(&w.src, &w.u, 1.0, &mut w.base);
+    w.warp_base(be);
     // The target's gradient was made with the level's buffers.
     match (params.gradient, &w.g_tgt) {
         (GradientChoice::Mean, Some(g_tgt)) => {
@@ -448,12 +476,12 @@ fn residual_iteration<B: Backend>(
         (GradientChoice::Target, _) => {}
         _ => be.gradient(&w.base, &mut w.g),
     }
-    let (linear_iters, l0_steps, kept, new_err) = match params.method {
+    let (linear_iters, l0_steps, kept, new_err, warped_is_new) = match params.method {
         Method::L2 => {
             be.data_rhs(&w.g, &w.base, &w.tgt, &mut w.b);
             let s = solve::l2::solve(be, params, &w.g, &w.b, &mut w.du, &mut w.lin)?;
             be.compose(&w.u, &w.du, &mut w.u_new);
-            (s.iterations, 1, 0, w.error_of(be, true))
+            (s.iterations, 1, 0, w.error_of(be, true), true)
         }
         Method::L0 => {
             // Levels coarser than `l0_levels` take the first (v = 0) step only, at the
@@ -468,7 +496,7 @@ fn residual_iteration<B: Backend>(
     };
     let accepted = new_err < err;
     if accepted {
-        std::mem::swap(&mut w.u, &mut w.u_new);
+        w.accept_new(warped_is_new);
     }
     Ok(IterationReport {
         error: new_err,
@@ -483,7 +511,7 @@ fn residual_iteration<B: Backend>(
 
 /// The L0 increment ([`solve::l0::increment`]) of one residual iteration, composed with
 /// `u` into `u_new` when it improves on the `current` error. Returns (linear iterations,
-/// steps, kept cells, error).
+/// steps, kept cells, error, whether `warped` is the warp by `u_new`).
 fn l0_increment<B: Backend>(
     be: &B,
     params: &Params,
@@ -491,7 +519,7 @@ fn l0_increment<B: Backend>(
     current: f64,
     beta_a0: f32,
     max_steps: usize,
-) -> Result<(usize, usize, usize, f64)> {
+) -> Result<(usize, usize, usize, f64, bool)> {
     let data = solve::l0::DataTerm {
         g: &w.g,
         source: &w.base,
@@ -519,7 +547,7 @@ fn l0_increment<B: Backend>(
         max_steps,
         &mut scratch,
     )?;
-    Ok((s.linear_iters, s.steps, s.kept, s.error))
+    Ok((s.linear_iters, s.steps, s.kept, s.error, s.warped_is_best))
 }
 
 /// The band (in cells) of the projection's per-cell correction (SPEC §5), on the finest
@@ -537,7 +565,12 @@ fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
         }
-        be.warp(&w.src, &w.u, 1.0, &mut w.warped);
+        if w.warped_is_u {
+            #[cfg(test)]
+            tests::check_reused_warp(be, &w.src, &w.u, &w.warped);
+        } else {
+            be.warp(&w.src, &w.u, 1.0, &mut w.warped);
+        }
         be.project_step(
             &w.warped,
             &w.tgt,
@@ -548,7 +581,7 @@ fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<
         be.compose(&w.u, &w.du, &mut w.u_new);
         let e = w.error_of(be, true);
         if e < err {
-            std::mem::swap(&mut w.u, &mut w.u_new);
+            w.accept_new(true);
             err = e;
             kept += 1;
         } else {
@@ -567,6 +600,63 @@ fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// Warps taken from an error check instead of made again, in this test process.
+    static REUSED: AtomicUsize = AtomicUsize::new(0);
+
+    /// A reused warp must be the warp a fresh call makes, bit for bit.
+    pub(super) fn check_reused_warp<B: Backend>(
+        be: &B,
+        src: &B::Scalar,
+        u: &B::Vector,
+        warped: &B::Scalar,
+    ) {
+        let mut fresh = be.scalar(be.scalar_dims(src)).unwrap();
+        be.warp(src, u, 1.0, &mut fresh);
+        let (a, b) = (
+            be.download_scalar(&fresh).unwrap(),
+            be.download_scalar(warped).unwrap(),
+        );
+        assert!(
+            a.data()
+                .iter()
+                .zip(b.data())
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "a reused warp differs from W(src, u)"
+        );
+        REUSED.fetch_add(1, Ordering::Relaxed);
+    }
+
+    #[test]
+    fn the_warps_an_error_check_left_are_reused_and_are_the_warp_of_u() {
+        // A ball moving 1.5 cells along x and growing: several residual iterations on
+        // each level, L0 steps and the projection on the finest.
+        let d = Dims::cube(16);
+        let ball = |cx: f32, r: f32| {
+            Field4::from_fn(d, |[x, y, z, t]| {
+                let c = cx + 0.05 * t as f32;
+                ((x as f32 - c).powi(2) + (y as f32 - 8.0).powi(2) + (z as f32 - 7.5).powi(2))
+                    .sqrt()
+                    - r
+            })
+        };
+        let (a, b) = (ball(7.0, 4.0), ball(8.5, 4.5));
+        let before = REUSED.load(Ordering::Relaxed);
+        for method in [Method::L0, Method::L2] {
+            let params = Params {
+                method,
+                project: true,
+                ..Params::default()
+            };
+            let r = register(&crate::cpu::CpuBackend, &a, &b, &params, &mut |_| {}).unwrap();
+            assert!(r.report.final_error < 0.5 * r.report.initial_error);
+        }
+        assert!(
+            REUSED.load(Ordering::Relaxed) > before + 4,
+            "no warp was reused"
+        );
+    }
 
     #[test]
     fn pyramid_halves_to_a_coarsest_of_about_8() {

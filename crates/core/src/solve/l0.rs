@@ -29,6 +29,9 @@ pub struct L0Stats {
     pub kept: usize,
     /// SPEC §6 error of the best step (∞ before any step).
     pub error: f64,
+    /// The last step was the best: [`Scratch::warped`] is then `W(source, best)`, the
+    /// data term's source of the next residual iteration when the step is kept.
+    pub warped_is_best: bool,
 }
 
 /// The data term of a linearised problem: `g` and the residual `ψs − ψt`, whose normal
@@ -165,6 +168,7 @@ pub fn increment<B: Backend>(
         // A step that gains less than `l0_step_factor` on the best so far is the last.
         let small_gain =
             stats.steps > 1 && e < current && e >= f64::from(params.l0_step_factor) * stats.error;
+        stats.warped_is_best = e < stats.error;
         if e < stats.error {
             stats.error = e;
             stats.kept = kept;

@@ -58,7 +58,8 @@ pub fn pcg<B: Backend>(
         be.residual(g, p, b, x, &mut w.r)
     };
     let [mut rz, _] = be.precondition(g, p, &w.r, &mut w.z);
-    be.copy_vector(&w.z, &mut w.d);
+    // d = z: a swap instead of a copy (the first update writes z before anything reads it).
+    std::mem::swap(&mut w.z, &mut w.d);
     let target = tol * tol * bb;
     let rr0 = rr;
     let mut k = 0;
