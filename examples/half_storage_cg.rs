@@ -11,9 +11,11 @@
 //! band-clamped A and B (band 5), `g` the gradient of A, right-hand side `g (A − B)`,
 //! `β_T = 0.01`, `β = 0.5`. The 16-bit solver keeps `g`, `r`, `z`, `d` and `q` in 16 bits
 //! and the iterate `x` in f32 (224 → 136 bytes a cell per iteration, counted as
-//! `l0flow bench` counts the f32 one). Its kernels convert each row to f32 scratch, run the
-//! operator's per-cell formula, and convert back; they are a measurement, not the
-//! product's kernels (no multiversioning, no runs of several rows, no GPU twin).
+//! `l0flow bench` counts the f32 one). Two forms of its kernels, both compiled for AVX2 +
+//! F16C: one converts runs of cells to f32 scratch, runs the operator's per-cell formula
+//! and converts back (f16 and bf16); one converts eight cells at a time in registers (f16).
+//! They are a measurement, not the product's kernels (no GPU twin; the sums are not in the
+//! shipped kernels' order). BENCHMARKS.md, session 19, has the numbers.
 
 // The kernels index several component arrays by the same cell index.
 #![allow(clippy::needless_range_loop)]
@@ -25,20 +27,22 @@ fn main() {
     eprintln!("half_storage_cg measures x86-64 kernels (AVX2 + F16C); nothing to do here");
 }
 
+#[cfg(target_arch = "x86_64")]
+#[path = "support/ustep_system.rs"]
+mod ustep_system;
+
 /// Everything: the 16-bit kernels use x86-64 intrinsics.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use std::path::PathBuf;
     use std::time::Instant;
 
     use half::{bf16, f16};
     use rayon::prelude::*;
 
     use l0flow::core::backend::prelude::*;
-    use l0flow::core::io::{load, LoadOptions};
     use l0flow::core::kernels::ustep::OpParams;
     use l0flow::core::solve::{linear_solve_from_zero, LinearWork};
-    use l0flow::core::{cpu::CpuBackend, Dims, Field4, Params, VecField4};
+    use l0flow::core::{cpu::CpuBackend, Dims, Params, VecField4};
 
     /// A 16-bit float the rows convert through. The conversions are inlined into the
     /// kernels, which are compiled for AVX2 + F16C (checked at start-up).
@@ -140,6 +144,22 @@ mod x86 {
             .map(|(k, (((a, b), c), d))| (k, [a, b, c, d]))
     }
 
+    /// The (t, z) planes next to plane `k` along z and t that exist (z − 1, z + 1,
+    /// t − 1, t + 1).
+    fn neighbour_planes(dm: Dims, k: usize) -> Vec<usize> {
+        let (nz, nt) = (dm.nz, dm.nt);
+        let (t, z) = (k / nz, k % nz);
+        [
+            (z > 0, k.wrapping_sub(1)),
+            (z + 1 < nz, k + 1),
+            (t > 0, k.wrapping_sub(nz)),
+            (t + 1 < nt, k + nz),
+        ]
+        .into_iter()
+        .filter_map(|(ok, kk)| ok.then_some(kk))
+        .collect()
+    }
+
     /// `q = A d` (the operator of SPEC §4.3) with 16-bit storage; returns `d·q` (of the
     /// stored `q`). Each (t, z) plane converts its own plane of `d` and `g` and the four
     /// neighbour planes of `d` (z ± 1, t ± 1), so every value is converted up to five times.
@@ -168,18 +188,9 @@ mod x86 {
         scr: &mut [f32],
     ) -> f64 {
         let dm = d.d;
-        let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+        let (nx, ny) = (dm.nx, dm.ny);
         let n = nx * ny;
-        let (t, z) = (k / nz, k % nz);
-        let planes: Vec<usize> = [
-            (z > 0, k.wrapping_sub(1)),
-            (z + 1 < nz, k + 1),
-            (t > 0, k.wrapping_sub(nz)),
-            (t + 1 < nt, k + nz),
-        ]
-        .into_iter()
-        .filter_map(|(ok, kk)| ok.then_some(kk))
-        .collect();
+        let planes = neighbour_planes(dm, k);
         let rows = (RUN_CELLS / nx).max(1);
         let mut dot = 0.0f64;
         for y0 in (0..ny).step_by(rows) {
@@ -529,18 +540,12 @@ mod x86 {
             qo: [&mut [f16]; 4],
         ) -> f64 {
             let dm = d.d;
-            let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+            let (nx, ny) = (dm.nx, dm.ny);
             let n = nx * ny;
-            let (t, z) = (k / nz, k % nz);
-            let planes: Vec<usize> = [
-                (z > 0, k.wrapping_sub(1)),
-                (z + 1 < nz, k + 1),
-                (t > 0, k.wrapping_sub(nz)),
-                (t + 1 < nt, k + nz),
-            ]
-            .into_iter()
-            .filter_map(|(ok, kk)| ok.then_some(kk * n))
-            .collect();
+            let planes: Vec<usize> = neighbour_planes(dm, k)
+                .into_iter()
+                .map(|kk| kk * n)
+                .collect();
             let base = k * n;
             let (bt, b) = (_mm256_set1_ps(p.beta_t), _mm256_set1_ps(p.beta));
             let mut dot = _mm256_setzero_ps();
@@ -797,28 +802,8 @@ mod x86 {
             is_x86_feature_detected!("avx2") && is_x86_feature_detected!("f16c"),
             "this measurement needs an x86-64 CPU with AVX2 and F16C"
         );
-        let args: Vec<String> = std::env::args().skip(1).collect();
-        let default = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/droplets");
-        let (a_dir, b_dir) = match &args[..] {
-            [a, b, ..] => (PathBuf::from(a), PathBuf::from(b)),
-            _ => (default.join("A"), default.join("B")),
-        };
-        let get = |p: &PathBuf| load(p, LoadOptions::default()).expect("loading").field;
-        let (a, b) = (get(&a_dir), get(&b_dir));
-        let d = a.dims();
+        let super::ustep_system::System { dims: d, g, rhs, p } = super::ustep_system::from_args();
         let be = CpuBackend;
-        let (mut sa, mut sb) = (Field4::zeros(d), Field4::zeros(d));
-        be.clamp_band(&a, 5.0, &mut sa);
-        be.clamp_band(&b, 5.0, &mut sb);
-        let mut g = VecField4::zeros(d);
-        be.gradient(&sa, &mut g);
-        let mut rhs = VecField4::zeros(d);
-        be.data_rhs(&g, &sa, &sb, &mut rhs);
-        let p = OpParams {
-            beta_t: 0.01,
-            beta: 0.5,
-        };
-        println!("system: {d}, β_T = {}, β = {}", p.beta_t, p.beta);
         println!(
             "{:<14} {:>6} {:>6} {:>9} {:>12} {:>14} {:>16}",
             "storage", "tol", "iters", "seconds", "ms / iter", "|x − x32|/|x32|", "true rel. res."

@@ -12,38 +12,17 @@
 //! Both solvers run through [`linear_solve`], the entry point the pipeline uses, so this
 //! measures the shipped V-cycle (ν = `mg_sweeps` sweeps before and after each correction).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
-use l0flow::core::backend::prelude::*;
-use l0flow::core::io::{load, LoadOptions};
-use l0flow::core::kernels::ustep::OpParams;
 use l0flow::core::solve::{linear_solve, linear_solve_from_zero, mg, LinearWork};
-use l0flow::core::{cpu::CpuBackend, Field4, LinearSolver, Params, VecField4};
+use l0flow::core::{cpu::CpuBackend, LinearSolver, Params, VecField4};
+
+#[path = "support/ustep_system.rs"]
+mod ustep_system;
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let default = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/droplets");
-    let (a_dir, b_dir) = match &args[..] {
-        [a, b, ..] => (PathBuf::from(a), PathBuf::from(b)),
-        _ => (default.join("A"), default.join("B")),
-    };
-    let get = |p: &PathBuf| load(p, LoadOptions::default()).expect("loading").field;
-    let (a, b) = (get(&a_dir), get(&b_dir));
-    let d = a.dims();
+    let ustep_system::System { dims: d, g, rhs, p } = ustep_system::from_args();
     let be = CpuBackend;
-    let (mut sa, mut sb) = (Field4::zeros(d), Field4::zeros(d));
-    be.clamp_band(&a, 5.0, &mut sa);
-    be.clamp_band(&b, 5.0, &mut sb);
-    let mut g = VecField4::zeros(d);
-    be.gradient(&sa, &mut g);
-    let mut rhs = VecField4::zeros(d);
-    be.data_rhs(&g, &sa, &sb, &mut rhs);
-    let p = OpParams {
-        beta_t: 0.01,
-        beta: 0.5,
-    };
-    println!("system: {d}, β_T = {}, β = {}", p.beta_t, p.beta);
     println!(
         "V-cycle levels: {}",
         std::iter::once(d)
