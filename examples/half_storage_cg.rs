@@ -522,13 +522,124 @@ mod x86 {
         }
 
         /// `q = A d`; returns `d·q` of the stored `q`.
-        pub fn apply(g: &F16s, p: OpParams, d: &F16s, q: &mut F16s) -> f64 {
+        pub fn apply(g: &F16s, p: OpParams, d: &F16s, q: &mut F16s, split: bool) -> f64 {
             let n = d.d.nx * d.d.ny;
             planes_mut(&mut q.c, n)
-                // SAFETY: main checks AVX2 and F16C; every block is inside the plane (rows
-                // of a multiple of 8 cells, checked in `pcg`).
-                .map(|(k, qo)| unsafe { apply_plane(g, p, d, k, qo) })
+                .map_init(
+                    || vec![0.0f32; 8 * SPLIT_RUN.max(d.d.nx)],
+                    // SAFETY: main checks AVX2 and F16C; every block is inside the plane
+                    // (rows of a multiple of 8 cells, checked in `pcg`).
+                    |scr, (k, qo)| unsafe {
+                        if split {
+                            apply_plane_split(g, p, d, k, qo, scr)
+                        } else {
+                            apply_plane(g, p, d, k, qo)
+                        }
+                    },
+                )
                 .sum()
+        }
+
+        /// [`apply_plane`] streaming a few arrays at a time: per run of whole rows, each
+        /// component's neighbour sums (five streams of one array) into scratch, then the
+        /// operator over `g` and the scratch into `q`.
+        #[target_feature(enable = "avx,avx2,f16c")]
+        unsafe fn apply_plane_split(
+            g: &F16s,
+            p: OpParams,
+            d: &F16s,
+            k: usize,
+            qo: [&mut [f16]; 4],
+            scr: &mut [f32],
+        ) -> f64 {
+            let dm = d.d;
+            let (nx, ny) = (dm.nx, dm.ny);
+            let n = nx * ny;
+            let planes: Vec<usize> = neighbour_planes(dm, k)
+                .into_iter()
+                .map(|kk| kk * n)
+                .collect();
+            let base = k * n;
+            let (bt, b) = (_mm256_set1_ps(p.beta_t), _mm256_set1_ps(p.beta));
+            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+            let (last, one) = (_mm256_set1_ps((nx - 1) as f32), _mm256_set1_ps(1.0));
+            let rows = (SPLIT_RUN / nx).max(1);
+            let cap = rows * nx;
+            let (xs, sums) = scr.split_at_mut(4 * cap);
+            let mut dot = _mm256_setzero_ps();
+            for y0 in (0..ny).step_by(rows) {
+                let y1 = (y0 + rows).min(ny);
+                let (j0, m) = (y0 * nx, (y1 - y0) * nx);
+                for c in 0..4 {
+                    let dc = &d.c[c];
+                    for jj in (0..m).step_by(8) {
+                        let j = j0 + jj;
+                        let i = base + j;
+                        let (y, x0) = (j / nx, j % nx);
+                        let xs8 = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
+                        let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs8, _mm256_setzero_ps());
+                        let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs8, last);
+                        let lo = if i > 0 {
+                            ld(dc, i - 1)
+                        } else {
+                            _mm256_setzero_ps()
+                        };
+                        let hi = if i + 9 <= dc.len() {
+                            ld(dc, i + 1)
+                        } else {
+                            let mut a = [0.0f32; 8];
+                            for (l, v) in a.iter_mut().enumerate().take(7) {
+                                *v = dc[i + 1 + l].to_f32();
+                            }
+                            _mm256_loadu_ps(a.as_ptr())
+                        };
+                        let mut sum =
+                            _mm256_add_ps(_mm256_and_ps(has_lo, lo), _mm256_and_ps(has_hi, hi));
+                        if y > 0 {
+                            sum = _mm256_add_ps(sum, ld(dc, i - nx));
+                        }
+                        if y + 1 < ny {
+                            sum = _mm256_add_ps(sum, ld(dc, i + nx));
+                        }
+                        for &o in &planes {
+                            sum = _mm256_add_ps(sum, ld(dc, o + j));
+                        }
+                        _mm256_storeu_ps(sums.as_mut_ptr().add(c * cap + jj), sum);
+                        _mm256_storeu_ps(xs.as_mut_ptr().add(c * cap + jj), ld(dc, i));
+                    }
+                }
+                for jj in (0..m).step_by(8) {
+                    let j = j0 + jj;
+                    let i = base + j;
+                    let (y, x0) = (j / nx, j % nx);
+                    let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + planes.len();
+                    let xs8 = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
+                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs8, _mm256_setzero_ps());
+                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs8, last);
+                    let deg = _mm256_add_ps(
+                        _mm256_set1_ps(ydeg as f32),
+                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
+                    );
+                    let mut xc = [_mm256_setzero_ps(); 4];
+                    let mut gc = [_mm256_setzero_ps(); 4];
+                    let mut gx = _mm256_setzero_ps();
+                    for c in 0..4 {
+                        xc[c] = _mm256_loadu_ps(xs.as_ptr().add(c * cap + jj));
+                        gc[c] = ld(&g.c[c], i);
+                        gx = _mm256_add_ps(gx, _mm256_mul_ps(gc[c], xc[c]));
+                    }
+                    for c in 0..4 {
+                        let sum = _mm256_loadu_ps(sums.as_ptr().add(c * cap + jj));
+                        let v = _mm256_add_ps(
+                            _mm256_add_ps(_mm256_mul_ps(gc[c], gx), _mm256_mul_ps(bt, xc[c])),
+                            _mm256_mul_ps(b, _mm256_sub_ps(_mm256_mul_ps(deg, xc[c]), sum)),
+                        );
+                        let stored = st(qo[c], j, v);
+                        dot = _mm256_add_ps(dot, _mm256_mul_ps(xc[c], stored));
+                    }
+                }
+            }
+            hsum(dot)
         }
 
         #[target_feature(enable = "avx,avx2,f16c")]
@@ -626,6 +737,7 @@ mod x86 {
             x: &mut VecField4,
             r: &mut F16s,
             z: &mut F16s,
+            split: bool,
         ) -> [f64; 2] {
             let n = d.d.nx * d.d.ny;
             let [x0, x1, x2, x3] = x.comps_mut();
@@ -638,11 +750,118 @@ mod x86 {
             planes_mut(&mut r.c, n)
                 .zip(planes_mut(&mut z.c, n))
                 .zip(xs)
-                // SAFETY: as in `apply`.
-                .map(|(((k, ro), (_, zo)), xo)| unsafe {
-                    update_plane(g, p, alpha, d, q, k, xo, ro, zo)
-                })
+                .map_init(
+                    || vec![0.0f32; 10 * SPLIT_RUN],
+                    // SAFETY: as in `apply`.
+                    |scr, (((k, ro), (_, zo)), xo)| unsafe {
+                        if split {
+                            update_plane_split(g, p, alpha, d, q, k, xo, ro, zo, scr)
+                        } else {
+                            update_plane(g, p, alpha, d, q, k, xo, ro, zo)
+                        }
+                    },
+                )
                 .reduce(|| [0.0; 2], |a, b| [a[0] + b[0], a[1] + b[1]])
+        }
+
+        /// Cells of a run of [`update_plane_split`] (its scratch, 10 runs, stays in L1).
+        const SPLIT_RUN: usize = 512;
+
+        /// [`update_plane`] streaming a few arrays at a time, as the shipped f32 kernels do:
+        /// per run, `x` and `r` a component a pass, then `g` (with `s` and the diagonal
+        /// weights into scratch), then `z` a component a pass.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = "avx,avx2,f16c")]
+        unsafe fn update_plane_split(
+            g: &F16s,
+            p: OpParams,
+            alpha: f32,
+            d: &F16s,
+            q: &F16s,
+            k: usize,
+            xo: [&mut [f32]; 4],
+            ro: [&mut [f16]; 4],
+            zo: [&mut [f16]; 4],
+            scr: &mut [f32],
+        ) -> [f64; 2] {
+            let dm = d.d;
+            let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+            let n = nx * ny;
+            let (t, zz) = (k / nz, k % nz);
+            let inner = [zz > 0, zz + 1 < nz, t > 0, t + 1 < nt]
+                .iter()
+                .filter(|&&b| b)
+                .count();
+            let base = k * n;
+            let (bt, b, al) = (
+                _mm256_set1_ps(p.beta_t),
+                _mm256_set1_ps(p.beta),
+                _mm256_set1_ps(alpha),
+            );
+            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+            let (last, one) = (_mm256_set1_ps((nx - 1) as f32), _mm256_set1_ps(1.0));
+            let (mut arz, mut arr) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+            let r_ = SPLIT_RUN;
+            let (rs, rest) = scr.split_at_mut(4 * r_);
+            let (gs, rest) = rest.split_at_mut(4 * r_);
+            let (av, sv) = rest.split_at_mut(r_);
+            for j0 in (0..n).step_by(r_) {
+                let m = (j0 + r_).min(n) - j0;
+                for c in 0..4 {
+                    let (dc, qc, xc) = (&d.c[c], &q.c[c], xo[c].as_mut_ptr());
+                    for jj in (0..m).step_by(8) {
+                        let (j, i) = (j0 + jj, base + j0 + jj);
+                        let xp = xc.add(j);
+                        _mm256_storeu_ps(
+                            xp,
+                            _mm256_add_ps(_mm256_loadu_ps(xp), _mm256_mul_ps(al, ld(dc, i))),
+                        );
+                        let rc = _mm256_sub_ps(ld(ro[c], j), _mm256_mul_ps(al, ld(qc, i)));
+                        _mm256_storeu_ps(rs.as_mut_ptr().add(c * r_ + jj), st(ro[c], j, rc));
+                    }
+                }
+                for jj in (0..m).step_by(8) {
+                    let (j, i) = (j0 + jj, base + j0 + jj);
+                    let (y, x0) = (j / nx, j % nx);
+                    let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + inner;
+                    let xs = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
+                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs, _mm256_setzero_ps());
+                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs, last);
+                    let deg = _mm256_add_ps(
+                        _mm256_set1_ps(ydeg as f32),
+                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
+                    );
+                    let a = _mm256_add_ps(bt, _mm256_mul_ps(b, deg));
+                    let (mut gy, mut gg) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+                    for c in 0..4 {
+                        let gv = ld(&g.c[c], i);
+                        _mm256_storeu_ps(gs.as_mut_ptr().add(c * r_ + jj), gv);
+                        let rv = _mm256_loadu_ps(rs.as_ptr().add(c * r_ + jj));
+                        gy = _mm256_add_ps(gy, _mm256_mul_ps(gv, rv));
+                        gg = _mm256_add_ps(gg, _mm256_mul_ps(gv, gv));
+                    }
+                    _mm256_storeu_ps(av.as_mut_ptr().add(jj), a);
+                    _mm256_storeu_ps(
+                        sv.as_mut_ptr().add(jj),
+                        _mm256_div_ps(gy, _mm256_add_ps(a, gg)),
+                    );
+                }
+                for c in 0..4 {
+                    for jj in (0..m).step_by(8) {
+                        let rv = _mm256_loadu_ps(rs.as_ptr().add(c * r_ + jj));
+                        let gv = _mm256_loadu_ps(gs.as_ptr().add(c * r_ + jj));
+                        let (a, sm) = (
+                            _mm256_loadu_ps(av.as_ptr().add(jj)),
+                            _mm256_loadu_ps(sv.as_ptr().add(jj)),
+                        );
+                        let zc = _mm256_div_ps(_mm256_sub_ps(rv, _mm256_mul_ps(gv, sm)), a);
+                        let zs = st(zo[c], j0 + jj, zc);
+                        arz = _mm256_add_ps(arz, _mm256_mul_ps(rv, zs));
+                        arr = _mm256_add_ps(arr, _mm256_mul_ps(rv, rv));
+                    }
+                }
+            }
+            [hsum(arz), hsum(arr)]
         }
 
         #[allow(clippy::too_many_arguments)]
@@ -737,6 +956,7 @@ mod x86 {
         /// PCG from `x = 0` with f16 vectors and these kernels: (iterations, seconds,
         /// seconds per iteration).
         pub fn pcg(
+            split: bool,
             g32: &VecField4,
             p: OpParams,
             b: &VecField4,
@@ -752,35 +972,36 @@ mod x86 {
             let mut r = F16s::from_f32(b);
             let (mut z, mut dir, mut q) = (F16s::zeros(d), F16s::zeros(d), F16s::zeros(d));
             x.fill_zero();
-            let [mut rz, rr0] = update(&g, p, 0.0, &dir, &q, x, &mut r, &mut z);
+            let [mut rz, rr0] = update(&g, p, 0.0, &dir, &q, x, &mut r, &mut z, split);
             xpay(&z, 0.0, &mut dir);
             let target = tol * tol * rr0;
             let (mut rr, mut k) = (rr0, 0);
             let t0 = Instant::now();
             let mut t_iter = 0.0;
-            let mut split = [0.0f64; 3];
+            let mut by_kernel = [0.0f64; 3];
             while rr > target && k < 5000 {
                 let ti = Instant::now();
-                let dq = apply(&g, p, &dir, &mut q);
+                let dq = apply(&g, p, &dir, &mut q, split);
                 let t1 = Instant::now();
                 let alpha = (rz / dq) as f32;
-                let [rz_new, rr_new] = update(&g, p, alpha, &dir, &q, x, &mut r, &mut z);
+                let [rz_new, rr_new] = update(&g, p, alpha, &dir, &q, x, &mut r, &mut z, split);
                 let t2 = Instant::now();
                 let beta = (rz_new / rz) as f32;
                 xpay(&z, beta, &mut dir);
-                split[0] += (t1 - ti).as_secs_f64();
-                split[1] += (t2 - t1).as_secs_f64();
-                split[2] += t2.elapsed().as_secs_f64();
+                by_kernel[0] += (t1 - ti).as_secs_f64();
+                by_kernel[1] += (t2 - t1).as_secs_f64();
+                by_kernel[2] += t2.elapsed().as_secs_f64();
                 (rz, rr) = (rz_new, rr_new);
                 k += 1;
                 t_iter += ti.elapsed().as_secs_f64();
             }
             let per = |s: f64| 1e3 * s / k.max(1) as f64;
             println!(
-                "    (f16 in registers, per iteration: apply {:.1} ms, update {:.1} ms, xpay {:.1} ms)",
-                per(split[0]),
-                per(split[1]),
-                per(split[2])
+                "    (f16 in registers{}, per iteration: apply {:.1} ms, update {:.1} ms, xpay {:.1} ms)",
+                if split { ", few streams a pass" } else { "" },
+                per(by_kernel[0]),
+                per(by_kernel[1]),
+                per(by_kernel[2])
             );
             (k, t0.elapsed().as_secs_f64(), t_iter / k.max(1) as f64)
         }
@@ -841,11 +1062,12 @@ mod x86 {
                 true_res(&x32)
             );
             let mut xh = VecField4::zeros(d);
-            for name in ["f16", "f16, registers", "bf16"] {
+            for name in ["f16", "f16, registers", "f16, reg. split", "bf16"] {
                 let (k, secs, per) = match name {
                     "f16" => pcg_half::<f16>(&g, p, &rhs, tol, &mut xh),
                     "bf16" => pcg_half::<bf16>(&g, p, &rhs, tol, &mut xh),
-                    _ => simd::pcg(&g, p, &rhs, tol, &mut xh),
+                    "f16, registers" => simd::pcg(false, &g, p, &rhs, tol, &mut xh),
+                    _ => simd::pcg(true, &g, p, &rhs, tol, &mut xh),
                 };
                 println!(
                     "{:<14} {:>6} {:>6} {:>9.3} {:>12.1} {:>14.2e} {:>16.2e}",
