@@ -317,13 +317,7 @@ mod x86 {
         z: &mut Half4<H>,
     ) -> [f64; 2] {
         let n = d.d.nx * d.d.ny;
-        let [x0, x1, x2, x3] = x.comps_mut();
-        let xs = x0
-            .par_chunks_mut(n)
-            .zip(x1.par_chunks_mut(n))
-            .zip(x2.par_chunks_mut(n))
-            .zip(x3.par_chunks_mut(n))
-            .map(|(((a, b), c), d)| [a, b, c, d]);
+        let xs = planes_mut(x.comps_mut(), n).map(|(_, x)| x);
         planes_mut(&mut r.c, n)
             .zip(planes_mut(&mut z.c, n))
             .zip(xs)
@@ -353,13 +347,10 @@ mod x86 {
         scr: &mut [f32],
     ) -> [f64; 2] {
         let dm = d.d;
-        let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+        let (nx, ny) = (dm.nx, dm.ny);
         let n = nx * ny;
-        let (t, zz) = (k / nz, k % nz);
-        let inner = [zz > 0, zz + 1 < nz, t > 0, t + 1 < nt]
-            .iter()
-            .filter(|&&b| b)
-            .count();
+        // Neighbours off the (x, y) plane, the same for every cell of it.
+        let inner = neighbour_planes(dm, k).len();
         let mut acc = [0.0f64; 2];
         for j0 in (0..n).step_by(RUN_CELLS) {
             let j1 = (j0 + RUN_CELLS).min(n);
@@ -521,6 +512,80 @@ mod x86 {
             a.iter().map(|&x| x as f64).sum()
         }
 
+        /// The lanes of the eight cells from `x0` on a row of `nx` that have an x − 1 and an
+        /// x + 1 neighbour (as masks), and their degrees with `ydeg` neighbours off the row.
+        #[inline(always)]
+        unsafe fn row_masks(x0: usize, nx: usize, ydeg: usize) -> (__m256, __m256, __m256) {
+            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+            let xs = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
+            let lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs, _mm256_setzero_ps());
+            let hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs, _mm256_set1_ps((nx - 1) as f32));
+            let one = _mm256_set1_ps(1.0);
+            let deg = _mm256_add_ps(
+                _mm256_set1_ps(ydeg as f32),
+                _mm256_add_ps(_mm256_and_ps(lo, one), _mm256_and_ps(hi, one)),
+            );
+            (lo, hi, deg)
+        }
+
+        /// The sums of the grid neighbours of the eight cells at `i` (cell `j` of its
+        /// plane, on row `y` of a plane of `nx` × `ny`) of component data `dc`; `planes`:
+        /// the first cells of the neighbour planes that exist. x − 1 and x + 1 are
+        /// unaligned loads masked at the row's ends (the mask drops the cell of the next
+        /// or previous row they read there).
+        #[inline(always)]
+        unsafe fn neighbour_sum8(
+            dc: &[f16],
+            i: usize,
+            j: usize,
+            [nx, ny, y]: [usize; 3],
+            planes: &[usize],
+            has_lo: __m256,
+            has_hi: __m256,
+        ) -> __m256 {
+            let lo = if i > 0 {
+                ld(dc, i - 1)
+            } else {
+                _mm256_setzero_ps()
+            };
+            let hi = if i + 9 <= dc.len() {
+                ld(dc, i + 1)
+            } else {
+                let mut a = [0.0f32; 8];
+                for (l, v) in a.iter_mut().enumerate().take(7) {
+                    *v = dc[i + 1 + l].to_f32();
+                }
+                _mm256_loadu_ps(a.as_ptr())
+            };
+            let mut sum = _mm256_add_ps(_mm256_and_ps(has_lo, lo), _mm256_and_ps(has_hi, hi));
+            if y > 0 {
+                sum = _mm256_add_ps(sum, ld(dc, i - nx));
+            }
+            if y + 1 < ny {
+                sum = _mm256_add_ps(sum, ld(dc, i + nx));
+            }
+            for &o in planes {
+                sum = _mm256_add_ps(sum, ld(dc, o + j));
+            }
+            sum
+        }
+
+        /// `(A x)_c = g_c (g·x) + β_T x_c + β (deg x_c − Σ_n x_n)` on eight cells.
+        #[inline(always)]
+        unsafe fn op8(
+            gc: __m256,
+            gx: __m256,
+            xc: __m256,
+            deg: __m256,
+            sum: __m256,
+            [bt, b]: [__m256; 2],
+        ) -> __m256 {
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(gc, gx), _mm256_mul_ps(bt, xc)),
+                _mm256_mul_ps(b, _mm256_sub_ps(_mm256_mul_ps(deg, xc), sum)),
+            )
+        }
+
         /// `q = A d`; returns `d·q` of the stored `q`.
         pub fn apply(g: &F16s, p: OpParams, d: &F16s, q: &mut F16s, split: bool) -> f64 {
             let n = d.d.nx * d.d.ny;
@@ -561,8 +626,6 @@ mod x86 {
                 .collect();
             let base = k * n;
             let (bt, b) = (_mm256_set1_ps(p.beta_t), _mm256_set1_ps(p.beta));
-            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-            let (last, one) = (_mm256_set1_ps((nx - 1) as f32), _mm256_set1_ps(1.0));
             let rows = (SPLIT_RUN / nx).max(1);
             let cap = rows * nx;
             let (xs, sums) = scr.split_at_mut(4 * cap);
@@ -576,34 +639,8 @@ mod x86 {
                         let j = j0 + jj;
                         let i = base + j;
                         let (y, x0) = (j / nx, j % nx);
-                        let xs8 = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
-                        let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs8, _mm256_setzero_ps());
-                        let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs8, last);
-                        let lo = if i > 0 {
-                            ld(dc, i - 1)
-                        } else {
-                            _mm256_setzero_ps()
-                        };
-                        let hi = if i + 9 <= dc.len() {
-                            ld(dc, i + 1)
-                        } else {
-                            let mut a = [0.0f32; 8];
-                            for (l, v) in a.iter_mut().enumerate().take(7) {
-                                *v = dc[i + 1 + l].to_f32();
-                            }
-                            _mm256_loadu_ps(a.as_ptr())
-                        };
-                        let mut sum =
-                            _mm256_add_ps(_mm256_and_ps(has_lo, lo), _mm256_and_ps(has_hi, hi));
-                        if y > 0 {
-                            sum = _mm256_add_ps(sum, ld(dc, i - nx));
-                        }
-                        if y + 1 < ny {
-                            sum = _mm256_add_ps(sum, ld(dc, i + nx));
-                        }
-                        for &o in &planes {
-                            sum = _mm256_add_ps(sum, ld(dc, o + j));
-                        }
+                        let (has_lo, has_hi, _) = row_masks(x0, nx, 0);
+                        let sum = neighbour_sum8(dc, i, j, [nx, ny, y], &planes, has_lo, has_hi);
                         _mm256_storeu_ps(sums.as_mut_ptr().add(c * cap + jj), sum);
                         _mm256_storeu_ps(xs.as_mut_ptr().add(c * cap + jj), ld(dc, i));
                     }
@@ -613,13 +650,7 @@ mod x86 {
                     let i = base + j;
                     let (y, x0) = (j / nx, j % nx);
                     let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + planes.len();
-                    let xs8 = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
-                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs8, _mm256_setzero_ps());
-                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs8, last);
-                    let deg = _mm256_add_ps(
-                        _mm256_set1_ps(ydeg as f32),
-                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
-                    );
+                    let (_, _, deg) = row_masks(x0, nx, ydeg);
                     let mut xc = [_mm256_setzero_ps(); 4];
                     let mut gc = [_mm256_setzero_ps(); 4];
                     let mut gx = _mm256_setzero_ps();
@@ -630,10 +661,7 @@ mod x86 {
                     }
                     for c in 0..4 {
                         let sum = _mm256_loadu_ps(sums.as_ptr().add(c * cap + jj));
-                        let v = _mm256_add_ps(
-                            _mm256_add_ps(_mm256_mul_ps(gc[c], gx), _mm256_mul_ps(bt, xc[c])),
-                            _mm256_mul_ps(b, _mm256_sub_ps(_mm256_mul_ps(deg, xc[c]), sum)),
-                        );
+                        let v = op8(gc[c], gx, xc[c], deg, sum, [bt, b]);
                         let stored = st(qo[c], j, v);
                         dot = _mm256_add_ps(dot, _mm256_mul_ps(xc[c], stored));
                     }
@@ -660,22 +688,13 @@ mod x86 {
             let base = k * n;
             let (bt, b) = (_mm256_set1_ps(p.beta_t), _mm256_set1_ps(p.beta));
             let mut dot = _mm256_setzero_ps();
-            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-            let last = _mm256_set1_ps((nx - 1) as f32);
             for y in 0..ny {
                 let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + planes.len();
                 for x0 in (0..nx).step_by(8) {
                     let j = y * nx + x0;
                     let i = base + j;
                     // x neighbours: the lanes at the row's ends have one.
-                    let xs = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
-                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs, _mm256_setzero_ps());
-                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs, last);
-                    let one = _mm256_set1_ps(1.0);
-                    let deg = _mm256_add_ps(
-                        _mm256_set1_ps(ydeg as f32),
-                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
-                    );
+                    let (has_lo, has_hi, deg) = row_masks(x0, nx, ydeg);
                     let mut xc = [_mm256_setzero_ps(); 4];
                     let mut gc = [_mm256_setzero_ps(); 4];
                     let mut gx = _mm256_setzero_ps();
@@ -686,38 +705,8 @@ mod x86 {
                     }
                     for c in 0..4 {
                         let dc = &d.c[c];
-                        // x − 1 and x + 1: unaligned loads, masked at the row's ends (the first
-                        // and last blocks read one cell of the next or previous row, or the
-                        // field's padding-free neighbour, which the mask drops).
-                        let lo = if i > 0 {
-                            ld(dc, i - 1)
-                        } else {
-                            _mm256_setzero_ps()
-                        };
-                        let hi = if i + 9 <= dc.len() {
-                            ld(dc, i + 1)
-                        } else {
-                            let mut a = [0.0f32; 8];
-                            for (l, v) in a.iter_mut().enumerate().take(7) {
-                                *v = dc[i + 1 + l].to_f32();
-                            }
-                            _mm256_loadu_ps(a.as_ptr())
-                        };
-                        let mut sum =
-                            _mm256_add_ps(_mm256_and_ps(has_lo, lo), _mm256_and_ps(has_hi, hi));
-                        if y > 0 {
-                            sum = _mm256_add_ps(sum, ld(dc, i - nx));
-                        }
-                        if y + 1 < ny {
-                            sum = _mm256_add_ps(sum, ld(dc, i + nx));
-                        }
-                        for &o in &planes {
-                            sum = _mm256_add_ps(sum, ld(dc, o + j));
-                        }
-                        let v = _mm256_add_ps(
-                            _mm256_add_ps(_mm256_mul_ps(gc[c], gx), _mm256_mul_ps(bt, xc[c])),
-                            _mm256_mul_ps(b, _mm256_sub_ps(_mm256_mul_ps(deg, xc[c]), sum)),
-                        );
+                        let sum = neighbour_sum8(dc, i, j, [nx, ny, y], &planes, has_lo, has_hi);
+                        let v = op8(gc[c], gx, xc[c], deg, sum, [bt, b]);
                         let stored = st(qo[c], j, v);
                         dot = _mm256_add_ps(dot, _mm256_mul_ps(xc[c], stored));
                     }
@@ -740,13 +729,7 @@ mod x86 {
             split: bool,
         ) -> [f64; 2] {
             let n = d.d.nx * d.d.ny;
-            let [x0, x1, x2, x3] = x.comps_mut();
-            let xs = x0
-                .par_chunks_mut(n)
-                .zip(x1.par_chunks_mut(n))
-                .zip(x2.par_chunks_mut(n))
-                .zip(x3.par_chunks_mut(n))
-                .map(|(((a, b), c), d)| [a, b, c, d]);
+            let xs = planes_mut(x.comps_mut(), n).map(|(_, x)| x);
             planes_mut(&mut r.c, n)
                 .zip(planes_mut(&mut z.c, n))
                 .zip(xs)
@@ -785,21 +768,16 @@ mod x86 {
             scr: &mut [f32],
         ) -> [f64; 2] {
             let dm = d.d;
-            let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+            let (nx, ny) = (dm.nx, dm.ny);
             let n = nx * ny;
-            let (t, zz) = (k / nz, k % nz);
-            let inner = [zz > 0, zz + 1 < nz, t > 0, t + 1 < nt]
-                .iter()
-                .filter(|&&b| b)
-                .count();
+            // Neighbours off the (x, y) plane, the same for every cell of it.
+            let inner = neighbour_planes(dm, k).len();
             let base = k * n;
             let (bt, b, al) = (
                 _mm256_set1_ps(p.beta_t),
                 _mm256_set1_ps(p.beta),
                 _mm256_set1_ps(alpha),
             );
-            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-            let (last, one) = (_mm256_set1_ps((nx - 1) as f32), _mm256_set1_ps(1.0));
             let (mut arz, mut arr) = (_mm256_setzero_ps(), _mm256_setzero_ps());
             let r_ = SPLIT_RUN;
             let (rs, rest) = scr.split_at_mut(4 * r_);
@@ -824,13 +802,7 @@ mod x86 {
                     let (j, i) = (j0 + jj, base + j0 + jj);
                     let (y, x0) = (j / nx, j % nx);
                     let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + inner;
-                    let xs = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
-                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs, _mm256_setzero_ps());
-                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs, last);
-                    let deg = _mm256_add_ps(
-                        _mm256_set1_ps(ydeg as f32),
-                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
-                    );
+                    let (_, _, deg) = row_masks(x0, nx, ydeg);
                     let a = _mm256_add_ps(bt, _mm256_mul_ps(b, deg));
                     let (mut gy, mut gg) = (_mm256_setzero_ps(), _mm256_setzero_ps());
                     for c in 0..4 {
@@ -878,34 +850,23 @@ mod x86 {
             zo: [&mut [f16]; 4],
         ) -> [f64; 2] {
             let dm = d.d;
-            let (nx, ny, nz, nt) = (dm.nx, dm.ny, dm.nz, dm.nt);
+            let (nx, ny) = (dm.nx, dm.ny);
             let n = nx * ny;
-            let (t, zz) = (k / nz, k % nz);
-            let inner = [zz > 0, zz + 1 < nz, t > 0, t + 1 < nt]
-                .iter()
-                .filter(|&&b| b)
-                .count();
+            // Neighbours off the (x, y) plane, the same for every cell of it.
+            let inner = neighbour_planes(dm, k).len();
             let base = k * n;
             let (bt, b, al) = (
                 _mm256_set1_ps(p.beta_t),
                 _mm256_set1_ps(p.beta),
                 _mm256_set1_ps(alpha),
             );
-            let lane = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-            let (last, one) = (_mm256_set1_ps((nx - 1) as f32), _mm256_set1_ps(1.0));
             let (mut arz, mut arr) = (_mm256_setzero_ps(), _mm256_setzero_ps());
             for y in 0..ny {
                 let ydeg = (y > 0) as usize + (y + 1 < ny) as usize + inner;
                 for x0 in (0..nx).step_by(8) {
                     let j = y * nx + x0;
                     let i = base + j;
-                    let xs = _mm256_add_ps(lane, _mm256_set1_ps(x0 as f32));
-                    let has_lo = _mm256_cmp_ps::<_CMP_GT_OQ>(xs, _mm256_setzero_ps());
-                    let has_hi = _mm256_cmp_ps::<_CMP_LT_OQ>(xs, last);
-                    let deg = _mm256_add_ps(
-                        _mm256_set1_ps(ydeg as f32),
-                        _mm256_add_ps(_mm256_and_ps(has_lo, one), _mm256_and_ps(has_hi, one)),
-                    );
+                    let (_, _, deg) = row_masks(x0, nx, ydeg);
                     let a = _mm256_add_ps(bt, _mm256_mul_ps(b, deg));
                     let mut rv = [_mm256_setzero_ps(); 4];
                     let mut gv = [_mm256_setzero_ps(); 4];
