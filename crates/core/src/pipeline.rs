@@ -209,16 +209,23 @@ impl<B: Backend> LevelWork<B> {
         self.warped_is_u = warped_is_new;
     }
 
-    /// W(src, u) into `base`, the data term's source: the warp an error check left in
-    /// `warped` when there is one (the buffers swap), else a warp.
-    fn warp_base(&mut self, be: &B) {
+    /// W(src, u) in `warped`: the warp an error check left there when there is one, else
+    /// a fresh one.
+    fn warp_u(&mut self, be: &B) {
         if self.warped_is_u {
             #[cfg(test)]
             tests::check_reused_warp(be, &self.src, &self.u, &self.warped);
-            std::mem::swap(&mut self.base, &mut self.warped);
         } else {
-            be.warp(&self.src, &self.u, 1.0, &mut self.base);
+            be.warp(&self.src, &self.u, 1.0, &mut self.warped);
+            self.warped_is_u = true;
         }
+    }
+
+    /// W(src, u) into `base`, the data term's source ([`Self::warp_u`], then the buffers
+    /// swap).
+    fn warp_base(&mut self, be: &B) {
+        self.warp_u(be);
+        std::mem::swap(&mut self.base, &mut self.warped);
         self.warped_is_u = false;
     }
 }
@@ -565,12 +572,7 @@ fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<
         if crate::cancel::requested() {
             return Err(Error::Interrupted);
         }
-        if w.warped_is_u {
-            #[cfg(test)]
-            tests::check_reused_warp(be, &w.src, &w.u, &w.warped);
-        } else {
-            be.warp(&w.src, &w.u, 1.0, &mut w.warped);
-        }
+        w.warp_u(be);
         be.project_step(
             &w.warped,
             &w.tgt,
