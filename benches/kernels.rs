@@ -73,6 +73,33 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
             out
         })
     });
+    // PCG's kernels on its 16-bit vectors (the solver's): apply reads g (16) + d (8),
+    // writes q (8); the fused update reads g, d, q, x, r (56), writes x, r, z (32).
+    let (mut hd, mut hq, mut hr, mut hz) = (
+        be.half_vector(d).unwrap(),
+        be.half_vector(d).unwrap(),
+        be.half_vector(d).unwrap(),
+        be.half_vector(d).unwrap(),
+    );
+    be.to_half(&gu, 1.0, &mut hd);
+    be.to_half(&gg, 1.0, &mut hr);
+    grp.throughput(Throughput::Bytes(32 * cells));
+    grp.bench_function(BenchmarkId::new("apply_half+dot", name), |bch| {
+        bch.iter(|| {
+            let out = be.apply_half(&gg, p, &hd, &mut hq);
+            be.finish();
+            out
+        })
+    });
+    grp.throughput(Throughput::Bytes(88 * cells));
+    grp.bench_function(BenchmarkId::new("cg_update_half", name), |bch| {
+        bch.iter(|| {
+            // α = 0: the traffic and operations of an update, r unchanged.
+            let out = be.cg_update_half(&gg, p, 0.0, 0.0, &hd, &hq, &mut v2, &mut hr, &mut hz);
+            be.finish();
+            out
+        })
+    });
     // warp: reads u (16) + psi (4, cached neighbours), writes 4
     grp.throughput(Throughput::Bytes(24 * cells));
     grp.bench_function(BenchmarkId::new("warp", name), |bch| {

@@ -35,7 +35,7 @@ fn main() {
         "{:<28} {:>6} {:>6} {:>9} {:>10}",
         "preconditioner", "tol", "iters", "seconds", "rel. res."
     );
-    let mut w = LinearWork::new(&be, d).unwrap();
+    let mut w = LinearWork::<CpuBackend>::new(d);
     let mut x = VecField4::zeros(d);
     let params = |solver, tol: f32, nu| Params {
         solver,

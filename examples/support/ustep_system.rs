@@ -1,5 +1,5 @@
-//! The u-step system the solver measurements (`multigrid_preconditioner`,
-//! `half_storage_cg`) solve: the finest level's first one, from two animations given as
+//! The u-step system the solver measurement (`multigrid_preconditioner`) solves: the
+//! finest level's first one, from two animations given as
 //! the first two arguments (default: the bundled `data/droplets` pair) — band-clamped A and
 //! B (band 5), `g` the gradient of A, right-hand side `g (A − B)`, `β_T = 0.01`, `β = 0.5`
 //! (the defaults).

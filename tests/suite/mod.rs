@@ -121,7 +121,7 @@ fn increment_from_zero<B: Backend>(
         be.vector(d).unwrap(),
         be.scalar(d).unwrap(),
     );
-    let mut w = LinearWork::new(be, d).unwrap();
+    let mut w = LinearWork::new(d);
     let data = solve::l0::DataTerm { g, source, target };
     let u0 = be.vector(d).unwrap();
     let guard = solve::l0::Guard { source, u: &u0 };
@@ -195,7 +195,7 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
         max_linear_iters: 500,
         ..Params::default()
     };
-    let mut w = LinearWork::new(be, d).unwrap();
+    let mut w = LinearWork::new(d);
     let mut du_l2 = be.vector(d).unwrap();
     solve::l2::solve(be, &p, &g, &rhs, &mut du_l2, &mut w).unwrap();
     // One half-quadratic step from du = 0 has v = 0 everywhere.
@@ -303,7 +303,7 @@ pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
         beta_t: 0.05,
         beta: 0.3,
     };
-    let mut w = LinearWork::new(be, d).unwrap();
+    let mut w = LinearWork::new(d);
     let mut x_cg = be.vector(d).unwrap();
     let pc = Params {
         solver: LinearSolver::Pcg,
@@ -338,6 +338,54 @@ pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
     }
 }
 
+/// PCG keeps its vectors in 16 bits, yet meets a tight tolerance on the true residual
+/// `|b − A x| / |b|` (not only on its updated one), for a right-hand side in any units:
+/// 10⁻⁶ would be below f16's normal range unscaled and 10⁵ above its largest value.
+pub fn pcg_meets_tight_tolerances_in_any_units<B: Backend>(be: &B) {
+    let (d, g, rhs, _, _) = smooth_problem(be);
+    let op = OpParams {
+        beta_t: 0.05,
+        beta: 0.3,
+    };
+    let host = be.download_vector(&rhs).unwrap();
+    let p = Params {
+        solver: LinearSolver::Pcg,
+        tol: 1e-6,
+        max_linear_iters: 2000,
+        ..Params::default()
+    };
+    let mut w = LinearWork::new(d);
+    let mut solutions = vec![];
+    for units in [1e-6f32, 1.0, 1e5] {
+        let mut b = host.clone();
+        for c in 0..4 {
+            b.comp_mut(c).iter_mut().for_each(|v| *v *= units);
+        }
+        let b = be.upload_vector(&b).unwrap();
+        let mut x = be.vector(d).unwrap();
+        let s = solve::linear_solve_from_zero(be, &p, &g, op, &b, &mut x, &mut w).unwrap();
+        assert!(s.converged, "units {units}: {s:?}");
+        let mut r = be.vector(d).unwrap();
+        let rr = be.residual(&g, op, &b, &x, &mut r);
+        let rel = (rr / be.dot(&b, &b)).sqrt();
+        assert!(rel <= 2e-6, "units {units}: true residual {rel:e} ({s:?})");
+        let mut x = be.download_vector(&x).unwrap();
+        for c in 0..4 {
+            x.comp_mut(c).iter_mut().for_each(|v| *v /= units);
+        }
+        solutions.push(x);
+    }
+    let scale = solutions[1].max_abs().iter().fold(0.0f32, |m, v| m.max(*v));
+    assert!(scale > 0.01, "the test problem has a non-trivial solution");
+    for x in &solutions {
+        for c in 0..4 {
+            for (p, q) in x.comp(c).iter().zip(solutions[1].comp(c)) {
+                assert!((p - q).abs() < 1e-4 * scale, "{p} vs {q}");
+            }
+        }
+    }
+}
+
 /// Multigrid-preconditioned CG solves the same system as block-Jacobi PCG, to its
 /// tolerance, in fewer iterations (16⁴: one coarse grid of 8⁴ below).
 pub fn multigrid_agrees_with_pcg<B: Backend>(be: &B) {
@@ -359,8 +407,8 @@ pub fn multigrid_agrees_with_pcg<B: Backend>(be: &B) {
         beta: 0.5,
     };
     assert_eq!(solve::mg::coarse_dims(d), vec![Dims::cube(8)]);
-    let mut w = LinearWork::new(be, d).unwrap();
-    let solve_with = |solver, w: &mut LinearWork<B::Vector>| {
+    let mut w = LinearWork::new(d);
+    let solve_with = |solver, w: &mut LinearWork<B>| {
         let p = Params {
             solver,
             tol: 1e-6,
@@ -374,7 +422,11 @@ pub fn multigrid_agrees_with_pcg<B: Backend>(be: &B) {
     };
     let (k_cg, x_cg) = solve_with(LinearSolver::Pcg, &mut w);
     let (k_mg, x_mg) = solve_with(LinearSolver::Multigrid, &mut w);
-    assert!(w.mg.as_ref().is_some_and(|h| h.depth() == 1));
+    assert!(w
+        .f32
+        .as_ref()
+        .and_then(|f| f.mg.as_ref())
+        .is_some_and(|h| h.depth() == 1));
     assert!(
         2 * k_mg < k_cg,
         "multigrid {k_mg} iterations, block-Jacobi {k_cg}"
@@ -403,7 +455,7 @@ pub fn l0_energy_decreases<B: Backend>(be: &B) {
         beta_t: params.beta_t,
         beta: beta_a,
     };
-    let mut w = LinearWork::new(be, d).unwrap();
+    let mut w = LinearWork::new(d);
     let (mut u, mut b, mut mask) = (
         be.vector(d).unwrap(),
         be.vector(d).unwrap(),
@@ -871,6 +923,9 @@ macro_rules! backend_suite {
                 suite::beta_coarse_acts_on_the_coarse_levels_only(be)
             });
             t!(pcg_and_jacobi_agree, |be| suite::pcg_and_jacobi_agree(be));
+            t!(pcg_meets_tight_tolerances_in_any_units, |be| {
+                suite::pcg_meets_tight_tolerances_in_any_units(be)
+            });
             t!(multigrid_agrees_with_pcg, |be| {
                 suite::multigrid_agrees_with_pcg(be)
             });

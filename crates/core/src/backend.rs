@@ -21,7 +21,7 @@
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::ustep::OpParams;
-use crate::solve::LinearWork;
+use crate::solve::PcgWork;
 
 /// The scalars PCG carries from one iteration to the next.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,6 +72,9 @@ pub trait Buffers {
     type Mask;
     /// The forward splat's integer accumulators ([`crate::kernels::splat`]).
     type Splat;
+    /// A 4-component field stored in 16-bit floats, one buffer per component: PCG's
+    /// vectors (`r`, `z`, `d`, `q`), which carry a scale ([`crate::kernels::half_cg`]).
+    type HalfVector;
 }
 
 /// Memory: buffers made once per level and reused across iterations, transfers, copies,
@@ -86,11 +89,15 @@ pub trait MemoryOps: Buffers {
     fn vector(&self, dims: Dims) -> Result<Self::Vector>;
     /// A cleared mask.
     fn mask(&self, dims: Dims) -> Result<Self::Mask>;
+    /// A zeroed 16-bit vector field.
+    fn half_vector(&self, dims: Dims) -> Result<Self::HalfVector>;
 
     /// The grid of a scalar field.
     fn scalar_dims(&self, s: &Self::Scalar) -> Dims;
     /// The grid of a vector field.
     fn vector_dims(&self, v: &Self::Vector) -> Dims;
+    /// The grid of a 16-bit vector field.
+    fn half_dims(&self, v: &Self::HalfVector) -> Dims;
 
     /// Copies a host field to the backend.
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar>;
@@ -243,9 +250,10 @@ pub trait LinearOps: Buffers {
         r: &mut Self::Vector,
         z: &mut Self::Vector,
     ) -> [f64; 2];
-    /// Runs up to `n` PCG iterations from the state `s` (SPEC §4.3), stopping after the
-    /// iteration that brings `r·r` to `target` or below, or at a breakdown
-    /// (`d·Ad ≤ 0` or not finite, which leaves `x` as it was before that iteration).
+    /// Runs up to `n` PCG iterations from the state `s` (SPEC §4.3) on the 16-bit vectors
+    /// of `w` (scaled by `w.scale`, so `x += α·scale·d`), stopping after the iteration
+    /// that brings `r·r` to `target` or below, or at a breakdown (`d·Ad ≤ 0` or not
+    /// finite, which leaves `x` as it was before that iteration).
     ///
     /// [`crate::solve::pcg::cg_iterations_on_host`] runs them with the scalars on the
     /// host (the CPU backend's); a device backend keeps α and β on the device and reads
@@ -260,10 +268,61 @@ pub trait LinearOps: Buffers {
         target: f64,
         n: usize,
         x: &mut Self::Vector,
-        w: &mut LinearWork<Self::Vector>,
+        w: &mut PcgWork<Self::HalfVector>,
     ) -> CgBatch
     where
         Self: Sized;
+    /// `dst = inv_scale · src` in 16 bits; returns `dst·dst` of the stored values
+    /// ([`crate::kernels::half_cg::to_half`]).
+    fn to_half(&self, src: &Self::Vector, inv_scale: f32, dst: &mut Self::HalfVector) -> f64;
+    /// `dst = scale · src` ([`crate::kernels::half_cg::from_half`]).
+    // Named after its twin and entry point; a backend operation takes `&self`.
+    #[allow(clippy::wrong_self_convention)]
+    fn from_half(&self, src: &Self::HalfVector, scale: f32, dst: &mut Self::Vector);
+    /// `q = A d` on 16-bit vectors; returns `d·q` of the stored `q`.
+    fn apply_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        d: &Self::HalfVector,
+        q: &mut Self::HalfVector,
+    ) -> f64;
+    /// `r = inv_scale · (b − A x)` in 16 bits; returns `r·r` of the stored `r`.
+    #[allow(clippy::too_many_arguments)]
+    fn residual_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        inv_scale: f32,
+        r: &mut Self::HalfVector,
+    ) -> f64;
+    /// `z = M⁻¹ r` on 16-bit vectors; returns `[r·z, r·r]` of the stored values.
+    fn precondition_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        r: &Self::HalfVector,
+        z: &mut Self::HalfVector,
+    ) -> [f64; 2];
+    /// `x += α_x d`, `r −= α q`, `z = M⁻¹ r` (`r`, `z`, `d`, `q` in 16 bits, `x` in f32);
+    /// returns `[r·z, r·r]` of the stored values.
+    #[allow(clippy::too_many_arguments)]
+    fn cg_update_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        alpha: f32,
+        alpha_x: f32,
+        d: &Self::HalfVector,
+        q: &Self::HalfVector,
+        x: &mut Self::Vector,
+        r: &mut Self::HalfVector,
+        z: &mut Self::HalfVector,
+    ) -> [f64; 2];
+    /// `d = z + β d` on 16-bit vectors.
+    fn xpay_half(&self, z: &Self::HalfVector, beta: f32, d: &mut Self::HalfVector);
     /// `d = z + β d`.
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector);
     /// `Σ a·b`.

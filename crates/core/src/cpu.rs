@@ -7,9 +7,9 @@ use crate::backend::{
     Buffers, CgBatch, CgState, Lent, LevelSetOps, LinearOps, MemoryOps, SamplingOps, VStepOps,
 };
 use crate::error::Result;
-use crate::field::{Dims, Field4, Frames, VecField4};
+use crate::field::{Dims, Field4, Frames, HalfVecField4, VecField4};
 use crate::kernels::{self, splat::SplatBuffers, ustep::OpParams};
-use crate::solve::LinearWork;
+use crate::solve::PcgWork;
 
 /// The reference backend: host memory, rayon threads.
 #[derive(Clone, Copy, Debug, Default)]
@@ -20,6 +20,7 @@ impl Buffers for CpuBackend {
     type Vector = VecField4;
     type Mask = Vec<u8>;
     type Splat = SplatBuffers;
+    type HalfVector = HalfVecField4;
 }
 
 impl MemoryOps for CpuBackend {
@@ -34,6 +35,12 @@ impl MemoryOps for CpuBackend {
     }
     fn mask(&self, dims: Dims) -> Result<Vec<u8>> {
         Ok(vec![0; dims.len()])
+    }
+    fn half_vector(&self, dims: Dims) -> Result<HalfVecField4> {
+        Ok(HalfVecField4::zeros(dims))
+    }
+    fn half_dims(&self, v: &HalfVecField4) -> Dims {
+        v.dims()
     }
     fn scalar_dims(&self, s: &Field4) -> Dims {
         s.dims()
@@ -192,9 +199,61 @@ impl LinearOps for CpuBackend {
         target: f64,
         n: usize,
         x: &mut VecField4,
-        w: &mut LinearWork<VecField4>,
+        w: &mut PcgWork<HalfVecField4>,
     ) -> CgBatch {
         crate::solve::pcg::cg_iterations_on_host(self, g, p, s, target, n, x, w)
+    }
+    fn to_half(&self, src: &VecField4, inv_scale: f32, dst: &mut HalfVecField4) -> f64 {
+        kernels::half_cg::to_half(src, inv_scale, dst)
+    }
+    fn from_half(&self, src: &HalfVecField4, scale: f32, dst: &mut VecField4) {
+        kernels::half_cg::from_half(src, scale, dst)
+    }
+    fn apply_half(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        d: &HalfVecField4,
+        q: &mut HalfVecField4,
+    ) -> f64 {
+        kernels::half_cg::apply(g, p, d, q)
+    }
+    fn residual_half(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        b: &VecField4,
+        x: &VecField4,
+        inv_scale: f32,
+        r: &mut HalfVecField4,
+    ) -> f64 {
+        kernels::half_cg::residual(g, p, b, x, inv_scale, r)
+    }
+    fn precondition_half(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        r: &HalfVecField4,
+        z: &mut HalfVecField4,
+    ) -> [f64; 2] {
+        kernels::half_cg::precondition(g, p, r, z)
+    }
+    fn cg_update_half(
+        &self,
+        g: &VecField4,
+        p: OpParams,
+        alpha: f32,
+        alpha_x: f32,
+        d: &HalfVecField4,
+        q: &HalfVecField4,
+        x: &mut VecField4,
+        r: &mut HalfVecField4,
+        z: &mut HalfVecField4,
+    ) -> [f64; 2] {
+        kernels::half_cg::cg_update(g, p, alpha, alpha_x, d, q, x, r, z)
+    }
+    fn xpay_half(&self, z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
+        kernels::half_cg::xpay(z, beta, d)
     }
     fn xpay(&self, z: &VecField4, beta: f32, d: &mut VecField4) {
         kernels::vecops::xpay(z, beta, d)

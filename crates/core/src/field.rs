@@ -446,6 +446,67 @@ impl VecField4 {
     }
 }
 
+/// A 4-component field stored in 16-bit floats (IEEE binary16), one plane per component
+/// in the storage order of [`VecField4`]: the vectors of the u-step's PCG
+/// ([`crate::kernels::half_cg`]), which hold scaled values and are read and written
+/// through f32.
+///
+/// ```
+/// use l0flow_core::{Dims, HalfVecField4, VecField4};
+/// let mut v = VecField4::zeros(Dims::cube(2));
+/// v.comp_mut(1)[3] = 0.1;
+/// let h = HalfVecField4::from_f32(&v);
+/// assert_eq!(h.to_f32().comp(1)[3], half::f16::from_f32(0.1).to_f32());
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct HalfVecField4 {
+    dims: Dims,
+    comps: [Vec<half::f16>; 4],
+}
+
+impl HalfVecField4 {
+    /// A field of zero vectors.
+    pub fn zeros(dims: Dims) -> Self {
+        HalfVecField4 {
+            dims,
+            comps: std::array::from_fn(|_| vec![half::f16::ZERO; dims.len()]),
+        }
+    }
+
+    /// Each value of `v` rounded to the nearest 16-bit float.
+    pub fn from_f32(v: &VecField4) -> Self {
+        HalfVecField4 {
+            dims: v.dims(),
+            comps: std::array::from_fn(|c| {
+                v.comp(c).iter().map(|&x| half::f16::from_f32(x)).collect()
+            }),
+        }
+    }
+
+    /// The values as f32 (exact).
+    pub fn to_f32(&self) -> VecField4 {
+        VecField4 {
+            dims: self.dims,
+            comps: std::array::from_fn(|c| self.comps[c].iter().map(|x| x.to_f32()).collect()),
+        }
+    }
+
+    /// The grid.
+    pub fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    /// Component `c` (0 = x … 3 = t) in storage order.
+    pub fn comp(&self, c: usize) -> &[half::f16] {
+        &self.comps[c]
+    }
+
+    /// The four components, mutably.
+    pub fn comps_mut(&mut self) -> &mut [Vec<half::f16>; 4] {
+        &mut self.comps
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

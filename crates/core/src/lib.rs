@@ -33,7 +33,7 @@ pub mod solve;
 
 pub use backend::Backend;
 pub use error::{Error, Result};
-pub use field::{Dims, Field4, Frames, VecField4};
+pub use field::{Dims, Field4, Frames, HalfVecField4, VecField4};
 pub use params::{GradientChoice, LinearSolver, Method, Params};
 
 /// Sets the number of rayon worker threads for the whole process (call once, early).

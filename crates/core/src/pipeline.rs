@@ -10,7 +10,7 @@ use std::time::Instant;
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, VecField4};
-use crate::params::{GradientChoice, Method, Params};
+use crate::params::{GradientChoice, LinearSolver, Method, Params};
 use crate::report::{IterationReport, LevelReport, ProjectionReport, Report};
 use crate::solve::{self, LinearWork};
 
@@ -93,10 +93,12 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
     }
 }
 
-/// Scalar and vector fields [`LevelWork`] allocates, with the mean gradient's extra vector
-/// (keep in step with it).
+/// Scalar and vector fields [`LevelWork`] allocates, with the mean gradient's extra vector,
+/// and the linear solver's vectors: PCG's four in 16 bits, or four f32 ones for Jacobi
+/// and multigrid (whose coarser grids add at most 1/15 more) (keep in step with them).
 const LEVEL_SCALARS: u64 = 4;
-const LEVEL_VECTORS: u64 = 10;
+const LEVEL_VECTORS: u64 = 6;
+const SOLVER_VECTORS: u64 = 4;
 
 /// Refuses a grid of 2³² cells or more, or with an axis of more than 2²⁴ cells: the
 /// gather kernels index cells in 32 bits and take coordinates in f32 (one field of such a
@@ -116,10 +118,15 @@ fn check_indexable(dims: Dims) -> Result<()> {
 
 /// Peak backend memory of a registration of `dims`: the raw pyramids of both inputs
 /// (≤ 16/15 of the finest grid each) plus the finest level's work buffers.
-pub fn memory_estimate(dims: Dims, mask_bytes: u64) -> u64 {
+pub fn memory_estimate(dims: Dims, mask_bytes: u64, solver: LinearSolver) -> u64 {
     let n = dims.len() as u64;
     let pyramids = 2 * 4 * n * 16 / 15;
-    pyramids + n * (4 * LEVEL_SCALARS + 16 * LEVEL_VECTORS + mask_bytes)
+    let solver_bytes = match solver {
+        LinearSolver::Pcg => 8 * SOLVER_VECTORS,
+        LinearSolver::Jacobi => 16 * SOLVER_VECTORS,
+        LinearSolver::Multigrid => 16 * SOLVER_VECTORS * 16 / 15,
+    };
+    pyramids + n * (4 * LEVEL_SCALARS + 16 * LEVEL_VECTORS + solver_bytes + mask_bytes)
 }
 
 /// Per-level buffers, allocated once per level and reused by every iteration.
@@ -146,7 +153,7 @@ struct LevelWork<B: Backend> {
     u: B::Vector,
     u_new: B::Vector,
     mask: B::Mask,
-    lin: LinearWork<B::Vector>,
+    lin: LinearWork<B>,
 }
 
 impl<B: Backend> LevelWork<B> {
@@ -189,7 +196,7 @@ impl<B: Backend> LevelWork<B> {
             u: be.vector(dims)?,
             u_new: be.vector(dims)?,
             mask: be.mask(dims)?,
-            lin: LinearWork::new(be, dims)?,
+            lin: LinearWork::new(dims),
         })
     }
 
@@ -280,7 +287,7 @@ pub fn register_owned<B: Backend>(
         return Err(Error::invalid("cannot register an empty grid"));
     }
     check_indexable(dims)?;
-    be.check_memory(memory_estimate(dims, be.mask_bytes()))?;
+    be.check_memory(memory_estimate(dims, be.mask_bytes(), params.solver))?;
     let t0 = Instant::now();
     let (mut source, mut target) = (source, target);
     if params.redistance && params.redistance_finest {
@@ -696,9 +703,15 @@ mod tests {
 
     #[test]
     fn memory_estimate_of_64_cubed() {
-        // About 2.9 GiB at 64⁴ on the CPU (1-byte mask); the measured peak RSS of a 64⁴
-        // `l0flow register` is 2.90 GiB (BENCHMARKS.md).
-        let gib = memory_estimate(Dims::cube(64), 1) as f64 / (1u64 << 30) as f64;
-        assert!((2.7..3.0).contains(&gib), "{gib}");
+        // About 2.4 GiB at 64⁴ on the CPU (1-byte mask) with PCG, 2.9 GiB with Jacobi;
+        // the measured peak RSS of a 64⁴ `l0flow register` was 2.78–2.85 GiB with f32
+        // PCG vectors (BENCHMARKS.md).
+        let gib = |s| memory_estimate(Dims::cube(64), 1, s) as f64 / (1u64 << 30) as f64;
+        assert!(
+            (2.2..2.6).contains(&gib(LinearSolver::Pcg)),
+            "{}",
+            gib(LinearSolver::Pcg)
+        );
+        assert!((2.7..3.0).contains(&gib(LinearSolver::Jacobi)));
     }
 }

@@ -27,11 +27,11 @@ use crate::backend::{
 use crate::error::Result;
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::kernels::ustep::OpParams;
-use crate::solve::LinearWork;
+use crate::solve::PcgWork;
 
 /// Minimum bytes moved per cell by each kernel, f32 data, with a 1-byte mask (the CPU's;
 /// the GPU's mask is 4 bytes, see [`MemoryOps::mask_bytes`]). A scalar field is 4 bytes a
-/// cell, a vector field 16.
+/// cell, a vector field 16, a 16-bit vector field (PCG's) 8.
 pub mod traffic {
     /// `dst = src` (vector): read 16, write 16.
     pub const COPY_VECTOR: u64 = 32;
@@ -72,8 +72,23 @@ pub mod traffic {
     pub const CG_UPDATE: u64 = 128;
     /// `d = z + βd`: read 32, write 16.
     pub const XPAY: u64 = 48;
-    /// One whole PCG iteration: apply + update + direction.
-    pub const CG_ITERATION: u64 = APPLY + CG_UPDATE + XPAY;
+    /// `dst = src / scale` in 16 bits: read 16, write 8.
+    pub const TO_HALF: u64 = 24;
+    /// `dst = scale · src` from 16 bits: read 8, write 16.
+    pub const FROM_HALF: u64 = 24;
+    /// Operator apply on 16-bit vectors: read g 16, d 8, write q 8.
+    pub const APPLY_HALF: u64 = 32;
+    /// Residual into 16 bits: read g, b, x (48), write r 8.
+    pub const RESIDUAL_HALF: u64 = 56;
+    /// Preconditioner on 16-bit vectors: read g 16, r 8, write z 8.
+    pub const PRECONDITION_HALF: u64 = 32;
+    /// Fused CG update, 16-bit `d`, `q`, `r`, `z`: read g 16, d 8, q 8, x 16, r 8, write
+    /// x 16, r 8, z 8.
+    pub const CG_UPDATE_HALF: u64 = 88;
+    /// `d = z + βd` on 16-bit vectors: read 16, write 8.
+    pub const XPAY_HALF: u64 = 24;
+    /// One whole PCG iteration (16-bit vectors): apply + update + direction.
+    pub const CG_ITERATION: u64 = APPLY_HALF + CG_UPDATE_HALF + XPAY_HALF;
     /// Dot product: read two vectors.
     pub const DOT: u64 = 32;
     /// Jacobi sweep: read g, b, x (48), write 16.
@@ -165,7 +180,7 @@ impl<'a, B: Backend> Profiled<'a, B> {
         target: f64,
         n: usize,
         x: &mut B::Vector,
-        w: &mut LinearWork<B::Vector>,
+        w: &mut PcgWork<B::HalfVector>,
     ) -> CgBatch {
         let cells = self.cells_v(g);
         let t0 = Instant::now();
@@ -182,6 +197,10 @@ impl<'a, B: Backend> Profiled<'a, B> {
 
     fn cells_v(&self, v: &B::Vector) -> f64 {
         self.inner.vector_dims(v).len() as f64
+    }
+
+    fn cells_h(&self, v: &B::HalfVector) -> f64 {
+        self.inner.half_dims(v).len() as f64
     }
 
     fn cells_s(&self, s: &B::Scalar) -> f64 {
@@ -238,6 +257,7 @@ impl<B: Backend> Buffers for Profiled<'_, B> {
     type Vector = B::Vector;
     type Mask = B::Mask;
     type Splat = B::Splat;
+    type HalfVector = B::HalfVector;
 }
 
 forward!(MEMORY_OPS: MemoryOps {
@@ -245,8 +265,10 @@ forward!(MEMORY_OPS: MemoryOps {
     fn scalar(&self, dims: Dims) -> Result<Self::Scalar> => [untimed];
     fn vector(&self, dims: Dims) -> Result<Self::Vector> => [untimed];
     fn mask(&self, dims: Dims) -> Result<Self::Mask> => [untimed];
+    fn half_vector(&self, dims: Dims) -> Result<Self::HalfVector> => [untimed];
     fn scalar_dims(&self, s: &Self::Scalar) -> Dims => [untimed];
     fn vector_dims(&self, v: &Self::Vector) -> Dims => [untimed];
+    fn half_dims(&self, v: &Self::HalfVector) -> Dims => [untimed];
     fn upload_scalar(&self, f: &Field4) -> Result<Self::Scalar> => [untimed];
     fn upload_scalar_owned(&self, f: Field4) -> Result<Self::Scalar> => [untimed];
     fn upload_vector(&self, f: &VecField4) -> Result<Self::Vector> => [untimed];
@@ -339,8 +361,49 @@ forward!(LINEAR_OPS: LinearOps {
         target: f64,
         n: usize,
         x: &mut Self::Vector,
-        w: &mut LinearWork<Self::Vector>
+        w: &mut PcgWork<Self::HalfVector>
     ) -> CgBatch => [via cg_batch];
+    fn to_half(&self, src: &Self::Vector, inv_scale: f32, dst: &mut Self::HalfVector) -> f64
+        => [bytes self.cells_v(src) * traffic::TO_HALF as f64];
+    fn from_half(&self, src: &Self::HalfVector, scale: f32, dst: &mut Self::Vector)
+        => [bytes self.cells_v(dst) * traffic::FROM_HALF as f64];
+    fn apply_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        d: &Self::HalfVector,
+        q: &mut Self::HalfVector
+    ) -> f64 => [bytes self.cells_v(g) * traffic::APPLY_HALF as f64];
+    fn residual_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        b: &Self::Vector,
+        x: &Self::Vector,
+        inv_scale: f32,
+        r: &mut Self::HalfVector
+    ) -> f64 => [bytes self.cells_v(g) * traffic::RESIDUAL_HALF as f64];
+    fn precondition_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        r: &Self::HalfVector,
+        z: &mut Self::HalfVector
+    ) -> [f64; 2] => [bytes self.cells_v(g) * traffic::PRECONDITION_HALF as f64];
+    fn cg_update_half(
+        &self,
+        g: &Self::Vector,
+        p: OpParams,
+        alpha: f32,
+        alpha_x: f32,
+        d: &Self::HalfVector,
+        q: &Self::HalfVector,
+        x: &mut Self::Vector,
+        r: &mut Self::HalfVector,
+        z: &mut Self::HalfVector
+    ) -> [f64; 2] => [bytes self.cells_v(g) * traffic::CG_UPDATE_HALF as f64];
+    fn xpay_half(&self, z: &Self::HalfVector, beta: f32, d: &mut Self::HalfVector)
+        => [bytes self.cells_h(z) * traffic::XPAY_HALF as f64];
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector)
         => [bytes self.cells_v(z) * traffic::XPAY as f64];
     fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64

@@ -21,5 +21,5 @@ pub mod context;
 pub mod registry;
 pub mod shaders;
 
-pub use backend::{GpuBackend, GpuMask, GpuScalar, GpuSplat, GpuVector};
+pub use backend::{GpuBackend, GpuHalfVector, GpuMask, GpuScalar, GpuSplat, GpuVector};
 pub use context::{AdapterPreference, GpuContext};

@@ -93,6 +93,7 @@ const BLOCKS: &str = "block_kernels";
 const SPLAT: &str = "splat_kernels";
 const SPLAT_LIST: &str = "listed_sources_splat_as_their_frames";
 const CG: &str = "cg_batches_match_the_host_loop";
+const HALF: &str = "half_cg_kernels";
 
 /// Every kernel the GPU backend runs.
 pub const KERNELS: &[Kernel] = &[
@@ -167,10 +168,16 @@ pub const KERNELS: &[Kernel] = &[
             "residual",
             "precondition",
             "vstep_mask",
+            "to_half",
+            "apply_half",
+            "residual_half",
+            "precondition_half",
+            "cg_update_half",
+            "cg_iterations",
         ],
         scalars: &[],
         binds: "r w",
-        twin_tests: &[ELEMENTWISE, USTEP_VSTEP],
+        twin_tests: &[ELEMENTWISE, USTEP_VSTEP, HALF, CG],
     },
     // resample.wgsl
     Kernel {
@@ -309,11 +316,11 @@ pub const KERNELS: &[Kernel] = &[
         entry: "apply",
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::apply",
-        ops: &["apply", "cg_iterations"],
+        ops: &["apply"],
         scalars: &[("beta_t", A), ("beta", B)],
         // g, x, out, partials.
         binds: "rrrr rrrr wwww w",
-        twin_tests: &[USTEP_VSTEP, CG],
+        twin_tests: &[USTEP_VSTEP],
     },
     Kernel {
         entry: "residual",
@@ -329,11 +336,11 @@ pub const KERNELS: &[Kernel] = &[
         entry: "precondition",
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::precondition",
-        ops: &["precondition", "cg_update", "cg_iterations"],
+        ops: &["precondition", "cg_update"],
         scalars: &[("beta_t", A), ("beta", B)],
         // g, r, z, partials.
         binds: "rrrr rrrr wwww w",
-        twin_tests: &[USTEP_VSTEP, CG],
+        twin_tests: &[USTEP_VSTEP],
     },
     Kernel {
         entry: "jacobi_sweep",
@@ -405,30 +412,115 @@ pub const KERNELS: &[Kernel] = &[
         binds: "r w",
         twin_tests: &[CG],
     },
+    // half_cg.wgsl: PCG's kernels on 16-bit vectors (two cells a u32 word); the cg_*
+    // entries are the device-side steps of cg_iterations, with cg.wgsl's state buffer last.
     Kernel {
-        entry: "cg_step_x",
-        file: "cg.wgsl",
+        entry: "to_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::to_half",
+        ops: &["to_half"],
+        scalars: &[("inv_scale", C)],
+        // src, dst, partials.
+        binds: "rrrr wwww w",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "from_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::from_half",
+        ops: &["from_half"],
+        scalars: &[("scale", A)],
+        // src, dst.
+        binds: "rrrr wwww",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "apply_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::apply",
+        ops: &["apply_half", "cg_iterations"],
+        scalars: &[("beta_t", A), ("beta", B)],
+        // g, d, q, partials.
+        binds: "rrrr rrrr wwww w",
+        twin_tests: &[HALF, CG],
+    },
+    Kernel {
+        entry: "residual_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::residual",
+        ops: &["residual_half"],
+        scalars: &[("beta_t", A), ("beta", B), ("inv_scale", C)],
+        // g, x, b, r, partials.
+        binds: "rrrr rrrr rrrr wwww w",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "precondition_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::precondition",
+        ops: &["precondition_half", "cg_update_half", "cg_iterations"],
+        scalars: &[("beta_t", A), ("beta", B)],
+        // g, r, z, partials.
+        binds: "rrrr rrrr wwww w",
+        twin_tests: &[HALF, CG],
+    },
+    Kernel {
+        entry: "update_x_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::cg_update",
+        ops: &["cg_update_half"],
+        scalars: &[("alpha_x", A)],
+        // d, x.
+        binds: "rrrr wwww",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "update_r_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::cg_update",
+        ops: &["cg_update_half"],
+        scalars: &[("alpha", A)],
+        // q, r.
+        binds: "rrrr wwww",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "xpay_half",
+        file: "half_cg.wgsl",
+        cpu_twin: "kernels::half_cg::xpay",
+        ops: &["xpay_half"],
+        scalars: &[("beta_d", A)],
+        // z, d.
+        binds: "rrrr wwww",
+        twin_tests: &[HALF],
+    },
+    Kernel {
+        entry: "cg_step_x_half",
+        file: "half_cg.wgsl",
         cpu_twin: "solve::pcg::cg_iterations_on_host",
         ops: &["cg_iterations"],
-        scalars: &[],
+        scalars: &[("scale", A)],
+        // d, x, state.
         binds: "rrrr wwww w",
         twin_tests: &[CG],
     },
     Kernel {
-        entry: "cg_step_r",
-        file: "cg.wgsl",
+        entry: "cg_step_r_half",
+        file: "half_cg.wgsl",
         cpu_twin: "solve::pcg::cg_iterations_on_host",
         ops: &["cg_iterations"],
         scalars: &[],
+        // q, r, state.
         binds: "rrrr wwww w",
         twin_tests: &[CG],
     },
     Kernel {
-        entry: "cg_direction",
-        file: "cg.wgsl",
+        entry: "cg_direction_half",
+        file: "half_cg.wgsl",
         cpu_twin: "solve::pcg::cg_iterations_on_host",
         ops: &["cg_iterations"],
         scalars: &[],
+        // z, d, state.
         binds: "rrrr wwww w",
         twin_tests: &[CG],
     },

@@ -14,6 +14,10 @@ pub const FILES: &[(&str, &str)] = &[
     ("blend.wgsl", include_str!("../../../shaders/blend.wgsl")),
     ("cg.wgsl", include_str!("../../../shaders/cg.wgsl")),
     (
+        "half_cg.wgsl",
+        include_str!("../../../shaders/half_cg.wgsl"),
+    ),
+    (
         "compose.wgsl",
         include_str!("../../../shaders/compose.wgsl"),
     ),

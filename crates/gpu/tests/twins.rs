@@ -7,7 +7,10 @@
 //!   residual, Jacobi, Dᵀv): 1e-4 — FMA contraction and a different floor path move the
 //!   last bits, and a 16-tap sum amplifies them;
 //! - reductions (dot, error, kept count): 1e-4 relative — the GPU sums partials in f32 in
-//!   a tree, the CPU in f64 in plane order.
+//!   a tree, the CPU in f64 in plane order;
+//! - 16-bit outputs (half_cg.wgsl): one f16 ulp (1e-3 relative), or a small absolute
+//!   amount near 0 — the f32 values before the rounding differ as above, which can round
+//!   them to neighbouring f16s.
 //!
 //! Each kernel of `l0flow_gpu::registry` names the tests here that compare it; the
 //! registry's own tests (no GPU needed) check that those tests exist and call every
@@ -19,8 +22,8 @@
 use glam::Vec4;
 use l0flow_core::backend::prelude::*;
 use l0flow_core::kernels::ustep::OpParams;
-use l0flow_core::{cpu::CpuBackend, io, Dims, Field4, Frames, VecField4};
-use l0flow_gpu::{AdapterPreference, GpuBackend};
+use l0flow_core::{cpu::CpuBackend, io, Dims, Field4, Frames, HalfVecField4, VecField4};
+use l0flow_gpu::{AdapterPreference, GpuBackend, GpuHalfVector};
 
 fn gpu() -> Option<GpuBackend> {
     match GpuBackend::new(AdapterPreference::Any) {
@@ -79,6 +82,25 @@ fn close_v(name: &str, a: &VecField4, b: &VecField4, tol: f32) {
     }
 }
 
+/// Two fields within `tol` in the 2-norm, relative to `b`'s: for iterates of the 16-bit
+/// CG, where a value that rounds to the other neighbouring f16 on one side (see
+/// [`close_h`]) moves a few cells of later iterates by much more than one ulp, while the
+/// iterate as a whole stays an order of magnitude closer than to f32 storage's.
+fn close_norm(name: &str, a: &VecField4, b: &VecField4, tol: f64) {
+    let (mut diff, mut norm) = (0.0f64, 0.0f64);
+    for c in 0..4 {
+        for (x, y) in a.comp(c).iter().zip(b.comp(c)) {
+            diff += ((x - y) as f64).powi(2);
+            norm += (*y as f64).powi(2);
+        }
+    }
+    let rel = (diff / norm.max(f64::MIN_POSITIVE)).sqrt();
+    assert!(
+        rel <= tol,
+        "{name}: relative difference {rel:e} (tolerance {tol:e})"
+    );
+}
+
 fn close_f(name: &str, a: f64, b: f64, tol: f64) {
     assert!(
         (a - b).abs() <= tol * a.abs().max(1e-3),
@@ -100,6 +122,9 @@ fn inputs() -> Vec<(Field4, Field4)> {
 const EXACT: f32 = 1e-6;
 const STENCIL: f32 = 1e-4;
 const REDUCE: f64 = 1e-4;
+/// CG's iterate, relative in the 2-norm ([`close_norm`]): lavapipe's is 3e-5 from the
+/// CPU's after ten iterations, f16 storage's own distance from f32 storage 3.5e-4.
+const CG_X: f64 = 1e-4;
 
 #[test]
 fn elementwise_and_gradient_kernels() {
@@ -336,79 +361,319 @@ fn large_grids_dispatch_in_2d() {
     );
 }
 
-/// `cg.wgsl` (α, β and the stop test on the device) against the host loop it replaces:
-/// the same iteration counts, a stop in the middle of a batch, and a breakdown.
+/// The 16-bit values of CPU and GPU within one f16 ulp (relative 2⁻¹⁰ ≈ 9.8e-4: the f32
+/// results before rounding may differ in their last bits, by FMA and order, and WGSL does
+/// not promise round-to-nearest-even), or `abs` where the value is near 0: a stencil's
+/// terms reach ~60 here, whose f32 ulp is ~4e-6, so a cancelling sum may differ by that.
+/// (Lavapipe gives the CPU's bits.)
+fn close_h(name: &str, gpu: &VecField4, cpu: &VecField4, abs: f32) {
+    for c in 0..4 {
+        let mut worst = (0.0f32, 0usize);
+        for (i, (x, y)) in gpu.comp(c).iter().zip(cpu.comp(c)).enumerate() {
+            let over = (x - y).abs() / (HALF_ULP * x.abs().max(y.abs()) + abs);
+            if over.is_nan() || over > worst.0 {
+                worst = (over, i);
+            }
+        }
+        let i = worst.1;
+        assert!(
+            worst.0 <= 1.0,
+            "{name}[{c}]: cell {i}: GPU {} vs CPU {}",
+            gpu.comp(c)[i],
+            cpu.comp(c)[i]
+        );
+    }
+}
+
+/// One f16 ulp at the bottom of its binade, relative (2⁻¹⁰ < 1e-3).
+const HALF_ULP: f32 = 1e-3;
+
+/// The GPU copy of a 16-bit field: its values are f16s, so `to_half` at scale 1 stores
+/// them exactly, whatever the rounding (checked through `from_half`).
+fn upload_half(g: &GpuBackend, h: &HalfVecField4) -> GpuHalfVector {
+    let mut out = g.half_vector(h.dims()).unwrap();
+    let v = h.to_f32();
+    let sum = g.to_half(&g.upload_vector(&v).unwrap(), 1.0, &mut out);
+    close_f("upload_half's sum", CpuBackend.dot(&v, &v), sum, REDUCE);
+    assert!(download_half(g, &out) == v, "upload_half is not exact");
+    out
+}
+
+/// A 16-bit field's stored values (exact: `from_half` at scale 1 only widens them).
+fn download_half(g: &GpuBackend, h: &GpuHalfVector) -> VecField4 {
+    let mut v = g.vector(g.half_dims(h)).unwrap();
+    g.from_half(h, 1.0, &mut v);
+    g.download_vector(&v).unwrap()
+}
+
+/// `half_cg.wgsl` (16-bit vectors, two cells a u32 word, one invocation a word) against
+/// `kernels::half_cg` on the same inputs: grids with an odd cell count (the last word's
+/// high cell is the pad) and rows that are not a multiple of eight (words straddle rows),
+/// a tiny one where the pad would weigh in every sum, and the real 32⁴ pair.
+#[test]
+fn half_cg_kernels() {
+    let Some(g) = gpu() else { return };
+    let c = CpuBackend;
+    let (_, real) = inputs().pop().unwrap();
+    let cases = [
+        rand_scalar(Dims::new(13, 9, 7, 5), 21, 4.0),
+        rand_scalar(Dims::new(3, 5, 3, 1), 22, 4.0),
+        real,
+    ];
+    let p = OpParams {
+        beta_t: 0.01,
+        beta: 0.3,
+    };
+    for psi in cases {
+        let d = psi.dims();
+        let mut grad = VecField4::zeros(d);
+        c.gradient(&psi, &mut grad);
+        let gg = g.upload_vector(&grad).unwrap();
+        let half = |seed, scale| HalfVecField4::from_f32(&rand_vector(d, seed, scale));
+        // to_half on values that are not f16s, and from_half.
+        let src = rand_vector(d, 23, 3.0);
+        let gsrc = g.upload_vector(&src).unwrap();
+        let (mut ch, mut gh) = (c.half_vector(d).unwrap(), g.half_vector(d).unwrap());
+        close_f(
+            "to_half·",
+            c.to_half(&src, 0.25, &mut ch),
+            g.to_half(&gsrc, 0.25, &mut gh),
+            REDUCE,
+        );
+        close_h("to_half", &download_half(&g, &gh), &ch.to_f32(), 1e-6);
+        let (mut cv, mut gv) = (VecField4::zeros(d), g.vector(d).unwrap());
+        let h = half(24, 1.5);
+        c.from_half(&h, 4.0, &mut cv);
+        g.from_half(&upload_half(&g, &h), 4.0, &mut gv);
+        assert!(g.download_vector(&gv).unwrap() == cv, "from_half");
+        // apply_half
+        let dh = half(25, 1.0);
+        let gd = upload_half(&g, &dh);
+        let (mut cq, mut gq) = (c.half_vector(d).unwrap(), g.half_vector(d).unwrap());
+        close_f(
+            "apply_half·",
+            c.apply_half(&grad, p, &dh, &mut cq),
+            g.apply_half(&gg, p, &gd, &mut gq),
+            REDUCE,
+        );
+        close_h("apply_half", &download_half(&g, &gq), &cq.to_f32(), 1e-5);
+        // residual_half, scaled
+        let (x, b) = (rand_vector(d, 26, 1.0), rand_vector(d, 27, 2.0));
+        let (gx, gb) = (g.upload_vector(&x).unwrap(), g.upload_vector(&b).unwrap());
+        let (mut cr, mut gr) = (c.half_vector(d).unwrap(), g.half_vector(d).unwrap());
+        close_f(
+            "residual_half·",
+            c.residual_half(&grad, p, &b, &x, 0.5, &mut cr),
+            g.residual_half(&gg, p, &gb, &gx, 0.5, &mut gr),
+            REDUCE,
+        );
+        close_h("residual_half", &download_half(&g, &gr), &cr.to_f32(), 1e-5);
+        // precondition_half, on the CPU's residual
+        let gr = upload_half(&g, &cr);
+        let (mut cz, mut gz) = (c.half_vector(d).unwrap(), g.half_vector(d).unwrap());
+        let cs = c.precondition_half(&grad, p, &cr, &mut cz);
+        let gs = g.precondition_half(&gg, p, &gr, &mut gz);
+        close_f("precondition_half r·z", cs[0], gs[0], REDUCE);
+        close_f("precondition_half r·r", cs[1], gs[1], REDUCE);
+        close_h(
+            "precondition_half",
+            &download_half(&g, &gz),
+            &cz.to_f32(),
+            1e-6,
+        );
+        // cg_update_half: x += α_x d, r −= α q, z = M⁻¹ r, from the same r, d, q, x
+        let mut gr = upload_half(&g, &cr);
+        let gq = upload_half(&g, &cq);
+        let mut gx2 = g.upload_vector(&x).unwrap();
+        let mut cx = x.clone();
+        let (mut cz, mut gz) = (c.half_vector(d).unwrap(), g.half_vector(d).unwrap());
+        let cs = c.cg_update_half(&grad, p, 0.3, 1.2, &dh, &cq, &mut cx, &mut cr, &mut cz);
+        let gs = g.cg_update_half(&gg, p, 0.3, 1.2, &gd, &gq, &mut gx2, &mut gr, &mut gz);
+        close_f("cg_update_half r·z", cs[0], gs[0], REDUCE);
+        close_f("cg_update_half r·r", cs[1], gs[1], REDUCE);
+        close_v(
+            "cg_update_half x",
+            &cx,
+            &g.download_vector(&gx2).unwrap(),
+            EXACT,
+        );
+        close_h(
+            "cg_update_half r",
+            &download_half(&g, &gr),
+            &cr.to_f32(),
+            1e-6,
+        );
+        close_h(
+            "cg_update_half z",
+            &download_half(&g, &gz),
+            &cz.to_f32(),
+            1e-6,
+        );
+        // xpay_half
+        let (zh, mut cdd) = (half(28, 1.0), half(29, 1.0));
+        let mut gdd = upload_half(&g, &cdd);
+        c.xpay_half(&zh, 0.7, &mut cdd);
+        g.xpay_half(&upload_half(&g, &zh), 0.7, &mut gdd);
+        close_h("xpay_half", &download_half(&g, &gdd), &cdd.to_f32(), 1e-6);
+    }
+}
+
+/// The 16-bit kernels past 65 535 workgroups: an odd 33 553 935 cells are 16 776 968
+/// words, 65 536 workgroups of 256, so the last word's workgroup is on the dispatch
+/// grid's second row (and its high cell is the pad). An f32 component is then just under
+/// 128 MiB, the most lavapipe binds.
+#[test]
+fn large_half_grids_dispatch_in_2d() {
+    let Some(g) = gpu() else { return };
+    let d = Dims::new(1077, 335, 31, 3);
+    assert_eq!(d.len().div_ceil(2).div_ceil(256), 65_536);
+    let bytes = 4 * d.len() as u64;
+    let lim = g.limits();
+    if lim.max_storage_buffer_binding_size < bytes || lim.max_buffer_size < bytes {
+        eprintln!(
+            "!!!!! {} binds less than 128 MiB a buffer: skipping the 2D 16-bit dispatch test !!!!!",
+            g.adapter_info().name
+        );
+        return;
+    }
+    // f16s of a few values, so that the sum is exact in f64 and the round trip in bits.
+    let v = VecField4::from_fn(d, |[x, y, z, t]| {
+        let k = (x + 3 * y + 5 * z + 7 * t) % 7;
+        Vec4::new(k as f32 - 3.0, 0.5 * k as f32, 0.25, -(k as f32)) * 0.25
+    });
+    let want: f64 = (0..4)
+        .map(|c| {
+            v.comp(c)
+                .iter()
+                .map(|&a| (2.0 * a as f64).powi(2))
+                .sum::<f64>()
+        })
+        .sum();
+    let gv = g.upload_vector(&v).unwrap();
+    let mut h = g.half_vector(d).unwrap();
+    close_f(
+        "to_half· on 2D dispatch",
+        want,
+        g.to_half(&gv, 2.0, &mut h),
+        REDUCE,
+    );
+    drop(gv);
+    let mut back = g.vector(d).unwrap();
+    g.from_half(&h, 0.5, &mut back);
+    let back = g.download_vector(&back).unwrap();
+    assert!(back == v, "from_half(to_half(v)) on a 2D dispatch is not v");
+}
+
+/// `cg.wgsl` and `half_cg.wgsl`'s steps (α, β and the stop test on the device) against
+/// the host loop they replace, on the CPU and on the GPU's own kernels: the same
+/// iteration counts, a stop in the middle of a batch, and a breakdown; the scalars are
+/// of the scaled vectors (a right-hand side far from unit scale).
 #[test]
 fn cg_batches_match_the_host_loop() {
     use l0flow_core::backend::CgState;
-    use l0flow_core::solve::LinearWork;
+    use l0flow_core::solve::pcg::{cg_iterations_on_host, scale_for};
+    use l0flow_core::solve::PcgWork;
     let Some(g) = gpu() else { return };
     let c = CpuBackend;
+    /// PCG's start from x = 0, as `solve::pcg::pcg` makes it: r = b / scale, z = M⁻¹ r,
+    /// d = z.
+    fn start<B: Backend>(
+        be: &B,
+        grad: &B::Vector,
+        p: OpParams,
+        rhs: &B::Vector,
+    ) -> (B::Vector, PcgWork<B::HalfVector>, CgState) {
+        let d = be.vector_dims(rhs);
+        let mut w = PcgWork::new(be, d).unwrap();
+        w.scale = scale_for(be.dot(rhs, rhs), d.len());
+        assert_ne!(w.scale, 1.0, "the test wants a scaled right-hand side");
+        let rr = be.to_half(rhs, 1.0 / w.scale, &mut w.r);
+        let [rz, _] = be.precondition_half(grad, p, &w.r, &mut w.z);
+        std::mem::swap(&mut w.z, &mut w.d);
+        (be.vector(d).unwrap(), w, CgState { rz, rr })
+    }
     for (a, b) in inputs() {
         let d = a.dims();
         let mut grad = VecField4::zeros(d);
         c.gradient(&b, &mut grad);
-        let rhs = rand_vector(d, 7, 1.0);
+        let rhs = rand_vector(d, 7, 40.0);
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.3,
         };
         let gg = g.upload_vector(&grad).unwrap();
         let grhs = g.upload_vector(&rhs).unwrap();
-        // Start both from x = 0: r = b, z = M⁻¹ r, d = z.
-        let start_cpu = || {
-            let mut w = LinearWork::new(&c, d).unwrap();
-            let x = VecField4::zeros(d);
-            let rr = c.residual(&grad, p, &rhs, &x, &mut w.r);
-            let [rz, _] = c.precondition(&grad, p, &w.r, &mut w.z);
-            c.copy_vector(&w.z, &mut w.d);
-            (x, w, CgState { rz, rr })
-        };
-        let start_gpu = || {
-            let mut w = LinearWork::new(&g, d).unwrap();
-            let x = g.vector(d).unwrap();
-            let rr = g.residual(&gg, p, &grhs, &x, &mut w.r);
-            let [rz, _] = g.precondition(&gg, p, &w.r, &mut w.z);
-            g.copy_vector(&w.z, &mut w.d);
-            (x, w, CgState { rz, rr })
-        };
+        let start_cpu = || start(&c, &grad, p, &rhs);
+        let start_gpu = || start(&g, &gg, p, &grhs);
         // Ten iterations, no stop.
         let (mut cx, mut cw, cs) = start_cpu();
         let (mut gx, mut gw, gs) = start_gpu();
+        assert_eq!(cw.scale, gw.scale);
         let cb = c.cg_iterations(&grad, p, cs, 0.0, 10, &mut cx, &mut cw);
         let gb = g.cg_iterations(&gg, p, gs, 0.0, 10, &mut gx, &mut gw);
         assert_eq!((cb.iterations, gb.iterations), (10, 10));
         assert_eq!((cb.breakdown, gb.breakdown), (None, None));
-        close_f("cg r·r after 10", cb.state.rr, gb.state.rr, 1e-3);
-        close_f("cg r·z after 10", cb.state.rz, gb.state.rz, 1e-3);
-        close_v("cg x after 10", &cx, &g.download_vector(&gx).unwrap(), 1e-3);
+        close_f("cg r·r after 10", cb.state.rr, gb.state.rr, REDUCE);
+        close_f("cg r·z after 10", cb.state.rz, gb.state.rz, REDUCE);
+        let gx = g.download_vector(&gx).unwrap();
+        close_norm("cg x after 10", &gx, &cx, CG_X);
+        // The same on the GPU with the scalars on the host.
+        let (mut hx, mut hw, hs) = start_gpu();
+        let hb = cg_iterations_on_host(&g, &gg, p, hs, 0.0, 10, &mut hx, &mut hw);
+        assert_eq!(hb.iterations, 10);
+        close_f(
+            "GPU host loop r·r after 10",
+            hb.state.rr,
+            gb.state.rr,
+            REDUCE,
+        );
+        close_f(
+            "GPU host loop r·z after 10",
+            hb.state.rz,
+            gb.state.rz,
+            REDUCE,
+        );
+        close_norm(
+            "GPU host loop x after 10",
+            &g.download_vector(&hx).unwrap(),
+            &gx,
+            CG_X,
+        );
         // A target reached at the sixth iteration stops a batch of twelve there.
         let (mut cx, mut cw, cs) = start_cpu();
         let six = c.cg_iterations(&grad, p, cs, 0.0, 6, &mut cx, &mut cw);
         let target = six.state.rr * 1.05;
         let (mut cx, mut cw, cs) = start_cpu();
         let (mut gx, mut gw, gs) = start_gpu();
+        let (mut hx, mut hw, hs) = start_gpu();
         let cb = c.cg_iterations(&grad, p, cs, target, 12, &mut cx, &mut cw);
         let gb = g.cg_iterations(&gg, p, gs, target, 12, &mut gx, &mut gw);
+        let hb = cg_iterations_on_host(&g, &gg, p, hs, target, 12, &mut hx, &mut hw);
         assert!(cb.iterations <= 6 && cb.state.rr <= target);
         assert_eq!(cb.iterations, gb.iterations, "iterations to the target");
-        close_v(
+        assert_eq!(
+            hb.iterations, gb.iterations,
+            "GPU: iterations to the target"
+        );
+        assert!(gb.state.rr <= target);
+        close_norm(
             "cg x at the stop",
-            &cx,
             &g.download_vector(&gx).unwrap(),
-            1e-3,
+            &cx,
+            CG_X,
         );
         // d = 0: d·Ad = 0 is a breakdown before the first update; x is untouched.
         let (mut cx, mut cw, cs) = start_cpu();
         let (mut gx, mut gw, gs) = start_gpu();
-        c.zero_vector(&mut cw.d);
-        g.zero_vector(&mut gw.d);
+        cw.d = c.half_vector(d).unwrap();
+        gw.d = g.half_vector(d).unwrap();
         let cb = c.cg_iterations(&grad, p, cs, 0.0, 5, &mut cx, &mut cw);
         let gb = g.cg_iterations(&gg, p, gs, 0.0, 5, &mut gx, &mut gw);
         assert_eq!(cb.iterations, 0);
         assert_eq!(cb.breakdown, Some(0.0));
         assert_eq!(gb.iterations, 0);
         assert_eq!(gb.breakdown, Some(0.0));
+        close_f("r·r at the breakdown", gs.rr, gb.state.rr, 0.0);
         assert!(g
             .download_vector(&gx)
             .unwrap()

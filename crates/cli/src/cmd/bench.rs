@@ -11,7 +11,7 @@ use glam::Vec4;
 use l0flow_core::backend::CgState;
 use l0flow_core::kernels::ustep::OpParams;
 use l0flow_core::profile::{copy_bandwidth, traffic, update_bandwidth};
-use l0flow_core::solve::LinearWork;
+use l0flow_core::solve::PcgWork;
 use l0flow_core::{Backend, Dims, Field4, VecField4};
 
 use crate::backend::{with_backend, BackendChoice, Job};
@@ -133,19 +133,70 @@ impl Job for BenchJob {
             },
         );
         {
-            // One PCG iteration as the solver runs it (a batch of 8, per iteration).
+            // PCG's kernels on its 16-bit vectors, and one iteration as the solver runs it
+            // (a batch of 8, per iteration).
+            let mut w = PcgWork::new(be, d)?;
+            let mut h = be.half_vector(d)?;
+            let t_half = best_of(be, reps, &mut || {
+                be.to_half(&gu, 1.0, &mut w.r);
+            });
+            push(
+                &mut rows,
+                "to 16 bits + r·r",
+                traffic::TO_HALF as f64,
+                t_half,
+            );
+            be.to_half(&g, 1.0, &mut w.d);
+            row(
+                &mut rows,
+                "apply (16-bit) + d·Ad",
+                traffic::APPLY_HALF as f64,
+                &mut || {
+                    be.apply_half(&g, p, &w.d, &mut w.q);
+                },
+            );
+            row(
+                &mut rows,
+                "residual (16-bit) + r·r",
+                traffic::RESIDUAL_HALF as f64,
+                &mut || {
+                    be.residual_half(&g, p, &gu, &gu, 1.0, &mut h);
+                },
+            );
+            let t_pre = best_of(be, reps, &mut || {
+                be.precondition_half(&g, p, &w.r, &mut w.z);
+            });
+            push(
+                &mut rows,
+                "precondition (16-bit) + dots",
+                traffic::PRECONDITION_HALF as f64,
+                t_pre,
+            );
             let mut x = be.vector(d)?;
-            let mut w = LinearWork::new(be, d)?;
+            row(
+                &mut rows,
+                "cg update (16-bit) + dots",
+                traffic::CG_UPDATE_HALF as f64,
+                &mut || {
+                    // α = 0: the same traffic and operations, and r stays as it is.
+                    be.cg_update_half(&g, p, 0.0, 0.0, &w.d, &w.q, &mut x, &mut w.r, &mut h);
+                },
+            );
+            row(
+                &mut rows,
+                "xpay (16-bit)",
+                traffic::XPAY_HALF as f64,
+                &mut || be.xpay_half(&w.z, 0.5, &mut h),
+            );
             let mut cg = || {
-                be.copy_vector(&gu, &mut w.r);
-                let [rz, rr] = be.precondition(&g, p, &w.r, &mut w.z);
-                be.copy_vector(&w.z, &mut w.d);
+                let rr = be.to_half(&gu, 1.0, &mut w.r);
+                let [rz, _] = be.precondition_half(&g, p, &w.r, &mut w.z);
+                std::mem::swap(&mut w.z, &mut w.d);
                 be.cg_iterations(&g, p, CgState { rz, rr }, 0.0, 8, &mut x, &mut w);
             };
             let best = best_of(be, reps, &mut cg);
-            // Less the set-up (two copies and a preconditioner pass), measured above.
-            let setup = rows[2].seconds + 2.0 * 32.0 * cells / copy_bw;
-            let per = ((best - setup) / 8.0).max(1e-9);
+            // Less the set-up (a conversion and a preconditioner pass), measured above.
+            let per = ((best - t_half - t_pre) / 8.0).max(1e-9);
             push(
                 &mut rows,
                 "PCG iteration",

@@ -207,9 +207,9 @@ fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4
         (None, None) => unreachable!("checked above"),
     };
     // Refuse a solve grid that cannot fit before allocating it (the backend checks its own
-    // memory again once the grid exists).
+    // memory again once the grid exists, with the solver chosen).
     l0flow_core::cpu::check_host_memory(
-        pipeline::memory_estimate(grid, 1),
+        pipeline::memory_estimate(grid, 1, l0flow_core::LinearSolver::Pcg),
         &format!("the solve grid {grid}"),
     )?;
     if v != Verbosity::Quiet {

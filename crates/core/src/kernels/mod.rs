@@ -19,6 +19,7 @@ pub mod diff;
 pub mod dot;
 pub(crate) mod gather;
 pub mod grad;
+pub mod half_cg;
 pub mod metric;
 pub mod project;
 pub mod resample;

@@ -2,7 +2,7 @@
 //! the check that PCG solves the same system. The residual is measured every
 //! [`CHECK_EVERY`] sweeps to keep reductions (and GPU read-backs) rare.
 
-use super::{LinearWork, SolveStats};
+use super::{F32Work, SolveStats};
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::kernels::ustep::OpParams;
@@ -19,7 +19,7 @@ pub fn jacobi<B: Backend>(
     omega: f32,
     b: &B::Vector,
     x: &mut B::Vector,
-    w: &mut LinearWork<B::Vector>,
+    w: &mut F32Work<B::Vector>,
     tol: f64,
     max_iter: usize,
 ) -> Result<SolveStats> {

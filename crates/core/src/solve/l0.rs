@@ -64,7 +64,7 @@ fn step<B: Backend>(
     mask: &mut B::Mask,
     du: &mut B::Vector,
     from_zero: bool,
-    work: &mut LinearWork<B::Vector>,
+    work: &mut LinearWork<B>,
 ) -> Result<(usize, usize)> {
     let kept = if from_zero {
         0
@@ -112,7 +112,7 @@ pub struct Scratch<'a, B: Backend> {
     /// `W(source, compose(u, du))` of the last step.
     pub warped: &'a mut B::Scalar,
     /// The linear solver's scratch.
-    pub lin: &'a mut LinearWork<B::Vector>,
+    pub lin: &'a mut LinearWork<B>,
 }
 
 /// The L0 increment with the paper's error guard: at most `max_steps` half-quadratic steps

@@ -13,7 +13,7 @@ pub fn solve<B: Backend>(
     g: &B::Vector,
     b: &B::Vector,
     du: &mut B::Vector,
-    work: &mut LinearWork<B::Vector>,
+    work: &mut LinearWork<B>,
 ) -> Result<SolveStats> {
     let p = OpParams {
         beta_t: params.beta_t,

@@ -13,11 +13,11 @@
 //! Measured on the 64⁴ droplets system (`examples/multigrid_preconditioner.rs`,
 //! BENCHMARKS.md): 4–10× fewer iterations than block-Jacobi PCG for the same residual.
 //!
-//! Scratch: the fine level uses the solve's [`LinearWork`] (`z` and `q` take turns as the
+//! Scratch: the fine level uses the solve's [`F32Work`] (`z` and `q` take turns as the
 //! smoother's iterate); the coarse levels own theirs ([`Hierarchy`], ≈ 1/15 of a fine
 //! level's four vectors in all).
 
-use super::{LinearWork, SolveStats};
+use super::{F32Work, SolveStats};
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::Dims;
@@ -177,7 +177,7 @@ pub fn mg_pcg<B: Backend>(
     p: OpParams,
     b: &B::Vector,
     x: &mut B::Vector,
-    w: &mut LinearWork<B::Vector>,
+    w: &mut F32Work<B::Vector>,
     h: &mut Hierarchy<B::Vector>,
     nu: usize,
     tol: f64,

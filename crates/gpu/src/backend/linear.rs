@@ -1,4 +1,5 @@
-//! The u-step and CG: `ustep.wgsl`, `rhs.wgsl`, `vecops.wgsl`, `dot.wgsl`, `cg.wgsl`.
+//! The u-step and CG: `ustep.wgsl`, `rhs.wgsl`, `vecops.wgsl`, `dot.wgsl`, `cg.wgsl`,
+//! `half_cg.wgsl` (PCG's kernels on 16-bit vectors).
 
 use super::*;
 
@@ -67,7 +68,7 @@ impl LinearOps for GpuBackend {
         target: f64,
         n: usize,
         x: &mut GpuVector,
-        w: &mut LinearWork<Self::Vector>,
+        w: &mut PcgWork<GpuHalfVector>,
     ) -> CgBatch {
         // The largest f32 not above the target: the device's r·r is an f32, so it meets
         // this exactly when the host's test `r·r ≤ target` holds, and both stop together.
@@ -81,52 +82,32 @@ impl LinearOps for GpuBackend {
             .write_buffer(&self.cg_state, 0, bytemuck::cast_slice(&init));
         let grid = Params::grid(g.dims);
         let op = op_scalars(p);
-        let cells = g.dims.len();
+        let nw = words(g.dims);
         let st = &self.cg_state;
+        let apply = comp_bufs(&[g.refs(), w.d.refs(), w.q.refs()]);
+        let step_x = with_state(&[w.d.refs(), x.refs()], st);
+        let step_r = with_state(&[w.q.refs(), w.r.refs()], st);
+        let precondition = comp_bufs(&[g.refs(), w.r.refs(), w.z.refs()]);
+        let direction = with_state(&[w.z.refs(), w.d.refs()], st);
+        // x is f32 and unscaled: x += α·scale·d (scale a power of two, so exact).
+        let scale = [("scale", w.scale)];
         let mut enc = self.encoder();
         for _ in 0..n {
-            self.encode_reduce(
-                &mut enc,
-                "apply",
-                grid,
-                &op,
-                &vec_bufs(&[g, &w.d, &w.q]),
-                &self.dq_sum,
-            );
+            self.encode_reduce(&mut enc, "apply_half", grid, &op, &apply, &self.dq_sum, nw);
             self.encode(&mut enc, "cg_alpha", grid, &[], &[&self.dq_sum, st], 1);
-            self.encode(
-                &mut enc,
-                "cg_step_x",
-                grid,
-                &[],
-                &with_state(&[&w.d, x], st),
-                cells,
-            );
-            self.encode(
-                &mut enc,
-                "cg_step_r",
-                grid,
-                &[],
-                &with_state(&[&w.q, &w.r], st),
-                cells,
-            );
+            self.encode(&mut enc, "cg_step_x_half", grid, &scale, &step_x, nw);
+            self.encode(&mut enc, "cg_step_r_half", grid, &[], &step_r, nw);
             self.encode_reduce(
                 &mut enc,
-                "precondition",
+                "precondition_half",
                 grid,
                 &op,
-                &vec_bufs(&[g, &w.r, &w.z]),
+                &precondition,
                 &self.rz_sum,
+                nw,
             );
             self.encode(&mut enc, "cg_beta", grid, &[], &[&self.rz_sum, st], 1);
-            self.encode(
-                &mut enc,
-                "cg_direction",
-                grid,
-                &[],
-                &with_state(&[&w.z, &w.d], st),
-                cells,
-            );
+            self.encode(&mut enc, "cg_direction_half", grid, &[], &direction, nw);
         }
         enc.copy_buffer_to_buffer(st, 0, &self.readback, 0, 32);
         self.ctx.queue.submit([enc.finish()]);
@@ -140,6 +121,101 @@ impl LinearOps for GpuBackend {
             },
             breakdown: (v[4] == 2.0).then_some(v[7] as f64),
         }
+    }
+
+    fn to_half(&self, src: &GpuVector, inv_scale: f32, dst: &mut GpuHalfVector) -> f64 {
+        let bufs = comp_bufs(&[src.refs(), dst.refs()]);
+        self.run_reduce_words("to_half", dst.dims, &[("inv_scale", inv_scale)], &bufs)[0]
+    }
+
+    fn from_half(&self, src: &GpuHalfVector, scale: f32, dst: &mut GpuVector) {
+        let bufs = comp_bufs(&[src.refs(), dst.refs()]);
+        self.run_words("from_half", src.dims, &[("scale", scale)], &bufs);
+    }
+
+    fn apply_half(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        d: &GpuHalfVector,
+        q: &mut GpuHalfVector,
+    ) -> f64 {
+        let bufs = comp_bufs(&[g.refs(), d.refs(), q.refs()]);
+        self.run_reduce_words("apply_half", g.dims, &op_scalars(p), &bufs)[0]
+    }
+
+    fn residual_half(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        b: &GpuVector,
+        x: &GpuVector,
+        inv_scale: f32,
+        r: &mut GpuHalfVector,
+    ) -> f64 {
+        let [beta_t, beta] = op_scalars(p);
+        let scalars = [beta_t, beta, ("inv_scale", inv_scale)];
+        let bufs = comp_bufs(&[g.refs(), x.refs(), b.refs(), r.refs()]);
+        self.run_reduce_words("residual_half", g.dims, &scalars, &bufs)[0]
+    }
+
+    fn precondition_half(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        r: &GpuHalfVector,
+        z: &mut GpuHalfVector,
+    ) -> [f64; 2] {
+        let bufs = comp_bufs(&[g.refs(), r.refs(), z.refs()]);
+        let s = self.run_reduce_words("precondition_half", g.dims, &op_scalars(p), &bufs);
+        [s[0], s[1]]
+    }
+
+    /// One submission: the x and r steps, then the preconditioner and its sums.
+    fn cg_update_half(
+        &self,
+        g: &GpuVector,
+        p: OpParams,
+        alpha: f32,
+        alpha_x: f32,
+        d: &GpuHalfVector,
+        q: &GpuHalfVector,
+        x: &mut GpuVector,
+        r: &mut GpuHalfVector,
+        z: &mut GpuHalfVector,
+    ) -> [f64; 2] {
+        let grid = Params::grid(g.dims);
+        let nw = words(g.dims);
+        let mut enc = self.encoder();
+        let step_x = comp_bufs(&[d.refs(), x.refs()]);
+        self.encode(
+            &mut enc,
+            "update_x_half",
+            grid,
+            &[("alpha_x", alpha_x)],
+            &step_x,
+            nw,
+        );
+        let step_r = comp_bufs(&[q.refs(), r.refs()]);
+        self.encode(
+            &mut enc,
+            "update_r_half",
+            grid,
+            &[("alpha", alpha)],
+            &step_r,
+            nw,
+        );
+        let bufs = comp_bufs(&[g.refs(), r.refs(), z.refs()]);
+        let op = op_scalars(p);
+        let dest = &self.result;
+        self.encode_reduce(&mut enc, "precondition_half", grid, &op, &bufs, dest, nw);
+        let s = self.finish_reduce(enc);
+        [s[0], s[1]]
+    }
+
+    fn xpay_half(&self, z: &GpuHalfVector, beta: f32, d: &mut GpuHalfVector) {
+        let bufs = comp_bufs(&[z.refs(), d.refs()]);
+        self.run_words("xpay_half", z.dims, &[("beta_d", beta)], &bufs);
     }
 
     fn xpay(&self, z: &GpuVector, beta: f32, d: &mut GpuVector) {

@@ -36,11 +36,30 @@ impl MemoryOps for GpuBackend {
         })
     }
 
+    fn half_vector(&self, dims: Dims) -> Result<GpuHalfVector> {
+        Self::check_cells(dims)?;
+        // wgpu zero-fills new buffers, so the pad cell of an odd grid starts at 0.
+        let b = 4 * words(dims).max(1) as u64;
+        Ok(GpuHalfVector {
+            bufs: [
+                self.alloc("16-bit vector field", b, None)?,
+                self.alloc("16-bit vector field", b, None)?,
+                self.alloc("16-bit vector field", b, None)?,
+                self.alloc("16-bit vector field", b, None)?,
+            ],
+            dims,
+        })
+    }
+
     fn scalar_dims(&self, s: &GpuScalar) -> Dims {
         s.dims
     }
 
     fn vector_dims(&self, v: &GpuVector) -> Dims {
+        v.dims
+    }
+
+    fn half_dims(&self, v: &GpuHalfVector) -> Dims {
         v.dims
     }
 

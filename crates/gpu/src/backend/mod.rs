@@ -4,6 +4,8 @@
 //!
 //! - Every field lives in device memory for the whole run; a vector field is four
 //!   storage buffers, one per component (lavapipe binds at most 128 MiB per buffer).
+//!   PCG's vectors are 16-bit ([`GpuHalfVector`]): two cells a `u32` word, and their
+//!   kernels (`half_cg.wgsl`) run one invocation a word.
 //! - One compute pipeline per [`registry`] entry, built once, with the bind-group layout
 //!   naga reflects from its entry point ([`shaders::reflect`]): callers pass buffers in
 //!   binding order and name the kernel's scalars; no binding is numbered by hand. Bind
@@ -12,8 +14,8 @@
 //! - Each kernel call writes its own uniform block and is one queue submission;
 //!   reductions end with a second, single-workgroup pass (`reduce.wgsl`) and a 16-byte
 //!   read-back. PCG runs its iterations in batches with α, β and the stop test on the
-//!   device (`cg.wgsl`): one submission and one 32-byte read-back per batch — the only
-//!   data that comes back during a solve.
+//!   device (`cg.wgsl`, `half_cg.wgsl`): one submission and one 32-byte read-back per
+//!   batch — the only data that comes back during a solve.
 //! - Workgroups are the reflected `@workgroup_size` (256 invocations for the kernels
 //!   over cells); past 65 535 workgroups the grid of workgroups is 2D.
 
@@ -24,7 +26,7 @@ use bytemuck::{Pod, Zeroable};
 use l0flow_core::backend::prelude::*;
 use l0flow_core::backend::{CgBatch, CgState};
 use l0flow_core::kernels::ustep::OpParams;
-use l0flow_core::solve::LinearWork;
+use l0flow_core::solve::PcgWork;
 use l0flow_core::{Dims, Error, Field4, Frames, Result, VecField4};
 use wgpu::util::DeviceExt;
 
@@ -132,6 +134,26 @@ pub struct GpuScalar {
 pub struct GpuVector {
     comps: [wgpu::Buffer; 4],
     dims: Dims,
+}
+
+/// A 16-bit vector field on the device (PCG's `r`, `z`, `d`, `q`): one buffer per
+/// component, each an `array<u32>` of two IEEE binary16 cells a word — cell `2w` in the
+/// low half of word `w`, `2w + 1` in the high half (WGSL's `pack2x16float` order) —
+/// `⌈n/2⌉` words, at least one. The high half of an odd grid's last word is always 0.
+pub struct GpuHalfVector {
+    bufs: [wgpu::Buffer; 4],
+    dims: Dims,
+}
+
+impl GpuHalfVector {
+    fn refs(&self) -> [&wgpu::Buffer; 4] {
+        [&self.bufs[0], &self.bufs[1], &self.bufs[2], &self.bufs[3]]
+    }
+}
+
+/// The words of a 16-bit field of `dims`: the invocations of its kernels.
+fn words(dims: Dims) -> usize {
+    dims.len().div_ceil(2)
 }
 
 /// The forward splat's accumulators on the device: a key, four flow sums and a weight
@@ -427,6 +449,31 @@ impl GpuBackend {
         self.ctx.queue.submit([enc.finish()]);
     }
 
+    /// Runs a kernel of `half_cg.wgsl` on grid `dims`: one invocation a word.
+    fn run_words(
+        &self,
+        name: &'static str,
+        dims: Dims,
+        scalars: &[(&str, f32)],
+        bufs: &[&wgpu::Buffer],
+    ) {
+        self.run_cells(name, Params::grid(dims), scalars, bufs, words(dims));
+    }
+
+    /// [`Self::run_reduce`] for a kernel of `half_cg.wgsl`: one invocation a word.
+    fn run_reduce_words(
+        &self,
+        name: &'static str,
+        dims: Dims,
+        scalars: &[(&str, f32)],
+        bufs: &[&wgpu::Buffer],
+    ) -> [f64; 4] {
+        let mut enc = self.encoder();
+        let p = Params::grid(dims);
+        self.encode_reduce(&mut enc, name, p, scalars, bufs, &self.result, words(dims));
+        self.finish_reduce(enc)
+    }
+
     /// A partials buffer for `groups` workgroups (grown on demand).
     fn partials(&self, groups: u32) -> wgpu::Buffer {
         let need = 16 * groups as u64;
@@ -454,7 +501,13 @@ impl GpuBackend {
         bufs: &[&wgpu::Buffer],
     ) -> [f64; 4] {
         let mut enc = self.encoder();
-        self.encode_reduce(&mut enc, name, p, scalars, bufs, &self.result);
+        self.encode_reduce(&mut enc, name, p, scalars, bufs, &self.result, p.n as usize);
+        self.finish_reduce(enc)
+    }
+
+    /// Submits `enc`, which ends with a reduction into `self.result`, and reads the four
+    /// sums back.
+    fn finish_reduce(&self, mut enc: wgpu::CommandEncoder) -> [f64; 4] {
         enc.copy_buffer_to_buffer(&self.result, 0, &self.readback, 0, 16);
         self.ctx.queue.submit([enc.finish()]);
         let bytes = self.read_buffer(&self.readback, 16);
@@ -462,8 +515,10 @@ impl GpuBackend {
         [v[0] as f64, v[1] as f64, v[2] as f64, v[3] as f64]
     }
 
-    /// Encodes a kernel whose last binding is a partials buffer, then the single-workgroup
-    /// pass that sums the partials (in a fixed order) into `dest[0]`.
+    /// Encodes a kernel of `invocations` invocations whose last binding is a partials
+    /// buffer, then the single-workgroup pass that sums the partials (in a fixed order)
+    /// into `dest[0]`.
+    #[allow(clippy::too_many_arguments)]
     fn encode_reduce(
         &self,
         enc: &mut wgpu::CommandEncoder,
@@ -472,12 +527,13 @@ impl GpuBackend {
         scalars: &[(&str, f32)],
         bufs: &[&wgpu::Buffer],
         dest: &wgpu::Buffer,
+        invocations: usize,
     ) {
-        let (gx, gy) = self.groups(p.n as usize, self.kernels[name].workgroup);
+        let (gx, gy) = self.groups(invocations, self.kernels[name].workgroup);
         let partials = self.partials(gx * gy);
         let mut all: Vec<&wgpu::Buffer> = bufs.to_vec();
         all.push(&partials);
-        let groups = self.encode(enc, name, p, scalars, &all, p.n as usize);
+        let groups = self.encode(enc, name, p, scalars, &all, invocations);
         // One workgroup of the reduction, which sums `count` partials.
         let rp = Params {
             count: groups,
@@ -608,9 +664,9 @@ impl GpuBackend {
     }
 }
 
-/// The buffers of `vs`, then CG's state buffer.
-fn with_state<'a>(vs: &[&'a GpuVector], state: &'a wgpu::Buffer) -> Vec<&'a wgpu::Buffer> {
-    let mut b = vec_bufs(vs);
+/// The component buffers of `vs`, then CG's state buffer.
+fn with_state<'a>(vs: &[[&'a wgpu::Buffer; 4]], state: &'a wgpu::Buffer) -> Vec<&'a wgpu::Buffer> {
+    let mut b = comp_bufs(vs);
     b.push(state);
     b
 }
@@ -619,9 +675,15 @@ fn vec_bufs<'a>(vs: &[&'a GpuVector]) -> Vec<&'a wgpu::Buffer> {
     vs.iter().flat_map(|v| v.refs()).collect()
 }
 
+/// The component buffers of fields of either kind (`refs()` of each), in order.
+fn comp_bufs<'a>(vs: &[[&'a wgpu::Buffer; 4]]) -> Vec<&'a wgpu::Buffer> {
+    vs.iter().flatten().copied().collect()
+}
+
 impl Buffers for GpuBackend {
     type Scalar = GpuScalar;
     type Vector = GpuVector;
     type Mask = GpuMask;
     type Splat = GpuSplat;
+    type HalfVector = GpuHalfVector;
 }

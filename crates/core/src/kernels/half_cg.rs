@@ -1,0 +1,1031 @@
+//! PCG's kernels on 16-bit vectors (SPEC §4.3): the operator, the residual, the
+//! preconditioner, the fused update and `d = z + β d`, with `r`, `z`, `d`, `q` stored as
+//! IEEE binary16 ([`HalfVecField4`]), `x`, `b` and `g` as f32, and every operation in f32.
+//! Twin of `shaders/half_cg.wgsl`.
+//!
+//! Why: PCG is most of a registration, and its kernels are bound by memory traffic; f16
+//! storage moves 144 bytes a cell an iteration instead of 224. Measured on the u-step's
+//! systems (BENCHMARKS.md, session 19) it takes the same iterations as f32 storage.
+//!
+//! Each kernel is written once, over [`Lanes`] (eight f32 lanes): [`Portable`] is plain
+//! Rust, `Avx` (x86-64) the same operations in AVX2 registers with F16C conversions, so
+//! both give the same bits (IEEE f32 operations without fused multiply-adds, and
+//! round-to-nearest-even conversions, in the same order). A kernel walks each (t, z)
+//! plane in runs of whole rows, each row in blocks of eight cells (the last one shorter),
+//! and streams a few arrays a pass — each component's neighbour sums, then the operator;
+//! `x` and `r` a component at a time, then `g`, then `z` — so that a run's scratch stays
+//! in the first-level cache: streaming all 28 component arrays in one loop was no faster
+//! than f32 (BENCHMARKS.md, session 19). Reductions add each block's lanes into eight
+//! f32 lane sums per plane, then the plane's lanes in f64, then the planes in order, so
+//! results do not depend on the number of threads.
+
+use half::f16;
+use rayon::prelude::*;
+
+use super::ustep::OpParams;
+use crate::field::{Dims, HalfVecField4, VecField4};
+
+/// Eight f32 lanes and the operations the kernels use. The loads and stores take a start
+/// index and a count: lanes past the count, before index 0 or past the slice's end read
+/// as 0 and are not written.
+///
+/// # Safety
+/// An implementation may need CPU features: its methods are called only where they are
+/// available (the `Avx` methods inside functions compiled for AVX2 and F16C, called after
+/// detecting both).
+pub(crate) trait Lanes: Copy {
+    /// Every lane `v`.
+    unsafe fn splat(v: f32) -> Self;
+    /// Lane-wise `a + b`, `a − b`, `a·b`, `a / b`.
+    unsafe fn add(self, b: Self) -> Self;
+    unsafe fn sub(self, b: Self) -> Self;
+    unsafe fn mul(self, b: Self) -> Self;
+    unsafe fn div(self, b: Self) -> Self;
+    /// Lane `l` is `self` where `x0 + l` is in `lo..hi`, `+0` elsewhere.
+    unsafe fn keep_in(self, x0: usize, lo: usize, hi: usize) -> Self;
+    /// `v[start + l]` as f32 for lanes `l < len`.
+    unsafe fn load_h(v: &[f16], start: isize, len: usize) -> Self;
+    /// `v[start + l]` for lanes `l < len`.
+    unsafe fn load_f(v: &[f32], start: isize, len: usize) -> Self;
+    /// Stores lanes `l < len` at `v[start + l]` rounded to f16; returns the stored values
+    /// as f32 (what a later read gives).
+    unsafe fn store_h(self, v: &mut [f16], start: usize, len: usize) -> Self;
+    /// Stores lanes `l < len` at `v[start + l]`.
+    unsafe fn store_f(self, v: &mut [f32], start: usize, len: usize);
+    /// The lanes, in order, added in f64.
+    unsafe fn sum(self) -> f64;
+}
+
+/// [`Lanes`] as an array: the reference, on every target.
+#[derive(Clone, Copy)]
+pub(crate) struct Portable([f32; 8]);
+
+impl Portable {
+    #[inline(always)]
+    fn map2(self, b: Self, f: impl Fn(f32, f32) -> f32) -> Self {
+        Portable(std::array::from_fn(|l| f(self.0[l], b.0[l])))
+    }
+}
+
+/// The lanes `l` whose index `start + l` lies in `v` and `l < len`.
+#[inline(always)]
+fn lanes_in(len_v: usize, start: isize, len: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..len.min(8)).filter_map(move |l| {
+        let i = start + l as isize;
+        (i >= 0 && (i as usize) < len_v).then_some((l, i as usize))
+    })
+}
+
+impl Lanes for Portable {
+    #[inline(always)]
+    unsafe fn splat(v: f32) -> Self {
+        Portable([v; 8])
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        self.map2(b, |a, b| a + b)
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        self.map2(b, |a, b| a - b)
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        self.map2(b, |a, b| a * b)
+    }
+    #[inline(always)]
+    unsafe fn div(self, b: Self) -> Self {
+        self.map2(b, |a, b| a / b)
+    }
+    #[inline(always)]
+    unsafe fn keep_in(self, x0: usize, lo: usize, hi: usize) -> Self {
+        Portable(std::array::from_fn(|l| {
+            if (lo..hi).contains(&(x0 + l)) {
+                self.0[l]
+            } else {
+                0.0
+            }
+        }))
+    }
+    #[inline(always)]
+    unsafe fn load_h(v: &[f16], start: isize, len: usize) -> Self {
+        let mut a = [0.0; 8];
+        for (l, i) in lanes_in(v.len(), start, len) {
+            a[l] = v[i].to_f32();
+        }
+        Portable(a)
+    }
+    #[inline(always)]
+    unsafe fn load_f(v: &[f32], start: isize, len: usize) -> Self {
+        let mut a = [0.0; 8];
+        for (l, i) in lanes_in(v.len(), start, len) {
+            a[l] = v[i];
+        }
+        Portable(a)
+    }
+    #[inline(always)]
+    unsafe fn store_h(self, v: &mut [f16], start: usize, len: usize) -> Self {
+        let mut out = [0.0; 8];
+        for l in 0..len.min(8) {
+            let h = f16::from_f32(self.0[l]);
+            v[start + l] = h;
+            out[l] = h.to_f32();
+        }
+        for (l, o) in out.iter_mut().enumerate().skip(len.min(8)) {
+            *o = f16::from_f32(self.0[l]).to_f32();
+        }
+        Portable(out)
+    }
+    #[inline(always)]
+    unsafe fn store_f(self, v: &mut [f32], start: usize, len: usize) {
+        v[start..start + len.min(8)].copy_from_slice(&self.0[..len.min(8)]);
+    }
+    #[inline(always)]
+    unsafe fn sum(self) -> f64 {
+        self.0.iter().map(|&x| x as f64).sum()
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use super::{lanes_in, Lanes};
+    use half::f16;
+    use std::arch::x86_64::*;
+
+    /// [`Lanes`] in an AVX register; loads and stores of eight cells inside the slice are
+    /// single instructions (F16C's `vcvtph2ps` / `vcvtps2ph` for f16), the others go
+    /// through an array with the same zero-filling as [`super::Portable`].
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx(__m256);
+
+    // SAFETY (every method): the intrinsics need AVX, AVX2 or F16C, which the callers
+    // guarantee (the trait's contract); every pointer access is inside its slice: a full
+    // load or store is taken only when `start ≥ 0` and `start + 8 ≤ v.len()`, the others
+    // index the slice with bounds checks.
+    impl Lanes for Avx {
+        #[inline(always)]
+        unsafe fn splat(v: f32) -> Self {
+            Avx(_mm256_set1_ps(v))
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            Avx(_mm256_add_ps(self.0, b.0))
+        }
+        #[inline(always)]
+        unsafe fn sub(self, b: Self) -> Self {
+            Avx(_mm256_sub_ps(self.0, b.0))
+        }
+        #[inline(always)]
+        unsafe fn mul(self, b: Self) -> Self {
+            Avx(_mm256_mul_ps(self.0, b.0))
+        }
+        #[inline(always)]
+        unsafe fn div(self, b: Self) -> Self {
+            Avx(_mm256_div_ps(self.0, b.0))
+        }
+        #[inline(always)]
+        unsafe fn keep_in(self, x0: usize, lo: usize, hi: usize) -> Self {
+            let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            let x = _mm256_add_epi32(lane, _mm256_set1_epi32(x0 as i32));
+            let ge = _mm256_cmpgt_epi32(x, _mm256_set1_epi32(lo as i32 - 1));
+            let lt = _mm256_cmpgt_epi32(_mm256_set1_epi32(hi as i32), x);
+            let m = _mm256_castsi256_ps(_mm256_and_si256(ge, lt));
+            Avx(_mm256_and_ps(self.0, m))
+        }
+        #[inline(always)]
+        unsafe fn load_h(v: &[f16], start: isize, len: usize) -> Self {
+            if len >= 8 && start >= 0 && start as usize + 8 <= v.len() {
+                let p = v.as_ptr().add(start as usize) as *const __m128i;
+                return Avx(_mm256_cvtph_ps(_mm_loadu_si128(p)));
+            }
+            let mut a = [0u16; 8];
+            for (l, i) in lanes_in(v.len(), start, len) {
+                a[l] = v[i].to_bits();
+            }
+            Avx(_mm256_cvtph_ps(_mm_loadu_si128(
+                a.as_ptr() as *const __m128i
+            )))
+        }
+        #[inline(always)]
+        unsafe fn load_f(v: &[f32], start: isize, len: usize) -> Self {
+            if len >= 8 && start >= 0 && start as usize + 8 <= v.len() {
+                return Avx(_mm256_loadu_ps(v.as_ptr().add(start as usize)));
+            }
+            let mut a = [0.0f32; 8];
+            for (l, i) in lanes_in(v.len(), start, len) {
+                a[l] = v[i];
+            }
+            Avx(_mm256_loadu_ps(a.as_ptr()))
+        }
+        #[inline(always)]
+        unsafe fn store_h(self, v: &mut [f16], start: usize, len: usize) -> Self {
+            let h = _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(self.0);
+            if len >= 8 && start + 8 <= v.len() {
+                _mm_storeu_si128(v.as_mut_ptr().add(start) as *mut __m128i, h);
+            } else {
+                let mut a = [0u16; 8];
+                _mm_storeu_si128(a.as_mut_ptr() as *mut __m128i, h);
+                for l in 0..len.min(8) {
+                    v[start + l] = f16::from_bits(a[l]);
+                }
+            }
+            Avx(_mm256_cvtph_ps(h))
+        }
+        #[inline(always)]
+        unsafe fn store_f(self, v: &mut [f32], start: usize, len: usize) {
+            if len >= 8 && start + 8 <= v.len() {
+                _mm256_storeu_ps(v.as_mut_ptr().add(start), self.0);
+            } else {
+                let mut a = [0.0f32; 8];
+                _mm256_storeu_ps(a.as_mut_ptr(), self.0);
+                v[start..start + len.min(8)].copy_from_slice(&a[..len.min(8)]);
+            }
+        }
+        #[inline(always)]
+        unsafe fn sum(self) -> f64 {
+            let mut a = [0.0f32; 8];
+            _mm256_storeu_ps(a.as_mut_ptr(), self.0);
+            a.iter().map(|&x| x as f64).sum()
+        }
+    }
+
+    /// True when this CPU runs the AVX kernels (AVX2 and F16C).
+    pub(crate) fn available() -> bool {
+        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("f16c")
+    }
+}
+
+/// Which [`Lanes`] the kernels run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Isa {
+    /// [`Portable`].
+    Portable,
+    /// AVX2 + F16C (x86-64).
+    #[cfg(target_arch = "x86_64")]
+    Avx,
+}
+
+impl Isa {
+    /// The fastest this CPU has.
+    pub(crate) fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if avx::available() {
+            return Isa::Avx;
+        }
+        Isa::Portable
+    }
+}
+
+/// Calls the plane kernel `$f::<L>($args)` with `L` the lanes of `$isa`; the AVX call
+/// goes through `$avx`, the kernel compiled for AVX2 and F16C (so that the generic
+/// kernel, inlined into it, is compiled with them).
+macro_rules! on_isa {
+    ($isa:expr, $f:ident / $avx:ident ($($arg:expr),* $(,)?)) => {{
+        match $isa {
+            // SAFETY: Portable needs no CPU feature.
+            Isa::Portable => unsafe { $f::<Portable, _>($($arg),*) },
+            // SAFETY: Isa::Avx is chosen only after detecting AVX2 and F16C.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx => unsafe { $avx($($arg),*) },
+        }
+    }};
+}
+
+/// `$avx`: the plane kernel `$f` on [`avx::Avx`] lanes, compiled for AVX2 and F16C.
+macro_rules! avx_kernel {
+    ($avx:ident = $f:ident<$($g:ident: $bound:path),*>($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx,avx2,f16c")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn $avx<$($g: $bound),*>($($arg: $ty),*) -> $ret {
+            $f::<avx::Avx, $($g),*>($($arg),*)
+        }
+    };
+}
+
+/// Cells a run of rows holds, at most (its scratch, ten runs of f32, stays in L1).
+const RUN_CELLS: usize = 512;
+
+/// The (t, z) planes next to plane `k` along z and t that exist, in axis order
+/// (z − 1, z + 1, t − 1, t + 1), and their count.
+fn neighbour_planes(d: Dims, k: usize) -> ([usize; 4], usize) {
+    let (t, z) = (k / d.nz, k % d.nz);
+    let mut out = [0; 4];
+    let mut n = 0;
+    for (ok, kk) in [
+        (z > 0, k.wrapping_sub(1)),
+        (z + 1 < d.nz, k + 1),
+        (t > 0, k.wrapping_sub(d.nz)),
+        (t + 1 < d.nt, k + d.nz),
+    ] {
+        if ok {
+            out[n] = kk;
+            n += 1;
+        }
+    }
+    (out, n)
+}
+
+/// The planes of the four component slices, zipped with the plane's index.
+fn planes_mut<T: Send>(
+    c: &mut [Vec<T>; 4],
+    n: usize,
+) -> impl IndexedParallelIterator<Item = (usize, [&mut [T]; 4])> {
+    let [a, b, cc, dd] = c;
+    a.par_chunks_mut(n)
+        .zip(b.par_chunks_mut(n))
+        .zip(cc.par_chunks_mut(n))
+        .zip(dd.par_chunks_mut(n))
+        .enumerate()
+        .map(|(k, (((a, b), c), d))| (k, [a, b, c, d]))
+}
+
+/// Sums per-plane results in plane order (independent of the thread count).
+fn sum_planes<const K: usize>(v: Vec<[f64; K]>) -> [f64; K] {
+    v.into_iter().fold([0.0; K], |mut a, b| {
+        for k in 0..K {
+            a[k] += b[k];
+        }
+        a
+    })
+}
+
+/// Rows per run on grid `d`, and the scratch stride of a run (its rows padded to blocks
+/// of eight).
+fn run_shape(d: Dims) -> (usize, usize) {
+    let nxp = d.nx.div_ceil(8) * 8;
+    let rows = (RUN_CELLS / nxp.max(1)).clamp(1, d.ny.max(1));
+    (rows, rows * nxp)
+}
+
+/// A stencil kernel's input `x`: 16-bit or f32 components.
+pub(crate) trait Source: Sync {
+    /// [`Lanes::load_h`] or [`Lanes::load_f`] on component `c`.
+    unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L;
+}
+
+impl Source for HalfVecField4 {
+    #[inline(always)]
+    unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L {
+        L::load_h(self.comp(c), start, len)
+    }
+}
+
+/// A [`Source`] of 16-bit values (the kernels whose inputs are PCG vectors).
+pub(crate) trait HalfInput: Source {}
+
+impl HalfInput for HalfVecField4 {}
+
+impl Source for VecField4 {
+    #[inline(always)]
+    unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L {
+        L::load_f(self.comp(c), start, len)
+    }
+}
+
+/// What a stencil pass writes: `A x` (and `x·Ax`), or `inv·(b − A x)` (and its `r·r`).
+#[derive(Clone, Copy)]
+enum StencilOut<'a> {
+    Apply,
+    Residual { b: &'a VecField4, inv: f32 },
+}
+
+/// The stencil pass on plane `k`: per run of rows, each component's neighbour sums and
+/// values into scratch (`2·4` runs), then `(A x)_c = g_c (g·x) + β_T x_c + β (deg x_c −
+/// Σ_n x_n)` and the output.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn stencil_plane<L: Lanes, X: Source>(
+    g: &VecField4,
+    p: OpParams,
+    x: &X,
+    what: StencilOut<'_>,
+    k: usize,
+    out: [&mut [f16]; 4],
+    scr: &mut [f32],
+) -> f64 {
+    let d = g.dims();
+    let (nx, ny) = (d.nx, d.ny);
+    let n = nx * ny;
+    let base = k * n;
+    let (planes, np) = neighbour_planes(d, k);
+    let (rows, cap) = run_shape(d);
+    let (xs, sums) = scr.split_at_mut(4 * cap);
+    let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
+    let nxp = cap / rows;
+    let mut acc = L::splat(0.0);
+    for y0 in (0..ny).step_by(rows) {
+        let y1 = (y0 + rows).min(ny);
+        for c in 0..4 {
+            for y in y0..y1 {
+                for x0 in (0..nx).step_by(8) {
+                    let len = (nx - x0).min(8);
+                    let j = y * nx + x0;
+                    let i = (base + j) as isize;
+                    let s = c * cap + (y - y0) * nxp + x0;
+                    let lo: L = x.load(c, i - 1, len);
+                    let hi: L = x.load(c, i + 1, len);
+                    let mut sum = lo.keep_in(x0, 1, nx).add(hi.keep_in(x0, 0, nx - 1));
+                    if y > 0 {
+                        sum = sum.add(x.load(c, i - nx as isize, len));
+                    }
+                    if y + 1 < ny {
+                        sum = sum.add(x.load(c, i + nx as isize, len));
+                    }
+                    for &o in &planes[..np] {
+                        sum = sum.add(x.load(c, (o * n + j) as isize, len));
+                    }
+                    sum.store_f(sums, s, 8);
+                    x.load::<L>(c, i, len).store_f(xs, s, 8);
+                }
+            }
+        }
+        for y in y0..y1 {
+            let ydeg = ((y > 0) as usize + (y + 1 < ny) as usize + np) as f32;
+            for x0 in (0..nx).step_by(8) {
+                let len = (nx - x0).min(8);
+                let j = y * nx + x0;
+                let i = base + j;
+                let s = (y - y0) * nxp + x0;
+                let one = L::splat(1.0);
+                let deg =
+                    L::splat(ydeg)
+                        .add(one.keep_in(x0, 1, nx))
+                        .add(one.keep_in(x0, 0, nx - 1));
+                let mut xc = [L::splat(0.0); 4];
+                let mut gc = [L::splat(0.0); 4];
+                let mut gx = L::splat(0.0);
+                for c in 0..4 {
+                    xc[c] = L::load_f(xs, (c * cap + s) as isize, 8);
+                    gc[c] = L::load_f(g.comp(c), i as isize, len);
+                    gx = gx.add(gc[c].mul(xc[c]));
+                }
+                for c in 0..4 {
+                    let sum = L::load_f(sums, (c * cap + s) as isize, 8);
+                    let ax = gc[c]
+                        .mul(gx)
+                        .add(bt.mul(xc[c]))
+                        .add(b.mul(deg.mul(xc[c]).sub(sum)));
+                    match what {
+                        StencilOut::Apply => {
+                            let q = ax.store_h(out[c], j, len);
+                            acc = acc.add(xc[c].mul(q));
+                        }
+                        StencilOut::Residual { b: rhs, inv } => {
+                            let bc = L::load_f(rhs.comp(c), i as isize, len);
+                            let r = bc.sub(ax).mul(L::splat(inv)).store_h(out[c], j, len);
+                            acc = acc.add(r.mul(r));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    acc.sum()
+}
+
+avx_kernel!(stencil_plane_avx = stencil_plane<X: Source>(
+    g: &VecField4, p: OpParams, x: &X, what: StencilOut<'_>, k: usize, out: [&mut [f16]; 4],
+    scr: &mut [f32]) -> f64);
+
+/// Runs [`stencil_plane`] on every plane.
+fn stencil<X: Source>(
+    isa: Isa,
+    g: &VecField4,
+    p: OpParams,
+    x: &X,
+    what: StencilOut<'_>,
+    out: &mut HalfVecField4,
+) -> f64 {
+    let d = g.dims();
+    let n = d.nx * d.ny;
+    if n == 0 || d.is_empty() {
+        return 0.0;
+    }
+    let (_, cap) = run_shape(d);
+    let per: Vec<[f64; 1]> = planes_mut(out.comps_mut(), n)
+        .map_init(
+            || vec![0.0f32; 8 * cap],
+            |scr, (k, o)| {
+                [on_isa!(
+                    isa,
+                    stencil_plane / stencil_plane_avx(g, p, x, what, k, o, scr)
+                )]
+            },
+        )
+        .collect();
+    sum_planes(per)[0]
+}
+
+/// `q = A d`; returns `d·q` of the stored `q`.
+pub fn apply(g: &VecField4, p: OpParams, d: &HalfVecField4, q: &mut HalfVecField4) -> f64 {
+    apply_on(Isa::best(), g, p, d, q)
+}
+
+pub(crate) fn apply_on(
+    isa: Isa,
+    g: &VecField4,
+    p: OpParams,
+    d: &HalfVecField4,
+    q: &mut HalfVecField4,
+) -> f64 {
+    stencil(isa, g, p, d, StencilOut::Apply, q)
+}
+
+/// `r = inv_scale·(b − A x)`; returns `r·r` of the stored `r`.
+pub fn residual(
+    g: &VecField4,
+    p: OpParams,
+    b: &VecField4,
+    x: &VecField4,
+    inv_scale: f32,
+    r: &mut HalfVecField4,
+) -> f64 {
+    residual_on(Isa::best(), g, p, b, x, inv_scale, r)
+}
+
+pub(crate) fn residual_on(
+    isa: Isa,
+    g: &VecField4,
+    p: OpParams,
+    b: &VecField4,
+    x: &VecField4,
+    inv_scale: f32,
+    r: &mut HalfVecField4,
+) -> f64 {
+    let what = StencilOut::Residual { b, inv: inv_scale };
+    stencil(isa, g, p, x, what, r)
+}
+
+/// The update's step, if any: `x += α_x d`, `r −= α q`.
+#[derive(Clone, Copy)]
+struct Step<'a> {
+    alpha: f32,
+    alpha_x: f32,
+    d: &'a HalfVecField4,
+    q: &'a HalfVecField4,
+}
+
+/// The update on plane `k`: per run of rows, `x` and `r` a component a pass (the new
+/// `r` into scratch; without a step `r` is only read), then `g` (into scratch) with
+/// `s = (g·r)/(a + g·g)`, `a = β_T + β·deg`, then `z_c = (r_c − g_c s)/a` a component a
+/// pass; returns `[r·z, r·r]` of the stored values.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn update_plane<L: Lanes, H: HalfInput>(
+    g: &VecField4,
+    p: OpParams,
+    step: Option<Step<'_>>,
+    r_in: Option<&H>,
+    k: usize,
+    mut xo: Option<[&mut [f32]; 4]>,
+    mut ro: Option<[&mut [f16]; 4]>,
+    mut zo: [&mut [f16]; 4],
+    scr: &mut [f32],
+) -> [f64; 2] {
+    let d = g.dims();
+    let (nx, ny) = (d.nx, d.ny);
+    let n = nx * ny;
+    let base = k * n;
+    let (_, np) = neighbour_planes(d, k);
+    let (rows, cap) = run_shape(d);
+    let nxp = cap / rows;
+    let (rs, rest) = scr.split_at_mut(4 * cap);
+    let (gs, rest) = rest.split_at_mut(4 * cap);
+    let (av, sv) = rest.split_at_mut(cap);
+    let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
+    let (mut arz, mut arr) = (L::splat(0.0), L::splat(0.0));
+    for y0 in (0..ny).step_by(rows) {
+        let y1 = (y0 + rows).min(ny);
+        for c in 0..4 {
+            for y in y0..y1 {
+                for x0 in (0..nx).step_by(8) {
+                    let len = (nx - x0).min(8);
+                    let j = y * nx + x0;
+                    let i = (base + j) as isize;
+                    let s = c * cap + (y - y0) * nxp + x0;
+                    let rv = match (step, ro.as_mut(), xo.as_mut()) {
+                        (Some(st), Some(ro), Some(xo)) => {
+                            let xv = L::load_f(xo[c], j as isize, len);
+                            let dv = L::load_h(st.d.comp(c), i, len);
+                            xv.add(L::splat(st.alpha_x).mul(dv)).store_f(xo[c], j, len);
+                            let qv = L::load_h(st.q.comp(c), i, len);
+                            let r = L::load_h(ro[c], j as isize, len);
+                            r.sub(L::splat(st.alpha).mul(qv)).store_h(ro[c], j, len)
+                        }
+                        _ => r_in.expect("an input r").load(c, i, len),
+                    };
+                    rv.store_f(rs, s, 8);
+                }
+            }
+        }
+        for y in y0..y1 {
+            let ydeg = ((y > 0) as usize + (y + 1 < ny) as usize + np) as f32;
+            for x0 in (0..nx).step_by(8) {
+                let len = (nx - x0).min(8);
+                let i = (base + y * nx + x0) as isize;
+                let s = (y - y0) * nxp + x0;
+                let one = L::splat(1.0);
+                let deg =
+                    L::splat(ydeg)
+                        .add(one.keep_in(x0, 1, nx))
+                        .add(one.keep_in(x0, 0, nx - 1));
+                let a = bt.add(b.mul(deg));
+                let (mut gy, mut gg) = (L::splat(0.0), L::splat(0.0));
+                for c in 0..4 {
+                    let gv = L::load_f(g.comp(c), i, len);
+                    gv.store_f(gs, c * cap + s, 8);
+                    let rv = L::load_f(rs, (c * cap + s) as isize, 8);
+                    gy = gy.add(gv.mul(rv));
+                    gg = gg.add(gv.mul(gv));
+                }
+                a.store_f(av, s, 8);
+                gy.div(a.add(gg)).store_f(sv, s, 8);
+            }
+        }
+        for (c, zc) in zo.iter_mut().enumerate() {
+            for y in y0..y1 {
+                for x0 in (0..nx).step_by(8) {
+                    let len = (nx - x0).min(8);
+                    let j = y * nx + x0;
+                    let s = (y - y0) * nxp + x0;
+                    let rv = L::load_f(rs, (c * cap + s) as isize, 8);
+                    let gv = L::load_f(gs, (c * cap + s) as isize, 8);
+                    let a = L::load_f(av, s as isize, 8);
+                    let sm = L::load_f(sv, s as isize, 8);
+                    let z = rv.sub(gv.mul(sm)).div(a).store_h(zc, j, len);
+                    // Lanes past the row's end hold r = 0, so they add 0.
+                    arz = arz.add(rv.mul(z));
+                    arr = arr.add(rv.mul(rv));
+                }
+            }
+        }
+    }
+    [arz.sum(), arr.sum()]
+}
+
+avx_kernel!(update_plane_avx = update_plane<H: HalfInput>(
+    g: &VecField4, p: OpParams, step: Option<Step<'_>>, r_in: Option<&H>, k: usize,
+    xo: Option<[&mut [f32]; 4]>, ro: Option<[&mut [f16]; 4]>, zo: [&mut [f16]; 4],
+    scr: &mut [f32]) -> [f64; 2]);
+
+/// `x += α_x d`, `r −= α q`, `z = M⁻¹ r`; returns `[r·z, r·r]` of the stored values.
+#[allow(clippy::too_many_arguments)]
+pub fn cg_update(
+    g: &VecField4,
+    p: OpParams,
+    alpha: f32,
+    alpha_x: f32,
+    d: &HalfVecField4,
+    q: &HalfVecField4,
+    x: &mut VecField4,
+    r: &mut HalfVecField4,
+    z: &mut HalfVecField4,
+) -> [f64; 2] {
+    cg_update_on(Isa::best(), g, p, alpha, alpha_x, d, q, x, r, z)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn cg_update_on(
+    isa: Isa,
+    g: &VecField4,
+    p: OpParams,
+    alpha: f32,
+    alpha_x: f32,
+    d: &HalfVecField4,
+    q: &HalfVecField4,
+    x: &mut VecField4,
+    r: &mut HalfVecField4,
+    z: &mut HalfVecField4,
+) -> [f64; 2] {
+    let dm = g.dims();
+    let n = dm.nx * dm.ny;
+    if n == 0 || dm.is_empty() {
+        return [0.0; 2];
+    }
+    let (_, cap) = run_shape(dm);
+    let step = Some(Step {
+        alpha,
+        alpha_x,
+        d,
+        q,
+    });
+    let per: Vec<[f64; 2]> = planes_mut(r.comps_mut(), n)
+        .zip(planes_mut(z.comps_mut(), n))
+        .zip(planes_mut(x.comps_mut(), n))
+        .map_init(
+            || vec![0.0f32; 10 * cap],
+            |scr, (((k, ro), (_, zo)), (_, xo))| {
+                let (xo, ro) = (Some(xo), Some(ro));
+                let no_r: Option<&HalfVecField4> = None;
+                on_isa!(
+                    isa,
+                    update_plane / update_plane_avx(g, p, step, no_r, k, xo, ro, zo, scr)
+                )
+            },
+        )
+        .collect();
+    sum_planes(per)
+}
+
+/// `z = M⁻¹ r`; returns `[r·z, r·r]` of the stored values.
+pub fn precondition(
+    g: &VecField4,
+    p: OpParams,
+    r: &HalfVecField4,
+    z: &mut HalfVecField4,
+) -> [f64; 2] {
+    precondition_on(Isa::best(), g, p, r, z)
+}
+
+pub(crate) fn precondition_on(
+    isa: Isa,
+    g: &VecField4,
+    p: OpParams,
+    r: &HalfVecField4,
+    z: &mut HalfVecField4,
+) -> [f64; 2] {
+    let dm = g.dims();
+    let n = dm.nx * dm.ny;
+    if n == 0 || dm.is_empty() {
+        return [0.0; 2];
+    }
+    let (_, cap) = run_shape(dm);
+    let per: Vec<[f64; 2]> = planes_mut(z.comps_mut(), n)
+        .map_init(
+            || vec![0.0f32; 10 * cap],
+            |scr, (k, zo)| {
+                on_isa!(
+                    isa,
+                    update_plane / update_plane_avx(g, p, None, Some(r), k, None, None, zo, scr)
+                )
+            },
+        )
+        .collect();
+    sum_planes(per)
+}
+
+/// An element-wise pass over blocks of eight cells of one plane's component.
+#[inline(always)]
+unsafe fn xpay_plane<L: Lanes, H: HalfInput>(z: &H, beta: f32, base: usize, dd: [&mut [f16]; 4]) {
+    let bv = L::splat(beta);
+    for (c, dc) in dd.into_iter().enumerate() {
+        for j in (0..dc.len()).step_by(8) {
+            let len = (dc.len() - j).min(8);
+            let zv: L = z.load(c, (base + j) as isize, len);
+            let dv = L::load_h(dc, j as isize, len);
+            zv.add(bv.mul(dv)).store_h(dc, j, len);
+        }
+    }
+}
+
+avx_kernel!(xpay_plane_avx = xpay_plane<H: HalfInput>(
+    z: &H, beta: f32, base: usize, dd: [&mut [f16]; 4]) -> ());
+
+/// `d = z + β d`.
+pub fn xpay(z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
+    xpay_on(Isa::best(), z, beta, d)
+}
+
+pub(crate) fn xpay_on(isa: Isa, z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
+    let dm = d.dims();
+    let n = dm.nx * dm.ny;
+    if n == 0 || dm.is_empty() {
+        return;
+    }
+    planes_mut(d.comps_mut(), n)
+        .for_each(|(k, dd)| on_isa!(isa, xpay_plane / xpay_plane_avx(z, beta, k * n, dd)));
+}
+
+#[inline(always)]
+unsafe fn to_half_plane<L: Lanes, X: Source>(
+    src: &X,
+    inv: f32,
+    base: usize,
+    dd: [&mut [f16]; 4],
+) -> f64 {
+    let iv = L::splat(inv);
+    let mut acc = L::splat(0.0);
+    for (c, dc) in dd.into_iter().enumerate() {
+        for j in (0..dc.len()).step_by(8) {
+            let len = (dc.len() - j).min(8);
+            let v: L = src.load(c, (base + j) as isize, len);
+            let h = v.mul(iv).store_h(dc, j, len);
+            acc = acc.add(h.mul(h));
+        }
+    }
+    acc.sum()
+}
+
+avx_kernel!(to_half_plane_avx = to_half_plane<X: Source>(
+    src: &X, inv: f32, base: usize, dd: [&mut [f16]; 4]) -> f64);
+
+/// `dst = inv_scale·src` rounded to f16; returns `dst·dst` of the stored values.
+pub fn to_half(src: &VecField4, inv_scale: f32, dst: &mut HalfVecField4) -> f64 {
+    to_half_on(Isa::best(), src, inv_scale, dst)
+}
+
+pub(crate) fn to_half_on(isa: Isa, src: &VecField4, inv: f32, dst: &mut HalfVecField4) -> f64 {
+    let dm = dst.dims();
+    let n = dm.nx * dm.ny;
+    if n == 0 || dm.is_empty() {
+        return 0.0;
+    }
+    let per: Vec<[f64; 1]> = planes_mut(dst.comps_mut(), n)
+        .map(|(k, dd)| {
+            [on_isa!(
+                isa,
+                to_half_plane / to_half_plane_avx(src, inv, k * n, dd)
+            )]
+        })
+        .collect();
+    sum_planes(per)[0]
+}
+
+/// `dst = scale·src`.
+pub fn from_half(src: &HalfVecField4, scale: f32, dst: &mut VecField4) {
+    for c in 0..4 {
+        dst.comp_mut(c)
+            .par_iter_mut()
+            .zip(src.comp(c).par_iter())
+            .for_each(|(o, h)| *o = scale * h.to_f32());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::ustep;
+
+    fn field(d: Dims, seed: u32) -> VecField4 {
+        VecField4::from_fn(d, |[x, y, z, t]| {
+            let h = |k: u32| {
+                let v = (x as u32 * 73 + y as u32 * 151 + z as u32 * 283 + t as u32 * 419)
+                    .wrapping_mul(2654435761)
+                    .wrapping_add(seed * 97 + k * 31);
+                ((v >> 8) % 2001) as f32 / 1000.0 - 1.0
+            };
+            glam::Vec4::new(h(0), h(1), h(2), h(3))
+        })
+    }
+
+    const P: OpParams = OpParams {
+        beta_t: 0.05,
+        beta: 0.7,
+    };
+
+    /// Grids with rows of a multiple of eight and not, one-cell axes, and odd sizes.
+    fn grids() -> Vec<Dims> {
+        vec![
+            Dims::new(16, 4, 3, 3),
+            Dims::new(13, 5, 4, 2),
+            Dims::new(3, 7, 2, 5),
+            Dims::new(1, 9, 3, 1),
+            Dims::new(24, 1, 1, 4),
+            Dims::new(9, 70, 1, 1),
+        ]
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1e-12)
+    }
+
+    fn assert_vec_close(a: &VecField4, b: &VecField4, tol: f32, what: &str) {
+        for c in 0..4 {
+            for (i, (x, y)) in a.comp(c).iter().zip(b.comp(c)).enumerate() {
+                assert!(
+                    (x - y).abs() <= tol * (1.0 + y.abs()),
+                    "{what}: component {c} cell {i}: {x} vs {y}"
+                );
+            }
+        }
+    }
+
+    /// Every kernel against the f32 kernels of [`ustep`] on the f16 values (within f16's
+    /// rounding of the output), and the AVX lanes against the portable ones bit for bit.
+    #[test]
+    fn kernels_are_the_f32_kernels_rounded_and_every_isa_gives_the_same_bits() {
+        let mut isas = vec![Isa::Portable];
+        if Isa::best() != Isa::Portable {
+            isas.push(Isa::best());
+        }
+        for d in grids() {
+            let g = field(d, 1);
+            let xh = HalfVecField4::from_f32(&field(d, 2));
+            let x32 = xh.to_f32();
+            let b = field(d, 3);
+            let mut outs: Vec<Vec<(HalfVecField4, Vec<f64>)>> = vec![];
+            for &isa in &isas {
+                let mut res = vec![];
+                // apply
+                let mut q = HalfVecField4::zeros(d);
+                let dq = apply_on(isa, &g, P, &xh, &mut q);
+                let mut q32 = VecField4::zeros(d);
+                let dq32 = ustep::apply(&g, P, &x32, &mut q32);
+                assert_vec_close(&q.to_f32(), &q32, 1e-3, "apply");
+                assert!((dq - dq32).abs() <= 1e-3 * dq32.abs(), "{dq} {dq32}");
+                res.push((q, vec![dq]));
+                // residual, scaled
+                let mut r = HalfVecField4::zeros(d);
+                let rr = residual_on(isa, &g, P, &b, &x32, 0.25, &mut r);
+                let mut r32 = VecField4::zeros(d);
+                ustep::residual(&g, P, &b, &x32, &mut r32);
+                for c in 0..4 {
+                    r32.comp_mut(c).iter_mut().for_each(|v| *v *= 0.25);
+                }
+                assert_vec_close(&r.to_f32(), &r32, 1e-3, "residual");
+                let stored = r.to_f32();
+                assert!(close(rr, crate::kernels::dot::dot(&stored, &stored)));
+                res.push((r.clone(), vec![rr]));
+                // precondition
+                let mut z = HalfVecField4::zeros(d);
+                let [rz, rr2] = precondition_on(isa, &g, P, &r, &mut z);
+                let mut z32 = VecField4::zeros(d);
+                ustep::precondition(&g, P, &stored, &mut z32);
+                assert_vec_close(&z.to_f32(), &z32, 1e-3, "precondition");
+                let zs = z.to_f32();
+                assert!(close(rz, crate::kernels::dot::dot(&stored, &zs)), "{rz}");
+                assert!(close(rr2, rr));
+                res.push((z.clone(), vec![rz, rr2]));
+                // update
+                let (mut x, mut r2, mut z2) = (b.clone(), r.clone(), z.clone());
+                let qh = res[0].0.clone();
+                let [urz, urr] =
+                    cg_update_on(isa, &g, P, 0.3, 0.6, &xh, &qh, &mut x, &mut r2, &mut z2);
+                let mut xe = b.clone();
+                for c in 0..4 {
+                    for (o, v) in xe.comp_mut(c).iter_mut().zip(x32.comp(c)) {
+                        *o += 0.6 * v;
+                    }
+                }
+                assert_eq!(x, xe, "update's x");
+                let qf = qh.to_f32();
+                let mut re = stored.clone();
+                for c in 0..4 {
+                    for (o, v) in re.comp_mut(c).iter_mut().zip(qf.comp(c)) {
+                        *o -= 0.3 * v;
+                    }
+                }
+                assert_eq!(r2, HalfVecField4::from_f32(&re), "update's r");
+                let mut z3 = HalfVecField4::zeros(d);
+                let [prz, prr] = precondition_on(isa, &g, P, &r2, &mut z3);
+                assert_eq!(z2, z3, "update's z");
+                assert!(close(urz, prz) && close(urr, prr));
+                res.push((r2, vec![urz, urr]));
+                res.push((z2, vec![]));
+                // xpay
+                let mut dd = xh.clone();
+                xpay_on(isa, &z, 0.5, &mut dd);
+                let (zf, xf) = (z.to_f32(), xh.to_f32());
+                let mut de = zf.clone();
+                for c in 0..4 {
+                    for (o, v) in de.comp_mut(c).iter_mut().zip(xf.comp(c)) {
+                        *o += 0.5 * v;
+                    }
+                }
+                assert_eq!(dd, HalfVecField4::from_f32(&de), "xpay");
+                res.push((dd, vec![]));
+                // to_half
+                let mut h = HalfVecField4::zeros(d);
+                let hh = to_half_on(isa, &b, 0.5, &mut h);
+                let mut be = b.clone();
+                for c in 0..4 {
+                    be.comp_mut(c).iter_mut().for_each(|v| *v *= 0.5);
+                }
+                assert_eq!(h, HalfVecField4::from_f32(&be), "to_half");
+                let hs = h.to_f32();
+                assert!(close(hh, crate::kernels::dot::dot(&hs, &hs)));
+                let mut back = VecField4::zeros(d);
+                from_half(&h, 2.0, &mut back);
+                assert_vec_close(&back, &b, 1e-3, "from_half");
+                res.push((h, vec![hh]));
+                outs.push(res);
+            }
+            for o in &outs[1..] {
+                for (k, (a, b)) in o.iter().zip(&outs[0]).enumerate() {
+                    assert_eq!(a.0, b.0, "{d}: output {k} differs between ISAs");
+                    assert_eq!(a.1, b.1, "{d}: sums {k} differ between ISAs");
+                }
+            }
+        }
+    }
+
+    /// The reductions do not depend on the number of threads.
+    #[test]
+    fn sums_do_not_depend_on_the_thread_count() {
+        let d = Dims::new(16, 8, 6, 5);
+        let g = field(d, 4);
+        let x = HalfVecField4::from_f32(&field(d, 5));
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut q = HalfVecField4::zeros(d);
+                apply(&g, P, &x, &mut q)
+            })
+        };
+        assert_eq!(run(1).to_bits(), run(3).to_bits());
+    }
+}
