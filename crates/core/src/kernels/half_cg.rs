@@ -52,6 +52,19 @@ pub(crate) trait Lanes: Copy {
     unsafe fn store_h(self, v: &mut [f16], start: usize, len: usize) -> Self;
     /// Stores lanes `l < len` at `v[start + l]`.
     unsafe fn store_f(self, v: &mut [f32], start: usize, len: usize);
+    /// [`Lanes::load_h`] of the eight cells `start..start + 8`, without the partial
+    /// block's tests (the blocks of rows of a multiple of eight cells).
+    ///
+    /// # Safety
+    /// `start + 8 ≤ v.len()` (the `Avx` form does not check it in release builds); every
+    /// call site's comment says why it holds.
+    unsafe fn load8_h(v: &[f16], start: usize) -> Self;
+    /// [`Lanes::load_f`] of eight cells, as [`Lanes::load8_h`] (same safety contract).
+    unsafe fn load8_f(v: &[f32], start: usize) -> Self;
+    /// [`Lanes::store_h`] of eight cells, as [`Lanes::load8_h`] (same safety contract).
+    unsafe fn store8_h(self, v: &mut [f16], start: usize) -> Self;
+    /// [`Lanes::store_f`] of eight cells, as [`Lanes::load8_h`] (same safety contract).
+    unsafe fn store8_f(self, v: &mut [f32], start: usize);
     /// The lanes, in order, added in f64.
     unsafe fn sum(self) -> f64;
 }
@@ -139,6 +152,23 @@ impl Lanes for Portable {
     #[inline(always)]
     unsafe fn store_f(self, v: &mut [f32], start: usize, len: usize) {
         v[start..start + len.min(8)].copy_from_slice(&self.0[..len.min(8)]);
+    }
+    #[inline(always)]
+    unsafe fn load8_h(v: &[f16], start: usize) -> Self {
+        let v = &v[start..start + 8];
+        Portable(std::array::from_fn(|l| v[l].to_f32()))
+    }
+    #[inline(always)]
+    unsafe fn load8_f(v: &[f32], start: usize) -> Self {
+        Portable(v[start..start + 8].try_into().expect("eight cells"))
+    }
+    #[inline(always)]
+    unsafe fn store8_h(self, v: &mut [f16], start: usize) -> Self {
+        self.store_h(&mut v[start..start + 8], 0, 8)
+    }
+    #[inline(always)]
+    unsafe fn store8_f(self, v: &mut [f32], start: usize) {
+        v[start..start + 8].copy_from_slice(&self.0);
     }
     #[inline(always)]
     unsafe fn sum(self) -> f64 {
@@ -241,6 +271,31 @@ mod avx {
                 v[start..start + len.min(8)].copy_from_slice(&a[..len.min(8)]);
             }
         }
+        // SAFETY (the four below): the caller guarantees `start + 8 ≤ v.len()` (the
+        // trait's contract), so the eight cells are inside the slice.
+        #[inline(always)]
+        unsafe fn load8_h(v: &[f16], start: usize) -> Self {
+            debug_assert!(start + 8 <= v.len());
+            let p = v.as_ptr().add(start) as *const __m128i;
+            Avx(_mm256_cvtph_ps(_mm_loadu_si128(p)))
+        }
+        #[inline(always)]
+        unsafe fn load8_f(v: &[f32], start: usize) -> Self {
+            debug_assert!(start + 8 <= v.len());
+            Avx(_mm256_loadu_ps(v.as_ptr().add(start)))
+        }
+        #[inline(always)]
+        unsafe fn store8_h(self, v: &mut [f16], start: usize) -> Self {
+            debug_assert!(start + 8 <= v.len());
+            let h = _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(self.0);
+            _mm_storeu_si128(v.as_mut_ptr().add(start) as *mut __m128i, h);
+            Avx(_mm256_cvtph_ps(h))
+        }
+        #[inline(always)]
+        unsafe fn store8_f(self, v: &mut [f32], start: usize) {
+            debug_assert!(start + 8 <= v.len());
+            _mm256_storeu_ps(v.as_mut_ptr().add(start), self.0);
+        }
         #[inline(always)]
         unsafe fn sum(self) -> f64 {
             let mut a = [0.0f32; 8];
@@ -276,35 +331,35 @@ impl Isa {
     }
 }
 
-/// Calls the plane kernel `$f::<L>($args)` with `L` the lanes of `$isa`; the AVX call
-/// goes through `$avx`, the kernel compiled for AVX2 and F16C (so that the generic
-/// kernel, inlined into it, is compiled with them).
+/// Calls the plane kernel `$f::<L, $generics>($args)` with `L` the lanes of `$isa`; the
+/// AVX call goes through `$avx`, the kernel compiled for AVX2 and F16C (so that the
+/// generic kernel, inlined into it, is compiled with them).
 macro_rules! on_isa {
-    ($isa:expr, $f:ident / $avx:ident ($($arg:expr),* $(,)?)) => {{
+    ($isa:expr, $f:ident / $avx:ident :: <$($gp:tt),*> ($($arg:expr),* $(,)?)) => {{
         match $isa {
             // SAFETY: Portable needs no CPU feature.
-            Isa::Portable => unsafe { $f::<Portable, _>($($arg),*) },
+            Isa::Portable => unsafe { $f::<Portable, $($gp),*>($($arg),*) },
             // SAFETY: Isa::Avx is chosen only after detecting AVX2 and F16C.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx => unsafe { $avx($($arg),*) },
+            Isa::Avx => unsafe { $avx::<$($gp),*>($($arg),*) },
         }
     }};
 }
 
 /// `$avx`: the plane kernel `$f` on [`avx::Avx`] lanes, compiled for AVX2 and F16C.
 macro_rules! avx_kernel {
-    ($avx:ident = $f:ident<$($g:ident: $bound:path),*>($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
+    ($avx:ident = $f:ident [$($gdef:tt)*] [$($g:tt),*] ($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx,avx2,f16c")]
         #[allow(clippy::too_many_arguments)]
-        unsafe fn $avx<$($g: $bound),*>($($arg: $ty),*) -> $ret {
+        unsafe fn $avx<$($gdef)*>($($arg: $ty),*) -> $ret {
             $f::<avx::Avx, $($g),*>($($arg),*)
         }
     };
 }
 
 /// Cells a run of rows holds, at most (its scratch, ten runs of f32, stays in L1).
-const RUN_CELLS: usize = 512;
+const RUN_CELLS: usize = 2048;
 
 /// The (t, z) planes next to plane `k` along z and t that exist, in axis order
 /// (z − 1, z + 1, t − 1, t + 1), and their count.
@@ -358,16 +413,32 @@ fn run_shape(d: Dims) -> (usize, usize) {
     (rows, rows * nxp)
 }
 
+/// Whether the kernels take their whole-block form on grid `d` (rows of a multiple of
+/// eight cells). The unit tests can turn it off to compare the two forms.
+fn whole_blocks(d: Dims) -> bool {
+    #[cfg(test)]
+    if tests::PARTIAL_ONLY.with(|p| p.get()) {
+        return false;
+    }
+    d.nx % 8 == 0
+}
+
 /// A stencil kernel's input `x`: 16-bit or f32 components.
 pub(crate) trait Source: Sync {
     /// [`Lanes::load_h`] or [`Lanes::load_f`] on component `c`.
     unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L;
+    /// [`Lanes::load8_h`] or [`Lanes::load8_f`] on component `c`.
+    unsafe fn load8<L: Lanes>(&self, c: usize, start: usize) -> L;
 }
 
 impl Source for HalfVecField4 {
     #[inline(always)]
     unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L {
         L::load_h(self.comp(c), start, len)
+    }
+    #[inline(always)]
+    unsafe fn load8<L: Lanes>(&self, c: usize, start: usize) -> L {
+        L::load8_h(self.comp(c), start)
     }
 }
 
@@ -381,6 +452,10 @@ impl Source for VecField4 {
     unsafe fn load<L: Lanes>(&self, c: usize, start: isize, len: usize) -> L {
         L::load_f(self.comp(c), start, len)
     }
+    #[inline(always)]
+    unsafe fn load8<L: Lanes>(&self, c: usize, start: usize) -> L {
+        L::load8_f(self.comp(c), start)
+    }
 }
 
 /// What a stencil pass writes: `A x` (and `x·Ax`), or `inv·(b − A x)` (and its `r·r`).
@@ -392,10 +467,13 @@ enum StencilOut<'a> {
 
 /// The stencil pass on plane `k`: per run of rows, each component's neighbour sums and
 /// values into scratch (`2·4` runs), then `(A x)_c = g_c (g·x) + β_T x_c + β (deg x_c −
-/// Σ_n x_n)` and the output.
+/// Σ_n x_n)` and the output. `FULL`: rows of a multiple of eight cells, whose blocks are
+/// all whole (no partial block's tests); rows inside the grid along y, z and t then take
+/// their eight neighbours without a test each. The same operations in the same order
+/// either way (tested against each other).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn stencil_plane<L: Lanes, X: Source>(
+unsafe fn stencil_plane<L: Lanes, X: Source, const FULL: bool>(
     g: &VecField4,
     p: OpParams,
     x: &X,
@@ -414,15 +492,42 @@ unsafe fn stencil_plane<L: Lanes, X: Source>(
     let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
     let nxp = cap / rows;
     let mut acc = L::splat(0.0);
+    let pb = planes.map(|o| o * n);
     for y0 in (0..ny).step_by(rows) {
         let y1 = (y0 + rows).min(ny);
         for c in 0..4 {
             for y in y0..y1 {
+                let inside = FULL && y > 0 && y + 1 < ny && np == 4;
                 for x0 in (0..nx).step_by(8) {
-                    let len = (nx - x0).min(8);
+                    let len = if FULL { 8 } else { (nx - x0).min(8) };
                     let j = y * nx + x0;
-                    let i = (base + j) as isize;
+                    let i = base + j;
                     let s = c * cap + (y - y0) * nxp + x0;
+                    if inside {
+                        // In bounds: y > 0 and y + 1 < ny put i − nx − 1 ≥ 0 and
+                        // i + nx + 8 ≤ (base + n) (x0 + 8 ≤ nx); the four planes exist,
+                        // and j + 8 ≤ n.
+                        let mut lo: L = x.load8(c, i - 1);
+                        let mut hi: L = x.load8(c, i + 1);
+                        if x0 == 0 {
+                            lo = lo.keep_in(x0, 1, nx);
+                        }
+                        if x0 + 8 >= nx {
+                            hi = hi.keep_in(x0, 0, nx - 1);
+                        }
+                        let sum = lo
+                            .add(hi)
+                            .add(x.load8(c, i - nx))
+                            .add(x.load8(c, i + nx))
+                            .add(x.load8(c, pb[0] + j))
+                            .add(x.load8(c, pb[1] + j))
+                            .add(x.load8(c, pb[2] + j))
+                            .add(x.load8(c, pb[3] + j));
+                        sum.store8_f(sums, s);
+                        x.load8::<L>(c, i).store8_f(xs, s);
+                        continue;
+                    }
+                    let i = i as isize;
                     let lo: L = x.load(c, i - 1, len);
                     let hi: L = x.load(c, i + 1, len);
                     let mut sum = lo.keep_in(x0, 1, nx).add(hi.keep_in(x0, 0, nx - 1));
@@ -432,51 +537,61 @@ unsafe fn stencil_plane<L: Lanes, X: Source>(
                     if y + 1 < ny {
                         sum = sum.add(x.load(c, i + nx as isize, len));
                     }
-                    for &o in &planes[..np] {
-                        sum = sum.add(x.load(c, (o * n + j) as isize, len));
+                    for &o in &pb[..np] {
+                        sum = sum.add(x.load(c, (o + j) as isize, len));
                     }
-                    sum.store_f(sums, s, 8);
-                    x.load::<L>(c, i, len).store_f(xs, s, 8);
+                    // s + 8 ≤ (c + 1)·cap: x0 + 8 ≤ nxp, y − y0 < rows.
+                    sum.store8_f(sums, s);
+                    x.load::<L>(c, i, len).store8_f(xs, s);
                 }
             }
         }
         for y in y0..y1 {
             let ydeg = ((y > 0) as usize + (y + 1 < ny) as usize + np) as f32;
+            let deg_inside = L::splat(ydeg + 2.0);
             for x0 in (0..nx).step_by(8) {
-                let len = (nx - x0).min(8);
+                let len = if FULL { 8 } else { (nx - x0).min(8) };
                 let j = y * nx + x0;
                 let i = base + j;
+                // In bounds (FULL): j + 8 ≤ n, i + 8 ≤ base + n; the scratch as above.
                 let s = (y - y0) * nxp + x0;
-                let one = L::splat(1.0);
-                let deg =
-                    L::splat(ydeg)
-                        .add(one.keep_in(x0, 1, nx))
-                        .add(one.keep_in(x0, 0, nx - 1));
+                let deg = block_degree(x0, nx, ydeg, deg_inside);
                 let mut xc = [L::splat(0.0); 4];
                 let mut gc = [L::splat(0.0); 4];
                 let mut gx = L::splat(0.0);
                 for c in 0..4 {
-                    xc[c] = L::load_f(xs, (c * cap + s) as isize, 8);
-                    gc[c] = L::load_f(g.comp(c), i as isize, len);
+                    xc[c] = L::load8_f(xs, c * cap + s);
+                    gc[c] = if FULL {
+                        L::load8_f(g.comp(c), i)
+                    } else {
+                        L::load_f(g.comp(c), i as isize, len)
+                    };
                     gx = gx.add(gc[c].mul(xc[c]));
                 }
                 for c in 0..4 {
-                    let sum = L::load_f(sums, (c * cap + s) as isize, 8);
+                    let sum = L::load8_f(sums, c * cap + s);
                     let ax = gc[c]
                         .mul(gx)
                         .add(bt.mul(xc[c]))
                         .add(b.mul(deg.mul(xc[c]).sub(sum)));
-                    match what {
-                        StencilOut::Apply => {
-                            let q = ax.store_h(out[c], j, len);
-                            acc = acc.add(xc[c].mul(q));
-                        }
+                    let (v, stored) = match what {
+                        StencilOut::Apply => (ax, true),
                         StencilOut::Residual { b: rhs, inv } => {
-                            let bc = L::load_f(rhs.comp(c), i as isize, len);
-                            let r = bc.sub(ax).mul(L::splat(inv)).store_h(out[c], j, len);
-                            acc = acc.add(r.mul(r));
+                            let bc = if FULL {
+                                L::load8_f(rhs.comp(c), i)
+                            } else {
+                                L::load_f(rhs.comp(c), i as isize, len)
+                            };
+                            (bc.sub(ax).mul(L::splat(inv)), false)
                         }
-                    }
+                    };
+                    let o = if FULL {
+                        v.store8_h(out[c], j)
+                    } else {
+                        v.store_h(out[c], j, len)
+                    };
+                    // Apply: x·(A x); residual: r·r.
+                    acc = acc.add(if stored { xc[c] } else { o }.mul(o));
                 }
             }
         }
@@ -484,9 +599,23 @@ unsafe fn stencil_plane<L: Lanes, X: Source>(
     acc.sum()
 }
 
-avx_kernel!(stencil_plane_avx = stencil_plane<X: Source>(
+avx_kernel!(stencil_plane_avx = stencil_plane [X: Source, const FULL: bool] [X, FULL] (
     g: &VecField4, p: OpParams, x: &X, what: StencilOut<'_>, k: usize, out: [&mut [f16]; 4],
     scr: &mut [f32]) -> f64);
+
+/// The degrees of the block of eight cells from `x0` on a row of `nx` whose cells have
+/// `ydeg` neighbours off the row: `deg_inside` (`ydeg + 2`) unless the block holds the
+/// row's first or last cell.
+#[inline(always)]
+unsafe fn block_degree<L: Lanes>(x0: usize, nx: usize, ydeg: f32, deg_inside: L) -> L {
+    if x0 > 0 && x0 + 8 < nx {
+        return deg_inside;
+    }
+    let one = L::splat(1.0);
+    L::splat(ydeg)
+        .add(one.keep_in(x0, 1, nx))
+        .add(one.keep_in(x0, 0, nx - 1))
+}
 
 /// Runs [`stencil_plane`] on every plane.
 fn stencil<X: Source>(
@@ -503,14 +632,22 @@ fn stencil<X: Source>(
         return 0.0;
     }
     let (_, cap) = run_shape(d);
+    let full = whole_blocks(d);
     let per: Vec<[f64; 1]> = planes_mut(out.comps_mut(), n)
         .map_init(
             || vec![0.0f32; 8 * cap],
             |scr, (k, o)| {
-                [on_isa!(
-                    isa,
-                    stencil_plane / stencil_plane_avx(g, p, x, what, k, o, scr)
-                )]
+                [if full {
+                    on_isa!(
+                        isa,
+                        stencil_plane / stencil_plane_avx::<_, true>(g, p, x, what, k, o, scr)
+                    )
+                } else {
+                    on_isa!(
+                        isa,
+                        stencil_plane / stencil_plane_avx::<_, false>(g, p, x, what, k, o, scr)
+                    )
+                }]
             },
         )
         .collect();
@@ -572,7 +709,7 @@ struct Step<'a> {
 /// pass; returns `[r·z, r·r]` of the stored values.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn update_plane<L: Lanes, H: HalfInput>(
+unsafe fn update_plane<L: Lanes, H: HalfInput, const FULL: bool>(
     g: &VecField4,
     p: OpParams,
     step: Option<Step<'_>>,
@@ -595,65 +732,103 @@ unsafe fn update_plane<L: Lanes, H: HalfInput>(
     let (av, sv) = rest.split_at_mut(cap);
     let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
     let (mut arz, mut arr) = (L::splat(0.0), L::splat(0.0));
+    // A block of `len` cells at `start` (the whole-block form when FULL). In bounds when
+    // FULL: every block lies in its row (x0 + 8 ≤ nx), so j + 8 ≤ n in a plane slice and
+    // i + 8 ≤ base + n in a whole component; the scratch offsets as in stencil_plane.
+    let ld_h = |v: &[f16], start: usize, len: usize| -> L {
+        if FULL {
+            L::load8_h(v, start)
+        } else {
+            L::load_h(v, start as isize, len)
+        }
+    };
+    let ld_f = |v: &[f32], start: usize, len: usize| -> L {
+        if FULL {
+            L::load8_f(v, start)
+        } else {
+            L::load_f(v, start as isize, len)
+        }
+    };
+    let st_h = |x: L, v: &mut [f16], start: usize, len: usize| -> L {
+        if FULL {
+            x.store8_h(v, start)
+        } else {
+            x.store_h(v, start, len)
+        }
+    };
     for y0 in (0..ny).step_by(rows) {
         let y1 = (y0 + rows).min(ny);
         for c in 0..4 {
-            for y in y0..y1 {
-                for x0 in (0..nx).step_by(8) {
-                    let len = (nx - x0).min(8);
-                    let j = y * nx + x0;
-                    let i = (base + j) as isize;
-                    let s = c * cap + (y - y0) * nxp + x0;
-                    let rv = match (step, ro.as_mut(), xo.as_mut()) {
-                        (Some(st), Some(ro), Some(xo)) => {
-                            let xv = L::load_f(xo[c], j as isize, len);
-                            let dv = L::load_h(st.d.comp(c), i, len);
-                            xv.add(L::splat(st.alpha_x).mul(dv)).store_f(xo[c], j, len);
-                            let qv = L::load_h(st.q.comp(c), i, len);
-                            let r = L::load_h(ro[c], j as isize, len);
-                            r.sub(L::splat(st.alpha).mul(qv)).store_h(ro[c], j, len)
+            match (step, ro.as_mut(), xo.as_mut()) {
+                (Some(st), Some(ro), Some(xo)) => {
+                    let (al, alx) = (L::splat(st.alpha), L::splat(st.alpha_x));
+                    let (dc, qc) = (st.d.comp(c), st.q.comp(c));
+                    let (xc, rc) = (&mut *xo[c], &mut *ro[c]);
+                    for y in y0..y1 {
+                        for x0 in (0..nx).step_by(8) {
+                            let len = if FULL { 8 } else { (nx - x0).min(8) };
+                            let j = y * nx + x0;
+                            let i = base + j;
+                            let xv = ld_f(xc, j, len).add(alx.mul(ld_h(dc, i, len)));
+                            if FULL {
+                                xv.store8_f(xc, j);
+                            } else {
+                                xv.store_f(xc, j, len);
+                            }
+                            let r = ld_h(rc, j, len).sub(al.mul(ld_h(qc, i, len)));
+                            st_h(r, rc, j, len).store8_f(rs, c * cap + (y - y0) * nxp + x0);
                         }
-                        _ => r_in.expect("an input r").load(c, i, len),
-                    };
-                    rv.store_f(rs, s, 8);
+                    }
+                }
+                _ => {
+                    let r_in = r_in.expect("an input r");
+                    for y in y0..y1 {
+                        for x0 in (0..nx).step_by(8) {
+                            let len = if FULL { 8 } else { (nx - x0).min(8) };
+                            let i = base + y * nx + x0;
+                            let r: L = if FULL {
+                                r_in.load8(c, i)
+                            } else {
+                                r_in.load(c, i as isize, len)
+                            };
+                            r.store8_f(rs, c * cap + (y - y0) * nxp + x0);
+                        }
+                    }
                 }
             }
         }
         for y in y0..y1 {
             let ydeg = ((y > 0) as usize + (y + 1 < ny) as usize + np) as f32;
+            let deg_inside = L::splat(ydeg + 2.0);
             for x0 in (0..nx).step_by(8) {
-                let len = (nx - x0).min(8);
-                let i = (base + y * nx + x0) as isize;
+                let len = if FULL { 8 } else { (nx - x0).min(8) };
+                let i = base + y * nx + x0;
                 let s = (y - y0) * nxp + x0;
-                let one = L::splat(1.0);
-                let deg =
-                    L::splat(ydeg)
-                        .add(one.keep_in(x0, 1, nx))
-                        .add(one.keep_in(x0, 0, nx - 1));
+                let deg = block_degree(x0, nx, ydeg, deg_inside);
                 let a = bt.add(b.mul(deg));
                 let (mut gy, mut gg) = (L::splat(0.0), L::splat(0.0));
                 for c in 0..4 {
-                    let gv = L::load_f(g.comp(c), i, len);
-                    gv.store_f(gs, c * cap + s, 8);
-                    let rv = L::load_f(rs, (c * cap + s) as isize, 8);
+                    let gv = ld_f(g.comp(c), i, len);
+                    gv.store8_f(gs, c * cap + s);
+                    let rv = L::load8_f(rs, c * cap + s);
                     gy = gy.add(gv.mul(rv));
                     gg = gg.add(gv.mul(gv));
                 }
-                a.store_f(av, s, 8);
-                gy.div(a.add(gg)).store_f(sv, s, 8);
+                a.store8_f(av, s);
+                gy.div(a.add(gg)).store8_f(sv, s);
             }
         }
         for (c, zc) in zo.iter_mut().enumerate() {
             for y in y0..y1 {
                 for x0 in (0..nx).step_by(8) {
-                    let len = (nx - x0).min(8);
+                    let len = if FULL { 8 } else { (nx - x0).min(8) };
                     let j = y * nx + x0;
                     let s = (y - y0) * nxp + x0;
-                    let rv = L::load_f(rs, (c * cap + s) as isize, 8);
-                    let gv = L::load_f(gs, (c * cap + s) as isize, 8);
-                    let a = L::load_f(av, s as isize, 8);
-                    let sm = L::load_f(sv, s as isize, 8);
-                    let z = rv.sub(gv.mul(sm)).div(a).store_h(zc, j, len);
+                    let rv = L::load8_f(rs, c * cap + s);
+                    let gv = L::load8_f(gs, c * cap + s);
+                    let a = L::load8_f(av, s);
+                    let sm = L::load8_f(sv, s);
+                    let z = st_h(rv.sub(gv.mul(sm)).div(a), zc, j, len);
                     // Lanes past the row's end hold r = 0, so they add 0.
                     arz = arz.add(rv.mul(z));
                     arr = arr.add(rv.mul(rv));
@@ -664,7 +839,7 @@ unsafe fn update_plane<L: Lanes, H: HalfInput>(
     [arz.sum(), arr.sum()]
 }
 
-avx_kernel!(update_plane_avx = update_plane<H: HalfInput>(
+avx_kernel!(update_plane_avx = update_plane [H: HalfInput, const FULL: bool] [H, FULL] (
     g: &VecField4, p: OpParams, step: Option<Step<'_>>, r_in: Option<&H>, k: usize,
     xo: Option<[&mut [f32]; 4]>, ro: Option<[&mut [f16]; 4]>, zo: [&mut [f16]; 4],
     scr: &mut [f32]) -> [f64; 2]);
@@ -704,6 +879,7 @@ pub(crate) fn cg_update_on(
         return [0.0; 2];
     }
     let (_, cap) = run_shape(dm);
+    let full = whole_blocks(dm);
     let step = Some(Step {
         alpha,
         alpha_x,
@@ -718,10 +894,19 @@ pub(crate) fn cg_update_on(
             |scr, (((k, ro), (_, zo)), (_, xo))| {
                 let (xo, ro) = (Some(xo), Some(ro));
                 let no_r: Option<&HalfVecField4> = None;
-                on_isa!(
-                    isa,
-                    update_plane / update_plane_avx(g, p, step, no_r, k, xo, ro, zo, scr)
-                )
+                if full {
+                    on_isa!(
+                        isa,
+                        update_plane
+                            / update_plane_avx::<_, true>(g, p, step, no_r, k, xo, ro, zo, scr)
+                    )
+                } else {
+                    on_isa!(
+                        isa,
+                        update_plane
+                            / update_plane_avx::<_, false>(g, p, step, no_r, k, xo, ro, zo, scr)
+                    )
+                }
             },
         )
         .collect();
@@ -751,14 +936,44 @@ pub(crate) fn precondition_on(
         return [0.0; 2];
     }
     let (_, cap) = run_shape(dm);
+    let full = whole_blocks(dm);
     let per: Vec<[f64; 2]> = planes_mut(z.comps_mut(), n)
         .map_init(
             || vec![0.0f32; 10 * cap],
             |scr, (k, zo)| {
-                on_isa!(
-                    isa,
-                    update_plane / update_plane_avx(g, p, None, Some(r), k, None, None, zo, scr)
-                )
+                if full {
+                    on_isa!(
+                        isa,
+                        update_plane
+                            / update_plane_avx::<_, true>(
+                                g,
+                                p,
+                                None,
+                                Some(r),
+                                k,
+                                None,
+                                None,
+                                zo,
+                                scr
+                            )
+                    )
+                } else {
+                    on_isa!(
+                        isa,
+                        update_plane
+                            / update_plane_avx::<_, false>(
+                                g,
+                                p,
+                                None,
+                                Some(r),
+                                k,
+                                None,
+                                None,
+                                zo,
+                                scr
+                            )
+                    )
+                }
             },
         )
         .collect();
@@ -779,7 +994,7 @@ unsafe fn xpay_plane<L: Lanes, H: HalfInput>(z: &H, beta: f32, base: usize, dd: 
     }
 }
 
-avx_kernel!(xpay_plane_avx = xpay_plane<H: HalfInput>(
+avx_kernel!(xpay_plane_avx = xpay_plane [H: HalfInput] [H] (
     z: &H, beta: f32, base: usize, dd: [&mut [f16]; 4]) -> ());
 
 /// `d = z + β d`.
@@ -794,7 +1009,7 @@ pub(crate) fn xpay_on(isa: Isa, z: &HalfVecField4, beta: f32, d: &mut HalfVecFie
         return;
     }
     planes_mut(d.comps_mut(), n)
-        .for_each(|(k, dd)| on_isa!(isa, xpay_plane / xpay_plane_avx(z, beta, k * n, dd)));
+        .for_each(|(k, dd)| on_isa!(isa, xpay_plane / xpay_plane_avx::<_>(z, beta, k * n, dd)));
 }
 
 #[inline(always)]
@@ -817,7 +1032,7 @@ unsafe fn to_half_plane<L: Lanes, X: Source>(
     acc.sum()
 }
 
-avx_kernel!(to_half_plane_avx = to_half_plane<X: Source>(
+avx_kernel!(to_half_plane_avx = to_half_plane [X: Source] [X] (
     src: &X, inv: f32, base: usize, dd: [&mut [f16]; 4]) -> f64);
 
 /// `dst = inv_scale·src` rounded to f16; returns `dst·dst` of the stored values.
@@ -835,7 +1050,7 @@ pub(crate) fn to_half_on(isa: Isa, src: &VecField4, inv: f32, dst: &mut HalfVecF
         .map(|(k, dd)| {
             [on_isa!(
                 isa,
-                to_half_plane / to_half_plane_avx(src, inv, k * n, dd)
+                to_half_plane / to_half_plane_avx::<_>(src, inv, k * n, dd)
             )]
         })
         .collect();
@@ -856,6 +1071,11 @@ pub fn from_half(src: &HalfVecField4, scale: f32, dst: &mut VecField4) {
 mod tests {
     use super::*;
     use crate::kernels::ustep;
+
+    thread_local! {
+        /// Makes the kernels called from this thread take their partial-block form.
+        pub(super) static PARTIAL_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
 
     fn field(d: Dims, seed: u32) -> VecField4 {
         VecField4::from_fn(d, |[x, y, z, t]| {
@@ -902,12 +1122,14 @@ mod tests {
     }
 
     /// Every kernel against the f32 kernels of [`ustep`] on the f16 values (within f16's
-    /// rounding of the output), and the AVX lanes against the portable ones bit for bit.
+    /// rounding of the output), and the AVX lanes against the portable ones, and the
+    /// whole-block form against the partial-block one, bit for bit.
     #[test]
-    fn kernels_are_the_f32_kernels_rounded_and_every_isa_gives_the_same_bits() {
-        let mut isas = vec![Isa::Portable];
+    fn kernels_are_the_f32_kernels_rounded_and_every_form_gives_the_same_bits() {
+        let mut isas = vec![(Isa::Portable, false), (Isa::Portable, true)];
         if Isa::best() != Isa::Portable {
-            isas.push(Isa::best());
+            isas.push((Isa::best(), false));
+            isas.push((Isa::best(), true));
         }
         for d in grids() {
             let g = field(d, 1);
@@ -915,7 +1137,8 @@ mod tests {
             let x32 = xh.to_f32();
             let b = field(d, 3);
             let mut outs: Vec<Vec<(HalfVecField4, Vec<f64>)>> = vec![];
-            for &isa in &isas {
+            for &(isa, partial) in &isas {
+                PARTIAL_ONLY.with(|p| p.set(partial));
                 let mut res = vec![];
                 // apply
                 let mut q = HalfVecField4::zeros(d);
@@ -1001,10 +1224,11 @@ mod tests {
                 res.push((h, vec![hh]));
                 outs.push(res);
             }
+            PARTIAL_ONLY.with(|p| p.set(false));
             for o in &outs[1..] {
                 for (k, (a, b)) in o.iter().zip(&outs[0]).enumerate() {
-                    assert_eq!(a.0, b.0, "{d}: output {k} differs between ISAs");
-                    assert_eq!(a.1, b.1, "{d}: sums {k} differ between ISAs");
+                    assert_eq!(a.0, b.0, "{d}: output {k} differs between forms");
+                    assert_eq!(a.1, b.1, "{d}: sums {k} differ between forms");
                 }
             }
         }
