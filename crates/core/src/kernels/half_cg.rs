@@ -358,7 +358,9 @@ macro_rules! avx_kernel {
     };
 }
 
-/// Cells a run of rows holds, at most (its scratch, ten runs of f32, stays in L1).
+/// Cells a run of rows holds, at most: its scratch (ten runs of f32, 80 KiB) stays in the
+/// second-level cache; runs of 512 and 1024 cells were no faster (BENCHMARKS.md, session
+/// 20).
 const RUN_CELLS: usize = 2048;
 
 /// The (t, z) planes next to plane `k` along z and t that exist, in axis order
