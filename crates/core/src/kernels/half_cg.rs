@@ -16,8 +16,9 @@
 //! `x` and `r` a component at a time, then `g`, then `z` — so that a run's scratch stays
 //! in the first-level cache: streaming all 28 component arrays in one loop was no faster
 //! than f32 (BENCHMARKS.md, session 19). Reductions add each block's lanes into eight
-//! f32 lane sums per plane, then the plane's lanes in f64, then the planes in order, so
-//! results do not depend on the number of threads.
+//! f32 lane sums per plane (per component, in row order, where a pass runs a component
+//! at a time), then the plane's lanes in f64, then the planes in order, so results
+//! depend neither on the number of threads nor on the run length.
 
 use half::f16;
 use rayon::prelude::*;
@@ -415,6 +416,16 @@ fn run_shape(d: Dims) -> (usize, usize) {
     (rows, rows * nxp)
 }
 
+/// The lanes the kernels run on: the fastest this CPU has (the unit tests can force the
+/// portable ones, to compare the two).
+fn isa() -> Isa {
+    #[cfg(test)]
+    if tests::PORTABLE_ONLY.with(|p| p.get()) {
+        return Isa::Portable;
+    }
+    Isa::best()
+}
+
 /// Whether the kernels take their whole-block form on grid `d` (rows of a multiple of
 /// eight cells). The unit tests can turn it off to compare the two forms.
 fn whole_blocks(d: Dims) -> bool {
@@ -658,16 +669,7 @@ fn stencil<X: Source>(
 
 /// `q = A d`; returns `d·q` of the stored `q`.
 pub fn apply(g: &VecField4, p: OpParams, d: &HalfVecField4, q: &mut HalfVecField4) -> f64 {
-    apply_on(Isa::best(), g, p, d, q)
-}
-
-pub(crate) fn apply_on(
-    isa: Isa,
-    g: &VecField4,
-    p: OpParams,
-    d: &HalfVecField4,
-    q: &mut HalfVecField4,
-) -> f64 {
+    let isa = isa();
     stencil(isa, g, p, d, StencilOut::Apply, q)
 }
 
@@ -680,18 +682,7 @@ pub fn residual(
     inv_scale: f32,
     r: &mut HalfVecField4,
 ) -> f64 {
-    residual_on(Isa::best(), g, p, b, x, inv_scale, r)
-}
-
-pub(crate) fn residual_on(
-    isa: Isa,
-    g: &VecField4,
-    p: OpParams,
-    b: &VecField4,
-    x: &VecField4,
-    inv_scale: f32,
-    r: &mut HalfVecField4,
-) -> f64 {
+    let isa = isa();
     let what = StencilOut::Residual { b, inv: inv_scale };
     stencil(isa, g, p, x, what, r)
 }
@@ -733,7 +724,8 @@ unsafe fn update_plane<L: Lanes, H: HalfInput, const FULL: bool>(
     let (gs, rest) = rest.split_at_mut(4 * cap);
     let (av, sv) = rest.split_at_mut(cap);
     let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
-    let (mut arz, mut arr) = (L::splat(0.0), L::splat(0.0));
+    // Per component, in row order, so the sums do not depend on the run length.
+    let (mut arz, mut arr) = ([L::splat(0.0); 4], [L::splat(0.0); 4]);
     // A block of `len` cells at `start` (the whole-block form when FULL). In bounds when
     // FULL: every block lies in its row (x0 + 8 ≤ nx), so j + 8 ≤ n in a plane slice and
     // i + 8 ≤ base + n in a whole component; the scratch offsets as in stencil_plane.
@@ -832,13 +824,14 @@ unsafe fn update_plane<L: Lanes, H: HalfInput, const FULL: bool>(
                     let sm = L::load8_f(sv, s);
                     let z = st_h(rv.sub(gv.mul(sm)).div(a), zc, j, len);
                     // Lanes past the row's end hold r = 0, so they add 0.
-                    arz = arz.add(rv.mul(z));
-                    arr = arr.add(rv.mul(rv));
+                    arz[c] = arz[c].add(rv.mul(z));
+                    arr[c] = arr[c].add(rv.mul(rv));
                 }
             }
         }
     }
-    [arz.sum(), arr.sum()]
+    let total = |a: [L; 4]| a[0].add(a[1]).add(a[2]).add(a[3]).sum();
+    [total(arz), total(arr)]
 }
 
 avx_kernel!(update_plane_avx = update_plane [H: HalfInput, const FULL: bool] [H, FULL] (
@@ -859,22 +852,7 @@ pub fn cg_update(
     r: &mut HalfVecField4,
     z: &mut HalfVecField4,
 ) -> [f64; 2] {
-    cg_update_on(Isa::best(), g, p, alpha, alpha_x, d, q, x, r, z)
-}
-
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn cg_update_on(
-    isa: Isa,
-    g: &VecField4,
-    p: OpParams,
-    alpha: f32,
-    alpha_x: f32,
-    d: &HalfVecField4,
-    q: &HalfVecField4,
-    x: &mut VecField4,
-    r: &mut HalfVecField4,
-    z: &mut HalfVecField4,
-) -> [f64; 2] {
+    let isa = isa();
     let dm = g.dims();
     let n = dm.nx * dm.ny;
     if n == 0 || dm.is_empty() {
@@ -922,16 +900,7 @@ pub fn precondition(
     r: &HalfVecField4,
     z: &mut HalfVecField4,
 ) -> [f64; 2] {
-    precondition_on(Isa::best(), g, p, r, z)
-}
-
-pub(crate) fn precondition_on(
-    isa: Isa,
-    g: &VecField4,
-    p: OpParams,
-    r: &HalfVecField4,
-    z: &mut HalfVecField4,
-) -> [f64; 2] {
+    let isa = isa();
     let dm = g.dims();
     let n = dm.nx * dm.ny;
     if n == 0 || dm.is_empty() {
@@ -1001,10 +970,7 @@ avx_kernel!(xpay_plane_avx = xpay_plane [H: HalfInput] [H] (
 
 /// `d = z + β d`.
 pub fn xpay(z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
-    xpay_on(Isa::best(), z, beta, d)
-}
-
-pub(crate) fn xpay_on(isa: Isa, z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
+    let isa = isa();
     let dm = d.dims();
     let n = dm.nx * dm.ny;
     if n == 0 || dm.is_empty() {
@@ -1039,10 +1005,7 @@ avx_kernel!(to_half_plane_avx = to_half_plane [X: Source] [X] (
 
 /// `dst = inv_scale·src` rounded to f16; returns `dst·dst` of the stored values.
 pub fn to_half(src: &VecField4, inv_scale: f32, dst: &mut HalfVecField4) -> f64 {
-    to_half_on(Isa::best(), src, inv_scale, dst)
-}
-
-pub(crate) fn to_half_on(isa: Isa, src: &VecField4, inv: f32, dst: &mut HalfVecField4) -> f64 {
+    let isa = isa();
     let dm = dst.dims();
     let n = dm.nx * dm.ny;
     if n == 0 || dm.is_empty() {
@@ -1052,7 +1015,7 @@ pub(crate) fn to_half_on(isa: Isa, src: &VecField4, inv: f32, dst: &mut HalfVecF
         .map(|(k, dd)| {
             [on_isa!(
                 isa,
-                to_half_plane / to_half_plane_avx::<_>(src, inv, k * n, dd)
+                to_half_plane / to_half_plane_avx::<_>(src, inv_scale, k * n, dd)
             )]
         })
         .collect();
@@ -1077,6 +1040,8 @@ mod tests {
     thread_local! {
         /// Makes the kernels called from this thread take their partial-block form.
         pub(super) static PARTIAL_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+        /// Makes the kernels called from this thread run on [`Portable`] lanes.
+        pub(super) static PORTABLE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
     }
 
     fn field(d: Dims, seed: u32) -> VecField4 {
@@ -1141,10 +1106,11 @@ mod tests {
             let mut outs: Vec<Vec<(HalfVecField4, Vec<f64>)>> = vec![];
             for &(isa, partial) in &isas {
                 PARTIAL_ONLY.with(|p| p.set(partial));
+                PORTABLE_ONLY.with(|p| p.set(isa == Isa::Portable));
                 let mut res = vec![];
                 // apply
                 let mut q = HalfVecField4::zeros(d);
-                let dq = apply_on(isa, &g, P, &xh, &mut q);
+                let dq = apply(&g, P, &xh, &mut q);
                 let mut q32 = VecField4::zeros(d);
                 let dq32 = ustep::apply(&g, P, &x32, &mut q32);
                 assert_vec_close(&q.to_f32(), &q32, 1e-3, "apply");
@@ -1152,7 +1118,7 @@ mod tests {
                 res.push((q, vec![dq]));
                 // residual, scaled
                 let mut r = HalfVecField4::zeros(d);
-                let rr = residual_on(isa, &g, P, &b, &x32, 0.25, &mut r);
+                let rr = residual(&g, P, &b, &x32, 0.25, &mut r);
                 let mut r32 = VecField4::zeros(d);
                 ustep::residual(&g, P, &b, &x32, &mut r32);
                 for c in 0..4 {
@@ -1164,7 +1130,7 @@ mod tests {
                 res.push((r.clone(), vec![rr]));
                 // precondition
                 let mut z = HalfVecField4::zeros(d);
-                let [rz, rr2] = precondition_on(isa, &g, P, &r, &mut z);
+                let [rz, rr2] = precondition(&g, P, &r, &mut z);
                 let mut z32 = VecField4::zeros(d);
                 ustep::precondition(&g, P, &stored, &mut z32);
                 assert_vec_close(&z.to_f32(), &z32, 1e-3, "precondition");
@@ -1175,8 +1141,7 @@ mod tests {
                 // update
                 let (mut x, mut r2, mut z2) = (b.clone(), r.clone(), z.clone());
                 let qh = res[0].0.clone();
-                let [urz, urr] =
-                    cg_update_on(isa, &g, P, 0.3, 0.6, &xh, &qh, &mut x, &mut r2, &mut z2);
+                let [urz, urr] = cg_update(&g, P, 0.3, 0.6, &xh, &qh, &mut x, &mut r2, &mut z2);
                 let mut xe = b.clone();
                 for c in 0..4 {
                     for (o, v) in xe.comp_mut(c).iter_mut().zip(x32.comp(c)) {
@@ -1193,14 +1158,14 @@ mod tests {
                 }
                 assert_eq!(r2, HalfVecField4::from_f32(&re), "update's r");
                 let mut z3 = HalfVecField4::zeros(d);
-                let [prz, prr] = precondition_on(isa, &g, P, &r2, &mut z3);
+                let [prz, prr] = precondition(&g, P, &r2, &mut z3);
                 assert_eq!(z2, z3, "update's z");
                 assert!(close(urz, prz) && close(urr, prr));
                 res.push((r2, vec![urz, urr]));
                 res.push((z2, vec![]));
                 // xpay
                 let mut dd = xh.clone();
-                xpay_on(isa, &z, 0.5, &mut dd);
+                xpay(&z, 0.5, &mut dd);
                 let (zf, xf) = (z.to_f32(), xh.to_f32());
                 let mut de = zf.clone();
                 for c in 0..4 {
@@ -1212,7 +1177,7 @@ mod tests {
                 res.push((dd, vec![]));
                 // to_half
                 let mut h = HalfVecField4::zeros(d);
-                let hh = to_half_on(isa, &b, 0.5, &mut h);
+                let hh = to_half(&b, 0.5, &mut h);
                 let mut be = b.clone();
                 for c in 0..4 {
                     be.comp_mut(c).iter_mut().for_each(|v| *v *= 0.5);
@@ -1227,6 +1192,7 @@ mod tests {
                 outs.push(res);
             }
             PARTIAL_ONLY.with(|p| p.set(false));
+            PORTABLE_ONLY.with(|p| p.set(false));
             for o in &outs[1..] {
                 for (k, (a, b)) in o.iter().zip(&outs[0]).enumerate() {
                     assert_eq!(a.0, b.0, "{d}: output {k} differs between forms");
