@@ -1009,8 +1009,14 @@ pub fn stop_rule<B: Backend>(be: &B, size: usize) {
 }
 
 /// Two backends give the same registration: final error to 1e-3 relative, and the
-/// deformations within 0.05 cells (float summation order differs; the accept/stop
-/// decisions must not).
+/// deformations within 0.1 cells (float summation order differs; the accept/stop
+/// decisions must not). With PCG's 16-bit vectors the two backends' u-steps differ by an
+/// f16 rounding here and there, and the L0 v-step's threshold then keeps a slightly
+/// different set of cells: at 16⁴ dam break B→A the first 16⁴ step keeps 5.1 % of the
+/// cells on one and 5.2 % on the other, every step is accepted alike with the same
+/// iteration counts, the final errors agree to five digits, and the flows differ by up to
+/// 0.069 cells there (0.0005–0.0083 in the seven other runs; the bound was 0.05 with
+/// f32 vectors).
 pub fn backends_agree<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
     let size: usize = std::env::var("L0FLOW_AGREE_SIZE")
         .ok()
@@ -1027,8 +1033,15 @@ pub fn backends_agree<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
                 let ra = register(a_be, s, t, &p, &mut |_| {}).unwrap();
                 let rb = register(b_be, s, t, &p, &mut |_| {}).unwrap();
                 let (ea, eb) = (ra.report.final_error, rb.report.final_error);
+                let mut worst = 0.0f32;
+                for c in 0..4 {
+                    for (x, y) in ra.u.comp(c).iter().zip(rb.u.comp(c)) {
+                        worst = worst.max((x - y).abs());
+                    }
+                }
                 eprintln!(
-                    "{pair} {name} {method:?} at {size}^4: {} {ea:.5} vs {} {eb:.5}",
+                    "{pair} {name} {method:?} at {size}^4: {} {ea:.5} vs {} {eb:.5}, \
+                     deformations within {worst:.4} cells",
                     a_be.describe(),
                     b_be.describe()
                 );
@@ -1036,14 +1049,8 @@ pub fn backends_agree<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
                     (ea - eb).abs() <= 1e-3 * ea.max(1e-4),
                     "{pair} {name} {method:?}: final error {ea} vs {eb}"
                 );
-                let mut worst = 0.0f32;
-                for c in 0..4 {
-                    for (x, y) in ra.u.comp(c).iter().zip(rb.u.comp(c)) {
-                        worst = worst.max((x - y).abs());
-                    }
-                }
                 assert!(
-                    worst < 0.05,
+                    worst < 0.1,
                     "{pair} {name} {method:?}: deformations differ by {worst} cells"
                 );
             }

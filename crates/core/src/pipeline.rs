@@ -704,8 +704,8 @@ mod tests {
     #[test]
     fn memory_estimate_of_64_cubed() {
         // About 2.4 GiB at 64⁴ on the CPU (1-byte mask) with PCG, 2.9 GiB with Jacobi;
-        // the measured peak RSS of a 64⁴ `l0flow register` was 2.78–2.85 GiB with f32
-        // PCG vectors (BENCHMARKS.md).
+        // the measured peak RSS of a 64⁴ `l0flow register` is 2.28–2.35 GiB with PCG's
+        // 16-bit vectors, 2.85 GiB with the f32 ones before (BENCHMARKS.md, session 20).
         let gib = |s| memory_estimate(Dims::cube(64), 1, s) as f64 / (1u64 << 30) as f64;
         assert!(
             (2.2..2.6).contains(&gib(LinearSolver::Pcg)),
