@@ -347,6 +347,17 @@ macro_rules! on_isa {
     }};
 }
 
+/// [`on_isa`] for a kernel with a `FULL` form: the whole-block one when `$full`.
+macro_rules! on_isa_blocks {
+    ($isa:expr, $full:expr, $f:ident / $avx:ident :: <$g:tt> ($($arg:expr),* $(,)?)) => {{
+        if $full {
+            on_isa!($isa, $f / $avx::<$g, true>($($arg),*))
+        } else {
+            on_isa!($isa, $f / $avx::<$g, false>($($arg),*))
+        }
+    }};
+}
+
 /// `$avx`: the plane kernel `$f` on [`avx::Avx`] lanes, compiled for AVX2 and F16C.
 macro_rules! avx_kernel {
     ($avx:ident = $f:ident [$($gdef:tt)*] [$($g:tt),*] ($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
@@ -650,17 +661,11 @@ fn stencil<X: Source>(
         .map_init(
             || vec![0.0f32; 8 * cap],
             |scr, (k, o)| {
-                [if full {
-                    on_isa!(
-                        isa,
-                        stencil_plane / stencil_plane_avx::<_, true>(g, p, x, what, k, o, scr)
-                    )
-                } else {
-                    on_isa!(
-                        isa,
-                        stencil_plane / stencil_plane_avx::<_, false>(g, p, x, what, k, o, scr)
-                    )
-                }]
+                [on_isa_blocks!(
+                    isa,
+                    full,
+                    stencil_plane / stencil_plane_avx::<_>(g, p, x, what, k, o, scr)
+                )]
             },
         )
         .collect();
@@ -874,19 +879,11 @@ pub fn cg_update(
             |scr, (((k, ro), (_, zo)), (_, xo))| {
                 let (xo, ro) = (Some(xo), Some(ro));
                 let no_r: Option<&HalfVecField4> = None;
-                if full {
-                    on_isa!(
-                        isa,
-                        update_plane
-                            / update_plane_avx::<_, true>(g, p, step, no_r, k, xo, ro, zo, scr)
-                    )
-                } else {
-                    on_isa!(
-                        isa,
-                        update_plane
-                            / update_plane_avx::<_, false>(g, p, step, no_r, k, xo, ro, zo, scr)
-                    )
-                }
+                on_isa_blocks!(
+                    isa,
+                    full,
+                    update_plane / update_plane_avx::<_>(g, p, step, no_r, k, xo, ro, zo, scr)
+                )
             },
         )
         .collect();
@@ -912,39 +909,13 @@ pub fn precondition(
         .map_init(
             || vec![0.0f32; 10 * cap],
             |scr, (k, zo)| {
-                if full {
-                    on_isa!(
-                        isa,
-                        update_plane
-                            / update_plane_avx::<_, true>(
-                                g,
-                                p,
-                                None,
-                                Some(r),
-                                k,
-                                None,
-                                None,
-                                zo,
-                                scr
-                            )
-                    )
-                } else {
-                    on_isa!(
-                        isa,
-                        update_plane
-                            / update_plane_avx::<_, false>(
-                                g,
-                                p,
-                                None,
-                                Some(r),
-                                k,
-                                None,
-                                None,
-                                zo,
-                                scr
-                            )
-                    )
-                }
+                let (none_x, none_r) = (None, None);
+                on_isa_blocks!(
+                    isa,
+                    full,
+                    update_plane
+                        / update_plane_avx::<_>(g, p, None, Some(r), k, none_x, none_r, zo, scr)
+                )
             },
         )
         .collect();
