@@ -4,8 +4,9 @@
 //! Twin of `shaders/half_cg.wgsl`.
 //!
 //! Why: PCG is most of a registration, and its kernels are bound by memory traffic; f16
-//! storage moves 144 bytes a cell an iteration instead of 224. Measured on the u-step's
-//! systems (BENCHMARKS.md, session 19) it takes the same iterations as f32 storage.
+//! storage moves 144 bytes a cell an iteration instead of 224. It takes the same
+//! iterations as f32 storage, and a 64⁴ iteration 110–118 ms instead of 147 ms on the
+//! 2-core development machine (BENCHMARKS.md, sessions 19 and 20).
 //!
 //! Each kernel is written once, over [`Lanes`] (eight f32 lanes): [`Portable`] is plain
 //! Rust, `Avx` (x86-64) the same operations in AVX2 registers with F16C conversions, so
@@ -14,8 +15,10 @@
 //! plane in runs of whole rows, each row in blocks of eight cells (the last one shorter),
 //! and streams a few arrays a pass — each component's neighbour sums, then the operator;
 //! `x` and `r` a component at a time, then `g`, then `z` — so that a run's scratch stays
-//! in the first-level cache: streaming all 28 component arrays in one loop was no faster
-//! than f32 (BENCHMARKS.md, session 19). Reductions add each block's lanes into eight
+//! in the caches: streaming all 28 component arrays in one loop was no faster than f32
+//! (BENCHMARKS.md, session 19). Rows of a multiple of eight cells take a whole-block form
+//! without the partial block's tests (a bounds test on every load made the first version
+//! slower than f32, session 20); it gives the partial-block form's bits. Reductions add each block's lanes into eight
 //! f32 lane sums per plane (per component, in row order, where a pass runs a component
 //! at a time), then the plane's lanes in f64, then the planes in order, so results
 //! depend neither on the number of threads nor on the run length.
