@@ -335,11 +335,12 @@ impl Isa {
     }
 }
 
-/// Calls the plane kernel `$f::<L, $generics>($args)` with `L` the lanes of `$isa`; the
+/// Calls the plane kernel `$f::<L, $generics>($args)` (`$f / $avx [$generics] ($args)`)
+/// with `L` the lanes of `$isa`; the
 /// AVX call goes through `$avx`, the kernel compiled for AVX2 and F16C (so that the
 /// generic kernel, inlined into it, is compiled with them).
 macro_rules! on_isa {
-    ($isa:expr, $f:ident / $avx:ident :: <$($gp:tt),*> ($($arg:expr),* $(,)?)) => {{
+    ($isa:expr, $f:ident / $avx:ident [$($gp:tt),*] ($($arg:expr),* $(,)?)) => {{
         match $isa {
             // SAFETY: Portable needs no CPU feature.
             Isa::Portable => unsafe { $f::<Portable, $($gp),*>($($arg),*) },
@@ -352,11 +353,11 @@ macro_rules! on_isa {
 
 /// [`on_isa`] for a kernel with a `FULL` form: the whole-block one when `$full`.
 macro_rules! on_isa_blocks {
-    ($isa:expr, $full:expr, $f:ident / $avx:ident :: <$g:tt> ($($arg:expr),* $(,)?)) => {{
+    ($isa:expr, $full:expr, $f:ident / $avx:ident [$($g:tt),*] ($($arg:expr),* $(,)?)) => {{
         if $full {
-            on_isa!($isa, $f / $avx::<$g, true>($($arg),*))
+            on_isa!($isa, $f / $avx [$($g,)* true] ($($arg),*))
         } else {
-            on_isa!($isa, $f / $avx::<$g, false>($($arg),*))
+            on_isa!($isa, $f / $avx [$($g,)* false] ($($arg),*))
         }
     }};
 }
@@ -422,6 +423,11 @@ fn sum_planes<const K: usize>(v: Vec<[f64; K]>) -> [f64; K] {
     })
 }
 
+/// The cells of a (t, z) plane of `d`, or `None` on an empty grid (nothing to do).
+fn plane_cells(d: Dims) -> Option<usize> {
+    (!d.is_empty()).then_some(d.nx * d.ny)
+}
+
 /// Rows per run on grid `d`, and the scratch stride of a run (its rows padded to blocks
 /// of eight).
 fn run_shape(d: Dims) -> (usize, usize) {
@@ -447,7 +453,7 @@ fn whole_blocks(d: Dims) -> bool {
     if tests::PARTIAL_ONLY.with(|p| p.get()) {
         return false;
     }
-    d.nx % 8 == 0
+    d.nx.is_multiple_of(8)
 }
 
 /// A stencil kernel's input `x`: 16-bit or f32 components.
@@ -468,11 +474,6 @@ impl Source for HalfVecField4 {
         L::load8_h(self.comp(c), start)
     }
 }
-
-/// A [`Source`] of 16-bit values (the kernels whose inputs are PCG vectors).
-pub(crate) trait HalfInput: Source {}
-
-impl HalfInput for HalfVecField4 {}
 
 impl Source for VecField4 {
     #[inline(always)]
@@ -601,7 +602,7 @@ unsafe fn stencil_plane<L: Lanes, X: Source, const FULL: bool>(
                         .mul(gx)
                         .add(bt.mul(xc[c]))
                         .add(b.mul(deg.mul(xc[c]).sub(sum)));
-                    let (v, stored) = match what {
+                    let (v, is_apply) = match what {
                         StencilOut::Apply => (ax, true),
                         StencilOut::Residual { b: rhs, inv } => {
                             let bc = if FULL {
@@ -618,7 +619,7 @@ unsafe fn stencil_plane<L: Lanes, X: Source, const FULL: bool>(
                         v.store_h(out[c], j, len)
                     };
                     // Apply: x·(A x); residual: r·r.
-                    acc = acc.add(if stored { xc[c] } else { o }.mul(o));
+                    acc = acc.add(if is_apply { xc[c] } else { o }.mul(o));
                 }
             }
         }
@@ -654,10 +655,9 @@ fn stencil<X: Source>(
     out: &mut HalfVecField4,
 ) -> f64 {
     let d = g.dims();
-    let n = d.nx * d.ny;
-    if n == 0 || d.is_empty() {
+    let Some(n) = plane_cells(d) else {
         return 0.0;
-    }
+    };
     let (_, cap) = run_shape(d);
     let full = whole_blocks(d);
     let per: Vec<[f64; 1]> = planes_mut(out.comps_mut(), n)
@@ -667,7 +667,7 @@ fn stencil<X: Source>(
                 [on_isa_blocks!(
                     isa,
                     full,
-                    stencil_plane / stencil_plane_avx::<_>(g, p, x, what, k, o, scr)
+                    stencil_plane / stencil_plane_avx[_](g, p, x, what, k, o, scr)
                 )]
             },
         )
@@ -710,11 +710,11 @@ struct Step<'a> {
 /// pass; returns `[r·z, r·r]` of the stored values.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn update_plane<L: Lanes, H: HalfInput, const FULL: bool>(
+unsafe fn update_plane<L: Lanes, const FULL: bool>(
     g: &VecField4,
     p: OpParams,
     step: Option<Step<'_>>,
-    r_in: Option<&H>,
+    r_in: Option<&HalfVecField4>,
     k: usize,
     mut xo: Option<[&mut [f32]; 4]>,
     mut ro: Option<[&mut [f16]; 4]>,
@@ -842,8 +842,8 @@ unsafe fn update_plane<L: Lanes, H: HalfInput, const FULL: bool>(
     [total(arz), total(arr)]
 }
 
-avx_kernel!(update_plane_avx = update_plane [H: HalfInput, const FULL: bool] [H, FULL] (
-    g: &VecField4, p: OpParams, step: Option<Step<'_>>, r_in: Option<&H>, k: usize,
+avx_kernel!(update_plane_avx = update_plane [const FULL: bool] [FULL] (
+    g: &VecField4, p: OpParams, step: Option<Step<'_>>, r_in: Option<&HalfVecField4>, k: usize,
     xo: Option<[&mut [f32]; 4]>, ro: Option<[&mut [f16]; 4]>, zo: [&mut [f16]; 4],
     scr: &mut [f32]) -> [f64; 2]);
 
@@ -862,10 +862,9 @@ pub fn cg_update(
 ) -> [f64; 2] {
     let isa = isa();
     let dm = g.dims();
-    let n = dm.nx * dm.ny;
-    if n == 0 || dm.is_empty() {
+    let Some(n) = plane_cells(dm) else {
         return [0.0; 2];
-    }
+    };
     let (_, cap) = run_shape(dm);
     let full = whole_blocks(dm);
     let step = Some(Step {
@@ -885,7 +884,7 @@ pub fn cg_update(
                 on_isa_blocks!(
                     isa,
                     full,
-                    update_plane / update_plane_avx::<_>(g, p, step, no_r, k, xo, ro, zo, scr)
+                    update_plane / update_plane_avx [] (g, p, step, no_r, k, xo, ro, zo, scr)
                 )
             },
         )
@@ -902,10 +901,9 @@ pub fn precondition(
 ) -> [f64; 2] {
     let isa = isa();
     let dm = g.dims();
-    let n = dm.nx * dm.ny;
-    if n == 0 || dm.is_empty() {
+    let Some(n) = plane_cells(dm) else {
         return [0.0; 2];
-    }
+    };
     let (_, cap) = run_shape(dm);
     let full = whole_blocks(dm);
     let per: Vec<[f64; 2]> = planes_mut(z.comps_mut(), n)
@@ -917,7 +915,7 @@ pub fn precondition(
                     isa,
                     full,
                     update_plane
-                        / update_plane_avx::<_>(g, p, None, Some(r), k, none_x, none_r, zo, scr)
+                        / update_plane_avx [] (g, p, None, Some(r), k, none_x, none_r, zo, scr)
                 )
             },
         )
@@ -927,7 +925,7 @@ pub fn precondition(
 
 /// An element-wise pass over blocks of eight cells of one plane's component.
 #[inline(always)]
-unsafe fn xpay_plane<L: Lanes, H: HalfInput>(z: &H, beta: f32, base: usize, dd: [&mut [f16]; 4]) {
+unsafe fn xpay_plane<L: Lanes>(z: &HalfVecField4, beta: f32, base: usize, dd: [&mut [f16]; 4]) {
     let bv = L::splat(beta);
     for (c, dc) in dd.into_iter().enumerate() {
         for j in (0..dc.len()).step_by(8) {
@@ -939,24 +937,23 @@ unsafe fn xpay_plane<L: Lanes, H: HalfInput>(z: &H, beta: f32, base: usize, dd: 
     }
 }
 
-avx_kernel!(xpay_plane_avx = xpay_plane [H: HalfInput] [H] (
-    z: &H, beta: f32, base: usize, dd: [&mut [f16]; 4]) -> ());
+avx_kernel!(xpay_plane_avx = xpay_plane [] [] (
+    z: &HalfVecField4, beta: f32, base: usize, dd: [&mut [f16]; 4]) -> ());
 
 /// `d = z + β d`.
 pub fn xpay(z: &HalfVecField4, beta: f32, d: &mut HalfVecField4) {
     let isa = isa();
     let dm = d.dims();
-    let n = dm.nx * dm.ny;
-    if n == 0 || dm.is_empty() {
+    let Some(n) = plane_cells(dm) else {
         return;
-    }
+    };
     planes_mut(d.comps_mut(), n)
-        .for_each(|(k, dd)| on_isa!(isa, xpay_plane / xpay_plane_avx::<_>(z, beta, k * n, dd)));
+        .for_each(|(k, dd)| on_isa!(isa, xpay_plane / xpay_plane_avx [] (z, beta, k * n, dd)));
 }
 
 #[inline(always)]
-unsafe fn to_half_plane<L: Lanes, X: Source>(
-    src: &X,
+unsafe fn to_half_plane<L: Lanes>(
+    src: &VecField4,
     inv: f32,
     base: usize,
     dd: [&mut [f16]; 4],
@@ -966,7 +963,7 @@ unsafe fn to_half_plane<L: Lanes, X: Source>(
     for (c, dc) in dd.into_iter().enumerate() {
         for j in (0..dc.len()).step_by(8) {
             let len = (dc.len() - j).min(8);
-            let v: L = src.load(c, (base + j) as isize, len);
+            let v = L::load_f(src.comp(c), (base + j) as isize, len);
             let h = v.mul(iv).store_h(dc, j, len);
             acc = acc.add(h.mul(h));
         }
@@ -974,22 +971,21 @@ unsafe fn to_half_plane<L: Lanes, X: Source>(
     acc.sum()
 }
 
-avx_kernel!(to_half_plane_avx = to_half_plane [X: Source] [X] (
-    src: &X, inv: f32, base: usize, dd: [&mut [f16]; 4]) -> f64);
+avx_kernel!(to_half_plane_avx = to_half_plane [] [] (
+    src: &VecField4, inv: f32, base: usize, dd: [&mut [f16]; 4]) -> f64);
 
 /// `dst = inv_scale·src` rounded to f16; returns `dst·dst` of the stored values.
 pub fn to_half(src: &VecField4, inv_scale: f32, dst: &mut HalfVecField4) -> f64 {
     let isa = isa();
     let dm = dst.dims();
-    let n = dm.nx * dm.ny;
-    if n == 0 || dm.is_empty() {
+    let Some(n) = plane_cells(dm) else {
         return 0.0;
-    }
+    };
     let per: Vec<[f64; 1]> = planes_mut(dst.comps_mut(), n)
         .map(|(k, dd)| {
             [on_isa!(
                 isa,
-                to_half_plane / to_half_plane_avx::<_>(src, inv_scale, k * n, dd)
+                to_half_plane / to_half_plane_avx [] (src, inv_scale, k * n, dd)
             )]
         })
         .collect();
