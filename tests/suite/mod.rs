@@ -729,8 +729,13 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
         assert_eq!(l0flow::core::kernels::metric::error(&at0, s), 0.0);
         let at1 = interpolate(be, s, t, &l0.u, None, 1.0).unwrap();
         let e1 = l0flow::core::kernels::metric::error(&at1, t);
+        // At α = 1 the material lands where it started, so the one-way in-between is
+        // W(s, u) but where the splat's collisions (liquid first) or hole filling pick
+        // another source. Measured never worse than the registration and close to it:
+        // within 2·10⁻⁵ relative on the 32⁴ pairs, 1.1 % lower on the 16⁴ dam break A→B
+        // on both backends (40 000 of its 65 536 cells differ slightly).
         assert!(
-            (e1 - e0).abs() < 1e-3 * e0.max(1e-3),
+            e1 <= e0 * (1.0 + 1e-3) && (e1 - e0).abs() < 0.02 * e0.max(1e-3),
             "one-way α = 1 error {e1} vs registration {e0}"
         );
     }

@@ -128,7 +128,11 @@ pub struct Params {
     pub beta_coarse: f32,
     /// Linear solver of the u-step.
     pub solver: LinearSolver,
-    /// Relative residual tolerance of the linear solve.
+    /// Relative residual tolerance of the linear solve. Each increment is re-linearised
+    /// by the next residual iteration, so it need not be solved tightly: at 2e-2 rather
+    /// than 1e-2 the shared pairs take 23–30 % fewer CG iterations (64⁴ droplets A→B in
+    /// about a fifth less time), their errors 0.96–1.10×, their separate pieces as well
+    /// or better covered, their in-betweens within 3 % (`docs/tuning.md` §16).
     pub tol: f32,
     /// Iteration cap of one linear solve.
     pub max_linear_iters: usize,
@@ -189,7 +193,7 @@ impl Default for Params {
             l0_levels: 1,
             beta_coarse: 1.0,
             solver: LinearSolver::Pcg,
-            tol: 1e-2,
+            tol: 2e-2,
             max_linear_iters: 200,
             jacobi_omega: 0.8,
             mg_sweeps: 2,

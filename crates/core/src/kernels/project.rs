@@ -7,8 +7,8 @@
 //! component is clamped to `±max_step` cells; the time component stays 0 (the surface is
 //! moved within its frame). The driver composes `δ` with the deformation.
 
-use super::grad::diff1;
-use super::par_planes4;
+use super::grad::{diff_across, diff_x};
+use super::par_planes4_init;
 use crate::field::{Field4, VecField4};
 
 /// Writes the bounded correction `δ` (see the module docs) into `out`.
@@ -23,30 +23,40 @@ pub fn project_step(
     assert_eq!(target.dims(), d);
     let (w, tg) = (warped.data(), target.data());
     let s = d.strides();
-    let n = d.nx * d.ny;
-    par_planes4(d, out, |_t, z, base, [ox, oy, oz, ot]| {
-        for j in 0..n {
-            let i = base + j;
-            let (x, y) = (j % d.nx, j / d.nx);
-            let (wi, ti) = (w[i], tg[i]);
-            ot[j] = 0.0;
-            let near = wi.abs().min(ti.abs()) < band;
-            let g = [
-                diff1(x, d.nx, || w[i - s[0]], wi, || w[i + s[0]]),
-                diff1(y, d.ny, || w[i - s[1]], wi, || w[i + s[1]]),
-                diff1(z, d.nz, || w[i - s[2]], wi, || w[i + s[2]]),
-            ];
-            let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-            let k = if near && g2 > 0.04 {
-                (wi - ti) / g2
-            } else {
-                0.0
-            };
-            ox[j] = (k * g[0]).clamp(-max_step, max_step);
-            oy[j] = (k * g[1]).clamp(-max_step, max_step);
-            oz[j] = (k * g[2]).clamp(-max_step, max_step);
-        }
-    });
+    let nx = d.nx;
+    // Row by row, the spatial gradient of a row made first (`grad`'s row kernels, the
+    // numbers of `diff1`), so that the per-cell formula runs in a straight loop.
+    par_planes4_init(
+        d,
+        out,
+        || [vec![0.0f32; nx], vec![0.0f32; nx], vec![0.0f32; nx]],
+        |_t, z, base, [ox, oy, oz, ot], [gx, gy, gz]| {
+            for y in 0..d.ny {
+                let (j0, i0) = (y * nx, base + y * nx);
+                diff_x(&w[i0..i0 + nx], gx);
+                diff_across(w, i0, [y, d.ny, s[1]], gy);
+                diff_across(w, i0, [z, d.nz, s[2]], gz);
+                let (ws, ts) = (&w[i0..i0 + nx], &tg[i0..i0 + nx]);
+                let o = j0..j0 + nx;
+                let (ox, oy, oz) = (&mut ox[o.clone()], &mut oy[o.clone()], &mut oz[o.clone()]);
+                ot[o].fill(0.0);
+                for x in 0..nx {
+                    let (wi, ti) = (ws[x], ts[x]);
+                    let near = wi.abs().min(ti.abs()) < band;
+                    let g = [gx[x], gy[x], gz[x]];
+                    let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                    let k = if near && g2 > 0.04 {
+                        (wi - ti) / g2
+                    } else {
+                        0.0
+                    };
+                    ox[x] = (k * g[0]).clamp(-max_step, max_step);
+                    oy[x] = (k * g[1]).clamp(-max_step, max_step);
+                    oz[x] = (k * g[2]).clamp(-max_step, max_step);
+                }
+            }
+        },
+    );
 }
 
 #[cfg(test)]
@@ -54,6 +64,53 @@ mod tests {
     use super::*;
     use crate::field::Dims;
     use crate::kernels::warp::warp;
+
+    /// The row traversal is the per-cell formula with `diff1`'s gradient, bit for bit.
+    #[test]
+    fn step_is_the_per_cell_formula_bit_for_bit() {
+        use crate::kernels::grad::diff1;
+        for d in [
+            Dims::new(9, 5, 4, 3),
+            Dims::new(1, 6, 2, 2),
+            Dims::new(5, 1, 3, 1),
+        ] {
+            let w = Field4::from_fn(d, |[x, y, z, t]| {
+                ((x * 13 + y * 7 + z * 5 + t) as f32 * 0.41).sin() * 3.0
+            });
+            let tg = Field4::from_fn(d, |[x, y, z, t]| {
+                ((x * 11 + y * 3 + z * 7 + t * 2) as f32 * 0.29).cos() * 2.5
+            });
+            let (band, max_step) = (1.5, 0.5);
+            let mut got = VecField4::zeros(d);
+            project_step(&w, &tg, band, max_step, &mut got);
+            let (v, s) = (w.data(), d.strides());
+            for i in 0..d.len() {
+                let [x, y, z, _] = d.coords(i);
+                let (wi, ti) = (v[i], tg.data()[i]);
+                let g = [
+                    diff1(x, d.nx, || v[i - s[0]], wi, || v[i + s[0]]),
+                    diff1(y, d.ny, || v[i - s[1]], wi, || v[i + s[1]]),
+                    diff1(z, d.nz, || v[i - s[2]], wi, || v[i + s[2]]),
+                ];
+                let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                let near = wi.abs().min(ti.abs()) < band;
+                let k = if near && g2 > 0.04 {
+                    (wi - ti) / g2
+                } else {
+                    0.0
+                };
+                for c in 0..3 {
+                    let want = (k * g[c]).clamp(-max_step, max_step);
+                    assert_eq!(
+                        got.comp(c)[i].to_bits(),
+                        want.to_bits(),
+                        "{d} c{c} cell {i}"
+                    );
+                }
+                assert_eq!(got.comp(3)[i], 0.0);
+            }
+        }
+    }
 
     #[test]
     fn step_moves_a_plane_onto_the_target() {

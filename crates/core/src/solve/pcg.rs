@@ -41,7 +41,7 @@ fn next_batch(rr0: f64, rr: f64, target: f64, k: usize) -> usize {
 /// residual tracks `b − A x` to about 4·10⁻⁴ of where the cycle started (f16 keeps 11
 /// bits; measured 1.06·10⁻³ true against 10⁻³ updated on the 64⁴ u-step), so below this
 /// the true residual is made again, at a new scale, and CG restarts from it. The default
-/// tolerance (10⁻²) never gets here.
+/// tolerance (2·10⁻²) never gets here.
 const CYCLE_GAIN: f64 = 2e-3;
 
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations, starting from `x`.
