@@ -62,8 +62,8 @@ pub(super) fn diff_across(f: &[f32], i: usize, [c, n, stride]: [usize; 3], out: 
     }
 }
 
-/// `out = k·(next − prev)`, as `diff1` computes it (`k = 1` skips the multiplication,
-/// which is exact anyway).
+/// `out = k·(next − prev)`: `diff1`'s inside case at `k = 0.5`, its one-sided border cases
+/// at `k = 1` (a multiplication by one is exact, so the same bits).
 #[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
 fn diff_rows(next: &[f32], prev: &[f32], k: f32, out: &mut [f32]) {
     for ((o, a), b) in out.iter_mut().zip(next).zip(prev) {
