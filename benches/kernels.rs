@@ -118,6 +118,15 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
             out
         })
     });
+    // the L0 step's finiteness check: reads u (16)
+    grp.throughput(Throughput::Bytes(16 * cells));
+    grp.bench_function(BenchmarkId::new("all_finite", name), |bch| {
+        bch.iter(|| {
+            let out = be.all_finite(&gu);
+            be.finish();
+            out
+        })
+    });
     // v-step mask: reads u (16), writes the mask (1 CPU / 4 GPU)
     grp.throughput(Throughput::Bytes(17 * cells));
     grp.bench_function(BenchmarkId::new("vstep_mask", name), |bch| {
@@ -136,7 +145,8 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
             out
         })
     });
-    // compose: reads du (16) + u1 (16), writes 16
+    // compose: reads du (16) + u1 (16), writes 16 (the CPU also writes and reads its
+    // interleaved copy of u1, 32 more)
     grp.throughput(Throughput::Bytes(48 * cells));
     grp.bench_function(BenchmarkId::new("compose", name), |bch| {
         bch.iter(|| {

@@ -151,7 +151,8 @@ pub trait MemoryOps: Buffers {
     fn zero_vector(&self, dst: &mut Self::Vector);
 
     /// Called by the drivers when a pyramid level's buffers are about to be dropped
-    /// (the GPU backend drops its cached bind groups).
+    /// (the GPU backend drops its cached bind groups, the CPU backend the composition's
+    /// scratch).
     fn end_level(&self);
     /// Refuses, with a message naming the need and the limit, a run that would need
     /// `bytes` of backend memory.

@@ -103,7 +103,10 @@ impl MemoryOps for CpuBackend {
                 .for_each(|d| d.fill(0.0));
         }
     }
-    fn end_level(&self) {}
+    /// Frees the composition's scratch ([`kernels::compose::release_scratch`]).
+    fn end_level(&self) {
+        kernels::compose::release_scratch();
+    }
     fn check_memory(&self, bytes: u64) -> Result<()> {
         check_host_memory(bytes, "the CPU backend")
     }

@@ -415,6 +415,9 @@ pub fn register_owned<B: Backend>(
         None
     };
     let final_error = raw_error(&mut w);
+    // The finest level's solve is over: what the backend keeps for a level goes before
+    // the host copies below.
+    be.end_level();
     // The separate pieces (SPEC §6), on the host: the target's, covered by the source and
     // by W(source, u) (left in `warped` by the last error). One host field at a time
     // beside the target's.

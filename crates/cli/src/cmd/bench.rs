@@ -212,6 +212,14 @@ impl Job for BenchJob {
         });
         row(
             &mut rows,
+            "all finite",
+            traffic::ALL_FINITE as f64,
+            &mut || {
+                be.all_finite(&gu);
+            },
+        );
+        row(
+            &mut rows,
             "jacobi sweep",
             traffic::JACOBI_SWEEP as f64,
             &mut || be.jacobi_sweep(&g, p, 0.8, &gu, &v2, &mut v),

@@ -1,11 +1,26 @@
 //! Composition of backward maps (SPEC §5, the paper's alignVelocity). Twin of
 //! `shaders/compose.wgsl`.
 
+use std::sync::{Mutex, TryLockError};
+
+use glam::Vec4;
 use multiversion::multiversion;
 
-use super::gather::{Gather, RowTaps};
+use super::gather::{interleave, Gather, RowTaps};
 use super::par_planes4_init;
 use crate::field::VecField4;
+
+/// The copy of `u1` that [`compose`] samples, its four components side by side (16 bytes
+/// a cell: `Gather::sample_cells` says why), kept between calls: made afresh each call its
+/// pages were faulted in again, measured at 64⁴ 190 ms a call, more than the composition.
+/// [`release_scratch`] frees it; the CPU backend does at the end of each pyramid level.
+static CELLS: Mutex<Vec<Vec4>> = Mutex::new(Vec::new());
+
+/// Frees the copy [`compose`] keeps between calls (the next call makes it again).
+pub fn release_scratch() {
+    let mut c = CELLS.lock().unwrap_or_else(|p| p.into_inner());
+    *c = Vec::new();
+}
 
 /// `out(p) = du(p) + u1(p − du(p))`, so that `W(W(ψ, u1), du) = W(ψ, out)`.
 ///
@@ -20,6 +35,17 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
     let gather = Gather::new(d);
     let c = u1.comps();
     let u1c = [&c[0][..], &c[1][..], &c[2][..], &c[3][..]];
+    // Another compose at the same time (two registrations in one process) makes its own.
+    let mut held = match CELLS.try_lock() {
+        Ok(c) => Some(c),
+        // A panic mid-call leaves only scratch behind: every call overwrites it.
+        Err(TryLockError::Poisoned(p)) => Some(p.into_inner()),
+        Err(TryLockError::WouldBlock) => None,
+    };
+    let mut own = Vec::new();
+    let cells = held.as_deref_mut().unwrap_or(&mut own);
+    interleave(u1, cells);
+    let cells = &cells[..];
     par_planes4_init(
         d,
         out,
@@ -39,7 +65,7 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
                     }
                     continue;
                 }
-                compose_row(&gather, [y, z, t], u1c, v, taps, o);
+                compose_row(&gather, [y, z, t], cells, v, taps, o);
             }
         },
     );
@@ -50,13 +76,13 @@ pub fn compose(u1: &VecField4, du: &VecField4, out: &mut VecField4) {
 fn compose_row(
     gather: &Gather,
     row: [usize; 3],
-    u1: [&[f32]; 4],
+    u1: &[Vec4],
     du: [&[f32]; 4],
     taps: &mut RowTaps,
     mut out: [&mut [f32]; 4],
 ) {
     gather.taps(row, 1.0, du, taps);
-    gather.sample4(taps, u1, out.each_mut().map(|o| &mut **o));
+    gather.sample_cells(taps, u1, out.each_mut().map(|o| &mut **o));
     for (o, v) in out.iter_mut().zip(du) {
         for (o, v) in o.iter_mut().zip(v) {
             *o += v;

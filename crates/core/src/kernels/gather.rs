@@ -6,15 +6,17 @@
 //! cell at 64⁴ on 2 threads, a twentieth of the copy bandwidth. Here the same arithmetic
 //! runs in passes over the cells of a row: one makes every cell's taps (a base index and
 //! four fractions) in straight loops the compiler vectorises, then the taps are loaded and
-//! summed — for one field in one more pass, for several in one pass per (t, z, y) tap row
-//! with the weights shared (`Gather::sample_fields` says why). The bound is checked once
-//! per row instead of once per cell.
+//! summed in one more pass — of a scalar field, or of a vector field stored cell by cell
+//! (`Gather::sample_cells` says why). The bound is checked once per row instead of once
+//! per cell.
 //!
 //! Every value is computed by the same floating-point operations in the same order as
 //! [`super::Stencil::new`] and [`super::Stencil::apply`] (unit tests compare bit for bit),
 //! so switching a kernel to this traversal changes no result.
 
-use crate::field::Dims;
+use glam::Vec4;
+
+use crate::field::{Dims, VecField4};
 
 /// One cell's taps along an axis of `n` cells: the lower tap and the weight of the upper
 /// one, for `pos` clamped to `[0, n − 1]` — [`super::taps`], whose upper tap is always the
@@ -58,9 +60,6 @@ pub(crate) struct RowTaps {
     /// vectorises in 32-bit lanes.
     base: Vec<u32>,
     frac: [Vec<f32>; 4],
-    /// The weights of the eight (t, z, y) tap rows of every cell, made by
-    /// [`Gather::weights`] for [`Gather::sample4`], which shares them among the components.
-    w: [Vec<f32>; 8],
 }
 
 impl RowTaps {
@@ -69,7 +68,6 @@ impl RowTaps {
         RowTaps {
             base: vec![0; nx],
             frac: std::array::from_fn(|_| vec![0.0; nx]),
-            w: std::array::from_fn(|_| vec![0.0; nx]),
         }
     }
 }
@@ -160,116 +158,98 @@ impl Gather {
         );
     }
 
-    /// `out[j]` = the quadrilinear sample of `data` at cell j's taps.
+    /// `out[j]` = the quadrilinear sample of `data` at cell j's taps, summed in one pass
+    /// over the cells with each cell's eight tap-row weights made in registers: as eight
+    /// passes (one per tap row, the weights in scratch) every tap row re-read and re-wrote
+    /// the output and re-read the fractions, the weight and the base — twice the memory
+    /// operations of the loads themselves (measured, the warp at 64⁴ in half the time).
     #[inline(always)]
-    pub fn sample(&self, taps: &mut RowTaps, data: &[f32], out: &mut [f32]) {
-        self.sample_fields(taps, [data], [out]);
-    }
-
-    /// [`sample`](Self::sample) of the four components of a vector field.
-    #[inline(always)]
-    pub fn sample4(&self, taps: &mut RowTaps, data: [&[f32]; 4], out: [&mut [f32]; 4]) {
-        self.sample_fields(taps, data, out);
-    }
-
-    /// Samples `C` fields at the same taps, one field after the other, in `Stencil`'s
-    /// order. One field (the warp) is summed in one pass over the cells, each cell's
-    /// eight tap-row weights made in registers: as eight passes (one per tap row, the
-    /// weights in scratch) every tap row re-read and re-wrote the output and re-read the
-    /// fractions, the weight and the base — twice the memory operations of the loads
-    /// themselves (measured, the warp at 64⁴ in half the time). Several fields (compose's
-    /// four components) keep the passes: their tap-row weights are made once in a
-    /// vectorised pass and shared, and the passes' arithmetic vectorises, where one pass a
-    /// cell runs it in scalar lanes four times over (measured at 64⁴, compose 1.6× slower so).
-    /// Either way one field at a time: the components are separate allocations whose tap
-    /// rows fall in the same first-level cache sets (the strides are powers of two), and
-    /// all four fields' at once evicted each other (measured, compose 2.6× slower).
-    #[inline(always)]
-    fn sample_fields<const C: usize>(
-        &self,
-        taps: &mut RowTaps,
-        data: [&[f32]; C],
-        out: [&mut [f32]; C],
-    ) {
-        let Some(nx) = out.first().map(|o| o.len()) else {
-            return;
-        };
-        if C > 1 {
-            Self::weights(taps, nx);
-            for (d, o) in data.into_iter().zip(out) {
-                let o = &mut o[..nx];
-                self.check(taps, nx, d.len());
-                o.fill(0.0);
-                for k in 0..8 {
-                    // SAFETY: `check` proved base[j] + max_offset < d.len() for j < nx,
-                    // and row_offset[k] + step[0] ≤ max_offset.
-                    unsafe { self.accumulate(taps, k, d, o) };
-                }
-            }
-            return;
-        }
+    pub fn sample(&self, taps: &RowTaps, data: &[f32], out: &mut [f32]) {
+        let nx = out.len();
+        self.check(taps, nx, data.len());
         let base = &taps.base[..nx];
         let [fx, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
         let (off, sx) = (self.row_offset, self.step[0]);
-        for (d, o) in data.into_iter().zip(out) {
-            self.check(taps, nx, d.len());
-            let o = &mut o[..nx];
-            for j in 0..nx {
-                let (wx, wy, wz, wt) = (fx[j], fy[j], fz[j], ft[j]);
-                let b = base[j] as usize;
-                let mut acc = 0.0f32;
-                for (k, off) in off.iter().enumerate() {
-                    // The weight (w_t·w_z)·w_y of tap row k, in Stencil's order (t, z, y).
-                    let wt = if k >> 2 & 1 == 1 { wt } else { 1.0 - wt };
-                    let wz = if k >> 1 & 1 == 1 { wz } else { 1.0 - wz };
-                    let wy = if k & 1 == 1 { wy } else { 1.0 - wy };
-                    let i = b + off;
-                    // SAFETY: `check` proved base[j] + max_offset < d.len(), and
-                    // off + sx ≤ max_offset.
-                    let (a, c) = unsafe { (*d.get_unchecked(i), *d.get_unchecked(i + sx)) };
-                    acc += wt * wz * wy * ((1.0 - wx) * a + wx * c);
-                }
-                o[j] = acc;
-            }
-        }
-    }
-
-    /// Stores the weight `(w_t·w_z)·w_y` of each of the eight tap rows of the first `nx`
-    /// cells in `taps.w`: the weights and the operations of `Stencil`.
-    #[inline(always)]
-    fn weights(taps: &mut RowTaps, nx: usize) {
-        let [_, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
-        for (k, wk) in taps.w.iter_mut().enumerate() {
-            let wk = &mut wk[..nx];
-            let (hi_t, hi_z, hi_y) = (k >> 2 & 1 == 1, k >> 1 & 1 == 1, k & 1 == 1);
-            for j in 0..nx {
-                let wt = if hi_t { ft[j] } else { 1.0 - ft[j] };
-                let wz = if hi_z { fz[j] } else { 1.0 - fz[j] };
-                let wy = if hi_y { fy[j] } else { 1.0 - fy[j] };
-                wk[j] = wt * wz * wy;
-            }
-        }
-    }
-
-    /// `out[j] += w_k(j)·((1 − fx)·data[i] + fx·data[i + step_x])`, `i` = base[j] plus
-    /// tap row k's offset, `w_k` from [`weights`](Self::weights): one (t, z, y) row of
-    /// every cell's stencil, in `Stencil`'s order.
-    ///
-    /// # Safety
-    /// `base[j] + max_offset < data.len()` for every `j < out.len()`.
-    #[inline(always)]
-    unsafe fn accumulate(&self, taps: &RowTaps, k: usize, data: &[f32], out: &mut [f32]) {
-        let nx = out.len();
-        let off = self.row_offset[k];
-        let sx = self.step[0];
-        let (base, fx, w) = (&taps.base[..nx], &taps.frac[0][..nx], &taps.w[k][..nx]);
         for j in 0..nx {
-            let i = base[j] as usize + off;
-            // SAFETY: i + sx ≤ base[j] + max_offset < data.len() (the caller's promise).
-            let (a, b) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
-            out[j] += w[j] * ((1.0 - fx[j]) * a + fx[j] * b);
+            let (wx, wy, wz, wt) = (fx[j], fy[j], fz[j], ft[j]);
+            let b = base[j] as usize;
+            let mut acc = 0.0f32;
+            for (k, off) in off.iter().enumerate() {
+                let w = row_weight(k, wy, wz, wt);
+                let i = b + off;
+                // SAFETY: `check` proved base[j] + max_offset < data.len(), and
+                // off + sx ≤ max_offset.
+                let (a, c) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
+                acc += w * ((1.0 - wx) * a + wx * c);
+            }
+            out[j] = acc;
         }
     }
+
+    /// [`sample`](Self::sample) of a vector field stored cell by cell (the four components
+    /// of a cell side by side, [`interleave`]): `out[c][j]` is component c's sample.
+    ///
+    /// Why cell by cell: the four components of a tap are then one 16-byte load, and a tap
+    /// row's two taps 32 consecutive bytes, where four separate fields cost four scalar
+    /// loads a tap — sixty-four a cell, which bounded compose (measured at 64⁴, `l0flow
+    /// bench`: 220–227 ms a call through the four fields, one tap-row pass after another;
+    /// 142–165 ms so, the interleaved copy's 18 ms included). The arithmetic is `sample`'s,
+    /// lane by lane, so each component gets the same bits.
+    #[inline(always)]
+    pub fn sample_cells(&self, taps: &RowTaps, data: &[Vec4], out: [&mut [f32]; 4]) {
+        let nx = out[0].len();
+        self.check(taps, nx, data.len());
+        let base = &taps.base[..nx];
+        let [fx, fy, fz, ft] = taps.frac.each_ref().map(|f| &f[..nx]);
+        let [ox, oy, oz, ot] = out.map(|o| &mut o[..nx]);
+        let (off, sx) = (self.row_offset, self.step[0]);
+        for j in 0..nx {
+            let (wx, wy, wz, wt) = (fx[j], fy[j], fz[j], ft[j]);
+            let (w0, w1) = (Vec4::splat(1.0 - wx), Vec4::splat(wx));
+            let b = base[j] as usize;
+            // `Vec4` is one 128-bit register (glam's SIMD layout): a tap's four components
+            // load and combine as one, where plain arrays were vectorised across cells
+            // instead, a scalar load a component again.
+            let mut acc = Vec4::ZERO;
+            for (k, off) in off.iter().enumerate() {
+                let w = Vec4::splat(row_weight(k, wy, wz, wt));
+                let i = b + off;
+                // SAFETY: as in `sample`.
+                let (a, c) = unsafe { (*data.get_unchecked(i), *data.get_unchecked(i + sx)) };
+                acc += w * (w0 * a + w1 * c);
+            }
+            (ox[j], oy[j], oz[j], ot[j]) = (acc.x, acc.y, acc.z, acc.w);
+        }
+    }
+}
+
+/// The weight `(w_t·w_z)·w_y` of tap row k (bits 2, 1, 0: the upper tap along t, z, y),
+/// in `Stencil`'s order.
+#[inline(always)]
+fn row_weight(k: usize, wy: f32, wz: f32, wt: f32) -> f32 {
+    let wt = if k >> 2 & 1 == 1 { wt } else { 1.0 - wt };
+    let wz = if k >> 1 & 1 == 1 { wz } else { 1.0 - wz };
+    let wy = if k & 1 == 1 { wy } else { 1.0 - wy };
+    wt * wz * wy
+}
+
+/// Fills `out` with the cells of `v`, the four components of each side by side: the
+/// layout [`Gather::sample_cells`] reads. `out` is resized to the field (kept allocations
+/// make no page faults: the caller keeps it between calls).
+pub(crate) fn interleave(v: &VecField4, out: &mut Vec<Vec4>) {
+    use rayon::prelude::*;
+    let n = v.dims().len();
+    out.resize(n, Vec4::ZERO);
+    let [x, y, z, t] = v.comps();
+    // Chunks of (t, z) planes' size, for rayon: big enough to amortise a job.
+    let chunk = (v.dims().nx * v.dims().ny).max(4096);
+    out.par_chunks_mut(chunk).enumerate().for_each(|(c, o)| {
+        let r = c * chunk..c * chunk + o.len();
+        let (x, y, z, t) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &t[r]);
+        for (j, o) in o.iter_mut().enumerate() {
+            *o = Vec4::new(x[j], y[j], z[j], t[j]);
+        }
+    });
 }
 
 #[cfg(test)]
@@ -312,7 +292,7 @@ mod tests {
                 let alpha = 0.75;
                 g.taps([y, z, t], alpha, disp.each_ref().map(|v| &v[..]), &mut taps);
                 let mut out = vec![0.0; d.nx];
-                g.sample(&mut taps, &data, &mut out);
+                g.sample(&taps, &data, &mut out);
                 for x in 0..d.nx {
                     let pos = [
                         x as f32 - alpha * disp[0][x],
@@ -327,6 +307,56 @@ mod tests {
         }
     }
 
+    /// The four components sampled cell by cell are each field's scalar sample, bit for
+    /// bit (so compose keeps `Stencil`'s numbers), NaN and clamped positions included.
+    #[test]
+    fn cell_by_cell_sampling_is_each_components_sample() {
+        for d in [
+            Dims::new(9, 5, 3, 4),
+            Dims::new(1, 4, 3, 2),
+            Dims::new(6, 3, 1, 1),
+        ] {
+            let v = VecField4::from_fn(d, |[x, y, z, t]| {
+                Vec4::new(
+                    (x as f32 * 0.7).sin() * 3.0,
+                    y as f32 - 0.5 * t as f32,
+                    (z as f32 + x as f32 * 0.3).cos(),
+                    0.25 * (x * y) as f32 - t as f32,
+                )
+            });
+            let mut cells = Vec::new();
+            interleave(&v, &mut cells);
+            let g = Gather::new(d);
+            let mut taps = RowTaps::new(d.nx);
+            for (y, z, t) in [
+                (0, 0, 0),
+                (d.ny - 1, d.nz - 1, d.nt - 1),
+                (d.ny / 2, 0, d.nt / 2),
+            ] {
+                let mut disp: [Vec<f32>; 4] = std::array::from_fn(|c| {
+                    (0..d.nx)
+                        .map(|x| ((x + 3 * c) as f32 * 1.9).sin() * 2.5)
+                        .collect()
+                });
+                disp[2][0] = f32::NAN;
+                disp[0][d.nx - 1] = -1e30;
+                g.taps([y, z, t], 1.0, disp.each_ref().map(|v| &v[..]), &mut taps);
+                let mut got: [Vec<f32>; 4] = std::array::from_fn(|_| vec![0.0; d.nx]);
+                g.sample_cells(&taps, &cells, got.each_mut().map(|o| &mut o[..]));
+                for c in 0..4 {
+                    let mut want = vec![0.0; d.nx];
+                    g.sample(&taps, v.comp(c), &mut want);
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&got[c]),
+                        bits(&want),
+                        "{d} row {y} {z} {t} component {c}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     #[should_panic(expected = "gather")]
     fn row_sampling_refuses_a_field_smaller_than_its_grid() {
@@ -335,6 +365,6 @@ mod tests {
         let mut taps = RowTaps::new(4);
         let zero = [0.0f32; 4];
         g.taps([2, 1, 1], 1.0, [&zero, &zero, &zero, &zero], &mut taps);
-        g.sample(&mut taps, &[0.0; 40], &mut [0.0; 4]);
+        g.sample(&taps, &[0.0; 40], &mut [0.0; 4]);
     }
 }

@@ -28,6 +28,48 @@ pub fn xpay(z: &VecField4, beta: f32, p: &mut VecField4) {
 }
 
 /// True when every value of `v` is finite.
+///
+/// Chunk by chunk, each chunk tested without an early exit (a branch-free fold the
+/// compiler vectorises): rayon's `all` item by item tested its stop flag every element,
+/// measured 33 % of the copy bandwidth at 64⁴. A non-finite value is rare and stops the
+/// solve, so skipping the rest of its chunk would save nothing.
 pub fn all_finite(v: &VecField4) -> bool {
-    (0..4).all(|c| v.comp(c).par_iter().all(|x| x.is_finite()))
+    v.comps().iter().all(|c| {
+        c.par_chunks(1 << 14)
+            .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::Dims;
+
+    /// One NaN or infinity anywhere — the first or last cell of a chunk or a component —
+    /// makes the field not finite; the largest finite values do not.
+    #[test]
+    fn all_finite_finds_any_non_finite_value() {
+        // 40 000 cells a component: more than two chunks, the last one partial.
+        let d = Dims::new(25, 40, 8, 5);
+        let mut v = VecField4::from_fn(d, |[x, y, z, t]| {
+            glam::Vec4::new(x as f32, -(y as f32), z as f32 * 1e-3, t as f32)
+        });
+        v.comp_mut(1)[7] = f32::MAX;
+        v.comp_mut(2)[9] = -f32::MAX;
+        assert!(all_finite(&v));
+        let n = d.len();
+        for (c, i) in [
+            (0, 0),
+            (3, n - 1),
+            (2, (1 << 14) - 1),
+            (1, 1 << 14),
+            (0, n / 2),
+        ] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                let mut w = v.clone();
+                w.comp_mut(c)[i] = bad;
+                assert!(!all_finite(&w), "{bad} at component {c} cell {i}");
+            }
+        }
+    }
 }

@@ -4,6 +4,7 @@
 //! `v` (16 numbers per cell) is never stored: it equals `D u` where the cell is kept and 0
 //! elsewhere, so a one-byte mask holds it and `Dᵀv` recomputes `D u` on the fly.
 
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::rows::par_rows;
@@ -26,52 +27,73 @@ pub fn vstep_mask(u: &VecField4, threshold: f32, mask: &mut [u8]) -> usize {
             |e, (tz, m)| {
                 let (t, z) = (tz / d.nz, tz % d.nz);
                 let mut kept = 0;
+                let comps = [u.comp(0), u.comp(1), u.comp(2), u.comp(3)];
                 for (y, mrow) in m.chunks_exact_mut(nx).enumerate() {
                     let i0 = tz * n + y * nx;
                     let upper = [y + 1 < d.ny, z + 1 < d.nz, t + 1 < d.nt];
-                    // Axis by axis, each axis's |D_a u|² summed over the components
-                    // first (the per-cell formula's order: a dot product per axis, then
-                    // the axes), so that cells at the threshold decide as it does.
-                    let (e, ax) = e.split_at_mut(nx);
-                    e.fill(0.0);
-                    let comps = [u.comp(0), u.comp(1), u.comp(2), u.comp(3)];
-                    let rows = comps.map(|uc| &uc[i0..i0 + nx]);
-                    // D_x: 0 in the last cell of the row.
-                    ax.fill(0.0);
-                    for row in rows {
-                        for j in 0..nx.saturating_sub(1) {
-                            let v = row[j + 1] - row[j];
-                            ax[j] += v * v;
-                        }
-                    }
-                    for (ej, aj) in e.iter_mut().zip(ax.iter()) {
-                        *ej += aj;
-                    }
-                    for a in 0..3 {
-                        if !upper[a] {
-                            continue;
-                        }
-                        ax.fill(0.0);
-                        for (uc, row) in comps.iter().zip(rows) {
-                            let up = &uc[i0 + s[a + 1]..i0 + s[a + 1] + nx];
-                            for j in 0..nx {
-                                let v = up[j] - row[j];
-                                ax[j] += v * v;
-                            }
-                        }
-                        for (ej, aj) in e.iter_mut().zip(ax.iter()) {
-                            *ej += aj;
-                        }
-                    }
-                    for (mj, ej) in mrow.iter_mut().zip(e.iter()) {
-                        *mj = (*ej > threshold) as u8;
-                        kept += *mj as usize;
-                    }
+                    kept += mask_row(comps, i0, s, upper, threshold, e, mrow);
                 }
                 kept
             },
         )
         .sum()
+}
+
+/// One row of [`vstep_mask`]: the row of `mask` whose first cell is `i0`, `upper` saying
+/// which of the y, z, t neighbour rows exist. Returns its kept cells. Compiled also for
+/// the wider vector units (multiversion picks one at run time; the same operations, so
+/// the same bits): measured at 64⁴ (`l0flow bench`), 50–57 ms a call in SSE lanes, 33–36
+/// ms so.
+#[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
+fn mask_row(
+    comps: [&[f32]; 4],
+    i0: usize,
+    s: [usize; 4],
+    upper: [bool; 3],
+    threshold: f32,
+    scratch: &mut [f32],
+    mrow: &mut [u8],
+) -> usize {
+    let nx = mrow.len();
+    // Axis by axis, each axis's |D_a u|² summed over the components first (the per-cell
+    // formula's order: a dot product per axis, then the axes), so that cells at the
+    // threshold decide as it does.
+    let (e, ax) = scratch[..2 * nx].split_at_mut(nx);
+    e.fill(0.0);
+    let rows = comps.map(|uc| &uc[i0..i0 + nx]);
+    // D_x: 0 in the last cell of the row.
+    ax.fill(0.0);
+    for row in rows {
+        for j in 0..nx.saturating_sub(1) {
+            let v = row[j + 1] - row[j];
+            ax[j] += v * v;
+        }
+    }
+    for (ej, aj) in e.iter_mut().zip(ax.iter()) {
+        *ej += aj;
+    }
+    for a in 0..3 {
+        if !upper[a] {
+            continue;
+        }
+        ax.fill(0.0);
+        for (uc, row) in comps.iter().zip(rows) {
+            let up = &uc[i0 + s[a + 1]..i0 + s[a + 1] + nx];
+            for j in 0..nx {
+                let v = up[j] - row[j];
+                ax[j] += v * v;
+            }
+        }
+        for (ej, aj) in e.iter_mut().zip(ax.iter()) {
+            *ej += aj;
+        }
+    }
+    let mut kept = 0;
+    for (mj, ej) in mrow.iter_mut().zip(e.iter()) {
+        *mj = (*ej > threshold) as u8;
+        kept += *mj as usize;
+    }
+    kept
 }
 
 /// `b += β_A Dᵀv` with `v_a(q) = mask_q · (D_a u)_q`:
