@@ -96,8 +96,10 @@ pub fn pyramid_dims(dims: Dims, levels: Option<usize>) -> Vec<Dims> {
 /// Scalar and vector fields [`LevelWork`] allocates, with the mean gradient's extra vector,
 /// and the linear solver's vectors: PCG's four in 16 bits, or four f32 ones for Jacobi
 /// and multigrid (whose coarser grids add at most 1/15 more) (keep in step with them).
+/// The vectors count the CPU composition's interleaved copy of `u` (kept through a level,
+/// `kernels::compose`): a GPU needs one vector less, which the estimate does not split.
 const LEVEL_SCALARS: u64 = 4;
-const LEVEL_VECTORS: u64 = 6;
+const LEVEL_VECTORS: u64 = 7;
 const SOLVER_VECTORS: u64 = 4;
 
 /// Refuses a grid of 2³² cells or more, or with an axis of more than 2²⁴ cells: the
@@ -706,15 +708,16 @@ mod tests {
 
     #[test]
     fn memory_estimate_of_64_cubed() {
-        // About 2.4 GiB at 64⁴ on the CPU (1-byte mask) with PCG, 2.9 GiB with Jacobi;
-        // the measured peak RSS of a 64⁴ `l0flow register` is 2.28–2.35 GiB with PCG's
-        // 16-bit vectors, 2.85 GiB with the f32 ones before (BENCHMARKS.md, session 20).
+        // About 2.6 GiB at 64⁴ on the CPU (1-byte mask) with PCG, 3.1 GiB with Jacobi;
+        // the measured peak RSS of a 64⁴ `l0flow register` is 2.49 GiB with PCG's 16-bit
+        // vectors and compose's interleaved copy (BENCHMARKS.md, session 22), 2.28–2.35 GiB
+        // without the copy, 2.85 GiB with f32 PCG vectors before (session 20).
         let gib = |s| memory_estimate(Dims::cube(64), 1, s) as f64 / (1u64 << 30) as f64;
         assert!(
-            (2.2..2.6).contains(&gib(LinearSolver::Pcg)),
+            (2.45..2.8).contains(&gib(LinearSolver::Pcg)),
             "{}",
             gib(LinearSolver::Pcg)
         );
-        assert!((2.7..3.0).contains(&gib(LinearSolver::Jacobi)));
+        assert!((2.9..3.2).contains(&gib(LinearSolver::Jacobi)));
     }
 }
