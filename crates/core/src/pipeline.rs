@@ -416,7 +416,11 @@ pub fn register_owned<B: Backend>(
     } else {
         None
     };
-    let final_error = raw_error(&mut w);
+    // After a projection its last error is of this same warp: `warped` holds it.
+    let final_error = match &projection {
+        Some(r) => r.error_after,
+        None => raw_error(&mut w),
+    };
     // The finest level's solve is over: what the backend keeps for a level goes before
     // the host copies below.
     be.end_level();
