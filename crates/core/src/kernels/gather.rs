@@ -343,12 +343,12 @@ mod tests {
                 g.taps([y, z, t], 1.0, disp.each_ref().map(|v| &v[..]), &mut taps);
                 let mut got: [Vec<f32>; 4] = std::array::from_fn(|_| vec![0.0; d.nx]);
                 g.sample_cells(&taps, &cells, got.each_mut().map(|o| &mut o[..]));
-                for c in 0..4 {
+                for (c, got_c) in got.iter().enumerate() {
                     let mut want = vec![0.0; d.nx];
                     g.sample(&taps, v.comp(c), &mut want);
                     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(
-                        bits(&got[c]),
+                        bits(got_c),
                         bits(&want),
                         "{d} row {y} {z} {t} component {c}"
                     );
