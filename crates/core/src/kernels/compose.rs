@@ -166,4 +166,43 @@ mod tests {
             assert_eq!(got.at(i), want, "cell {i}");
         }
     }
+
+    /// The kept copy is only scratch: a compose that finds it held elsewhere (another
+    /// registration at the same time), one after it was released, and one after a smaller
+    /// grid's all give the same bits.
+    #[test]
+    fn the_kept_copy_changes_no_result() {
+        let d = Dims::new(7, 5, 4, 3);
+        let u1 = smooth_u1(d);
+        let du = VecField4::from_fn(d, |[x, y, z, t]| {
+            Vec4::new(
+                0.6 * (x as f32).cos(),
+                -0.3 * y as f32,
+                0.25,
+                0.4 - 0.2 * (z + t) as f32,
+            )
+        });
+        let bits = |v: &VecField4| {
+            v.comps()
+                .iter()
+                .flat_map(|c| c.iter().map(|x| x.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        let mut want = VecField4::zeros(d);
+        compose(&u1, &du, &mut want);
+        let mut got = VecField4::zeros(d);
+        {
+            let _held = CELLS.lock().unwrap_or_else(|p| p.into_inner());
+            compose(&u1, &du, &mut got);
+        }
+        assert_eq!(bits(&got), bits(&want), "with the copy held elsewhere");
+        release_scratch();
+        compose(&u1, &du, &mut got);
+        assert_eq!(bits(&got), bits(&want), "after a release");
+        let small = Dims::new(3, 2, 2, 2);
+        let mut o = VecField4::zeros(small);
+        compose(&smooth_u1(small), &VecField4::zeros(small), &mut o);
+        compose(&u1, &du, &mut got);
+        assert_eq!(bits(&got), bits(&want), "after a smaller grid's");
+    }
 }
