@@ -14,6 +14,11 @@ use crate::field::VecField4;
 /// a cell: `Gather::sample_cells` says why), kept between calls: made afresh each call its
 /// pages were faulted in again, measured at 64⁴ 190 ms a call, more than the composition.
 /// [`release_scratch`] frees it; the CPU backend does at the end of each pyramid level.
+/// The copy is made on every call, so it costs where few rows gather (measured at 64⁴,
+/// `|du| ≤ 0.5` on one row in k: 147–154 / 98–102 / 78–79 / 64–69 ms for k = 1 / 4 / 10 /
+/// 30, against 221–242 / 111–125 / 82–93 / 53–57 ms through the four fields one tap-row
+/// pass at a time; reading the four fields one sample pass each where few rows gather
+/// was slower still, 73 ms at k = 30).
 static CELLS: Mutex<Vec<Vec4>> = Mutex::new(Vec::new());
 
 /// Frees the copy [`compose`] keeps between calls (the next call makes it again).

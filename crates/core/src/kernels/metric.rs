@@ -36,7 +36,7 @@ pub fn error(a: &Field4, b: &Field4) -> f64 {
 /// loop, multiversioned: the same operations, so the same bits on every CPU), and only a
 /// block with a non-zero `h` is added, all of it: adding `+0` to a sum that starts at
 /// `+0` changes nothing, so skipping a zero block does not either. Measured at 64⁴
-/// (`l0flow bench`), 20–22 ms a call cell by cell.
+/// (`l0flow bench`), 17–22 ms a call cell by cell, 7–10 ms so.
 #[multiversion(targets("x86_64+avx2+avx", "x86_64+sse4.1"))]
 fn plane_sum(a: &[f32], b: &[f32]) -> f64 {
     const B: usize = 16;
