@@ -17,6 +17,9 @@ fn shift() -> f32 { return P.a; }
 fn gain() -> f32 { return P.b; }
 fn accept() -> f32 { return P.c; }
 fn last_pass() -> f32 { return P.d; }
+// The sources' ceiling (splat key and accumulation passes): those at it write no key, and
+// a cell without one counts as keyed at it (kernels::splat::SplatBuffers::with_ceiling).
+fn ceiling() -> f32 { return P.d; }
 
 @group(0) @binding(1) var<storage, read> psi: array<f32>;
 @group(0) @binding(2) var<storage, read> ux: array<f32>;
@@ -138,7 +141,7 @@ fn splat_clear(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
 // The key pass of one source landing at pos with level set v: each reached cell keeps the
 // lowest v.
 fn key_source(pos: vec4<f32>, v: f32) {
-    if (misses_block(pos)) { return; }
+    if (v >= ceiling() || misses_block(pos)) { return; }
     let k = ordered(v);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
@@ -154,7 +157,10 @@ fn accumulate_source(pos: vec4<f32>, v: f32, u: vec4<f32>) {
     let g = vec4<f32>(gain() * u.x, gain() * u.y, gain() * u.z, gain() * u.w);
     for (var c = 0u; c < 16u; c++) {
         let q = corner(pos, c);
-        if (q.w > 0.0 && v <= unordered(atomicLoad(&key[q.idx])) + accept()) {
+        if (!(q.w > 0.0)) { continue; }
+        let kk = atomicLoad(&key[q.idx]);
+        let kv = select(unordered(kk), ceiling(), kk == NO_KEY);
+        if (v <= kv + accept()) {
             atomicAdd(&acc_x[q.idx], fixp(q.w * g.x));
             atomicAdd(&acc_y[q.idx], fixp(q.w * g.y));
             atomicAdd(&acc_z[q.idx], fixp(q.w * g.z));

@@ -370,8 +370,9 @@ pub trait LevelSetOps: Buffers {
         max_step: f32,
         out: &mut Self::Vector,
     );
-    /// Cleared splat accumulators for `dims` ([`crate::kernels::splat::SplatBuffers`]).
-    fn splat(&self, dims: Dims) -> Result<Self::Splat>;
+    /// Cleared splat accumulators for `dims` whose sources' `ψ` are at most `ceiling`
+    /// ([`crate::kernels::splat::SplatBuffers::with_ceiling`]; `NO_CEILING` where unknown).
+    fn splat(&self, dims: Dims, ceiling: f32) -> Result<Self::Splat>;
     /// The key pass ([`crate::kernels::splat::splat_key`]): sources `psi`, `u` hold frames
     /// `f.src..`, the splat frames `f.out..`.
     fn splat_key(

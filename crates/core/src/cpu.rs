@@ -305,8 +305,8 @@ impl LevelSetOps for CpuBackend {
     fn project_step(&self, w: &Field4, t: &Field4, band: f32, max_step: f32, out: &mut VecField4) {
         kernels::project::project_step(w, t, band, max_step, out)
     }
-    fn splat(&self, dims: Dims) -> Result<SplatBuffers> {
-        Ok(SplatBuffers::new(dims))
+    fn splat(&self, dims: Dims, ceiling: f32) -> Result<SplatBuffers> {
+        Ok(SplatBuffers::with_ceiling(dims, ceiling))
     }
     fn splat_key(&self, s: &mut SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
         kernels::splat::splat_key(s, psi, u, shift, f)

@@ -284,6 +284,19 @@ impl Field4 {
             })
     }
 
+    /// The largest value, NaN ignored (−∞ for an empty or all-NaN field): in parallel
+    /// chunks, each a plain `>` fold that vectorises (where [`Field4::min_max`]'s
+    /// `f32::max` does not).
+    ///
+    /// ```
+    /// use l0flow_core::{Dims, Field4};
+    /// let f = Field4::from_fn(Dims::new(4, 3, 2, 2), |[x, y, ..]| (x + y) as f32);
+    /// assert_eq!(f.max_value(), 5.0);
+    /// ```
+    pub fn max_value(&self) -> f32 {
+        max_of(&self.data)
+    }
+
     /// The first non-finite value, as (linear index, value), if any.
     pub fn first_non_finite(&self) -> Option<(usize, f32)> {
         self.data
@@ -505,6 +518,16 @@ impl HalfVecField4 {
     pub fn comps_mut(&mut self) -> &mut [Vec<half::f16>; 4] {
         &mut self.comps
     }
+}
+
+/// The largest value of `data`, NaN ignored (−∞ for none): [`Field4::max_value`] of a
+/// slice.
+pub fn max_of(data: &[f32]) -> f32 {
+    use rayon::prelude::*;
+    let fold = |m: f32, v: f32| if v > m { v } else { m };
+    data.par_chunks(1 << 16)
+        .map(|c| c.iter().fold(f32::NEG_INFINITY, |m, &v| fold(m, v)))
+        .reduce(|| f32::NEG_INFINITY, fold)
 }
 
 #[cfg(test)]

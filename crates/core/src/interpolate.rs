@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, Frames, VecField4};
+pub use crate::kernels::splat::NO_CEILING;
 
 /// How an in-between is made.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -135,6 +136,10 @@ pub struct SplatSources<'a, S, V> {
     pub listed12: Option<Listed<'a, S, V>>,
     /// Listed sources of u21 (on A's grid), two-way.
     pub listed21: Option<Listed<'a, S, V>>,
+    /// No source's level set exceeds it: the sources at it, far air, write no key
+    /// ([`crate::kernels::splat::SplatBuffers::with_ceiling`]; the result is the same for
+    /// any such bound, [`NO_CEILING`] included, only its time is not).
+    pub ceiling: f32,
 }
 
 /// The flow at time α, in u12's sense, on the output block (`f.out..` of `f.nt` frames,
@@ -148,7 +153,7 @@ pub fn carried_flow<B: Backend>(
     f: Frames,
     out: Dims,
 ) -> Result<B::Vector> {
-    let mut carry = Carry::new(be, alpha, f, out)?;
+    let mut carry = Carry::new(be, alpha, f, out, src.ceiling)?;
     for pass in [Pass::Key, Pass::Accumulate] {
         carry.add(be, pass, Dir::U12, src.b, src.flows.u12, src.src);
         if let Some(l) = &src.listed12 {
@@ -194,10 +199,11 @@ pub struct Carry<B: Backend> {
 }
 
 impl<B: Backend> Carry<B> {
-    /// An empty splat onto the output block `f.out..` (`out` cells).
-    pub fn new(be: &B, alpha: f32, f: Frames, out: Dims) -> Result<Self> {
+    /// An empty splat onto the output block `f.out..` (`out` cells) of sources whose
+    /// level set is at most `ceiling` ([`SplatSources::ceiling`]).
+    pub fn new(be: &B, alpha: f32, f: Frames, out: Dims, ceiling: f32) -> Result<Self> {
         Ok(Carry {
-            splat: be.splat(out)?,
+            splat: be.splat(out, ceiling)?,
             alpha,
             f,
             out,
@@ -389,6 +395,12 @@ pub fn interpolate_with<B: Backend>(
                 src: 0,
                 listed12: None,
                 listed21: None,
+                // The splat's sources are B's cells, and two-way A's too.
+                ceiling: if u21.is_some() {
+                    a.max_value().max(b.max_value())
+                } else {
+                    b.max_value()
+                },
             },
             fallback: gu,
         },

@@ -445,7 +445,7 @@ forward!(LEVEL_SET_OPS: LevelSetOps {
         max_step: f32,
         out: &mut Self::Vector
     ) => [bytes self.cells_s(warped) * traffic::PROJECT_STEP as f64];
-    fn splat(&self, dims: Dims) -> Result<Self::Splat> => [untimed];
+    fn splat(&self, dims: Dims, ceiling: f32) -> Result<Self::Splat> => [untimed];
     fn splat_key(
         &self,
         s: &mut Self::Splat,

@@ -21,6 +21,7 @@
 
 use glam::Vec4;
 use l0flow_core::backend::prelude::*;
+use l0flow_core::interpolate::NO_CEILING;
 use l0flow_core::kernels::ustep::OpParams;
 use l0flow_core::{cpu::CpuBackend, io, Dims, Field4, Frames, HalfVecField4, VecField4};
 use l0flow_gpu::{AdapterPreference, GpuBackend, GpuHalfVector};
@@ -757,8 +758,9 @@ fn block_kernels() {
         let u_src = rand_vector(bs, 12, 2.0);
         let gb = g.upload_scalar(&pb).unwrap();
         let gv = g.upload_vector(&u_src).unwrap();
-        let mut cs = c.splat(bo).unwrap();
-        let mut gs = g.splat(bo).unwrap();
+        let ceiling = pb.max_value();
+        let mut cs = c.splat(bo, ceiling).unwrap();
+        let mut gs = g.splat(bo, ceiling).unwrap();
         c.splat_key(&mut cs, &pb, &u_src, 0.6, f);
         g.splat_key(&mut gs, &gb, &gv, 0.6, f);
         c.splat_accumulate(&mut cs, &pb, &u_src, 0.6, -1.0, 1.0, f);
@@ -826,12 +828,12 @@ fn listed_sources_splat_as_their_frames() {
                     be.upload_vector(&at).unwrap(),
                     be.upload_vector(&ul).unwrap(),
                 );
-                let mut s = be.splat(out).unwrap();
+                let mut s = be.splat(out, NO_CEILING).unwrap();
                 be.splat_key_list(&mut s, &gp, &ga, &gu, 0.6, f);
                 be.splat_accumulate_list(&mut s, &gp, &ga, &gu, 0.6, -1.0, 0.8, f);
                 let listed = resolved(&s);
                 let (gb, gv) = (be.upload_scalar(&b).unwrap(), be.upload_vector(&u).unwrap());
-                let mut s = be.splat(out).unwrap();
+                let mut s = be.splat(out, NO_CEILING).unwrap();
                 be.splat_key(&mut s, &gb, &gv, 0.6, f);
                 be.splat_accumulate(&mut s, &gb, &gv, 0.6, -1.0, 0.8, f);
                 (listed, resolved(&s))
@@ -875,17 +877,22 @@ fn close_carried(name: &str, c: &VecField4, g: &VecField4) {
 
 /// The forward splat (shaders/splat.wgsl against kernels::splat): the integer sums make
 /// the two agree but for the rounding of a weight product (FMA), so the carried flow
-/// matches to 1e-3 and the holes are the same cells; then a whole material-following
-/// in-between on the real pair.
+/// matches to 1e-3 and the holes are the same cells, with the sources' ceiling and without
+/// (far air capped at one value, as a clamped level set's is: the same bits without, on
+/// each backend); then a whole material-following in-between on the real pair.
 #[test]
 fn splat_kernels() {
     let Some(g) = gpu() else { return };
     let cpu = CpuBackend;
     for (k, (a, b)) in inputs().into_iter().enumerate() {
         let d = a.dims();
+        let cap = |f: &Field4| {
+            Field4::from_vec(d, f.data().iter().map(|v| v.min(2.0)).collect()).unwrap()
+        };
+        let (a, b) = (cap(&a), cap(&b));
         let scale = if k == 0 { 3.0 } else { 1.5 };
         let (u12, u21) = (rand_vector(d, 7, scale), rand_vector(d, 8, scale));
-        let on = |be_cpu: bool| -> (VecField4, VecField4) {
+        let on = |be_cpu: bool, ceiling: f32| -> (VecField4, VecField4) {
             macro_rules! body {
                 ($be:expr) => {{
                     let be = $be;
@@ -894,7 +901,7 @@ fn splat_kernels() {
                         be.upload_vector(&u12).unwrap(),
                         be.upload_vector(&u21).unwrap(),
                     );
-                    let mut s = be.splat(d).unwrap();
+                    let mut s = be.splat(d, ceiling).unwrap();
                     let f = Frames::whole(d.nt);
                     be.splat_key(&mut s, &gb, &gu, 0.6, f);
                     be.splat_key(&mut s, &ga, &gv, 0.4, f);
@@ -923,8 +930,23 @@ fn splat_kernels() {
                 body!(&g)
             }
         };
-        let (rc, fc) = on(true);
-        let (rg, fg) = on(false);
+        let ceiling = a.max_value().max(b.max_value());
+        let (rc, fc) = on(true, ceiling);
+        let (rg, fg) = on(false, ceiling);
+        for (be_cpu, (r, f)) in [(true, (&rc, &fc)), (false, (&rg, &fg))] {
+            let (r0, f0) = on(be_cpu, NO_CEILING);
+            let name = if be_cpu { "cpu" } else { "gpu" };
+            let bits = |v: &VecField4| {
+                (0..4)
+                    .flat_map(|c| v.comp(c).iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+                    .collect::<Vec<u32>>()
+            };
+            assert!(
+                bits(r) == bits(&r0),
+                "{name} splat: the ceiling moved a bit"
+            );
+            assert!(bits(f) == bits(&f0), "{name} fill: the ceiling moved a bit");
+        }
         close_carried("splat_resolve", &rc, &rg);
         assert!(
             fc.first_non_finite().is_none(),

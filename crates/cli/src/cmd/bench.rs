@@ -284,7 +284,8 @@ impl Job for BenchJob {
             // The in-between's forward splat (SPEC §7), one direction at α = 0.5; the
             // accumulators are reused across repetitions (the same work each time).
             let whole = l0flow_core::Frames::whole(d.nt);
-            let mut sp = be.splat(d)?;
+            // With the sources' ceiling, as the in-between makes its splat.
+            let mut sp = be.splat(d, b.max_value())?;
             row(
                 &mut rows,
                 "splat key",

@@ -19,6 +19,12 @@
 //! **Holes** (no source) are filled from their face neighbours ([`fill_holes`]), and what
 //! is left after the passes takes a fallback flow.
 //!
+//! **Far air** — the sources at the inputs' largest value, where a level set is clamped
+//! (two thirds to three quarters of the real 64⁴ takes' cells) — writes no key: it cannot
+//! lower one, and a cell that only far air reaches counts as keyed at that value
+//! ([`SplatBuffers::with_ceiling`]). The same sums, bit for bit, in a key pass a third as
+//! long.
+//!
 //! Sums are fixed-point integers (WGSL has no float atomics), so the result does not depend
 //! on the order sources land in: the CPU's parallel splat is deterministic, and the GPU's
 //! atomics give the same integers up to the last bit of a landing position (a GPU may fuse
@@ -107,18 +113,42 @@ impl Cell {
 pub struct SplatBuffers {
     dims: Dims,
     cells: Vec<Cell>,
+    ceiling: f32,
 }
 
+/// No ceiling: every source takes part in the key pass.
+pub const NO_CEILING: f32 = f32::MAX;
+
 impl SplatBuffers {
-    /// Cleared buffers for `dims`.
+    /// Cleared buffers for `dims`, without a ceiling ([`SplatBuffers::with_ceiling`]).
     pub fn new(dims: Dims) -> Self {
+        Self::with_ceiling(dims, NO_CEILING)
+    }
+
+    /// Cleared buffers for `dims` whose sources' `ψ` are at most `ceiling` (the inputs'
+    /// largest value, where far air is clamped): the sources *at* it write no key, and a
+    /// cell without a key counts, in the accumulation pass, as keyed at the ceiling.
+    ///
+    /// Why: the far air of a level set is one value, its largest (mantaflow's and
+    /// OpenVDB's background: two thirds of the 64⁴ droplets' cells), and such a source
+    /// can lower no key other sources leave: a cell's key is the lowest `ψ` reaching it,
+    /// which is the ceiling exactly where only ceiling sources reach. So the key pass
+    /// skips them and the result is the same, bit for bit, for any ceiling no source
+    /// exceeds (sources above it would be taken as at it).
+    pub fn with_ceiling(dims: Dims, ceiling: f32) -> Self {
         SplatBuffers {
             dims,
             cells: (0..dims.len())
                 .into_par_iter()
                 .map(|_| Cell::empty())
                 .collect(),
+            ceiling,
         }
+    }
+
+    /// The ceiling the buffers were made with.
+    pub fn ceiling(&self) -> f32 {
+        self.ceiling
     }
 
     /// The grid.
@@ -166,7 +196,8 @@ fn clamped_floor(p: f32, n: usize) -> (f32, i64) {
 /// splat, so splatting every source frame whose material can reach an output block gives
 /// that block of the whole, bit for bit.
 pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
-    splat_block(s, psi, u, shift, f, Op::Key);
+    let ceiling = s.ceiling;
+    splat_block(s, psi, u, shift, f, Op::Key { ceiling });
 }
 
 /// Accumulation pass: every source within `accept` cells of a cell's key adds
@@ -180,17 +211,28 @@ pub fn splat_accumulate(
     accept: f32,
     f: Frames,
 ) {
-    splat_block(s, psi, u, shift, f, Op::Accumulate { gain, accept });
+    let ceiling = s.ceiling;
+    let op = Op::Accumulate {
+        gain,
+        accept,
+        ceiling,
+    };
+    splat_block(s, psi, u, shift, f, op);
 }
 
 /// What a pass does at the corners a source reaches.
 #[derive(Clone, Copy, Debug)]
 enum Op {
-    /// Each corner keeps the lowest key ([`splat_key`]).
-    Key,
-    /// The corners whose key the source is within `accept` of add `w·gain·u` and `w`
-    /// ([`splat_accumulate`]).
-    Accumulate { gain: f32, accept: f32 },
+    /// Each corner keeps the lowest key ([`splat_key`]); sources at or above `ceiling`
+    /// write none ([`SplatBuffers::with_ceiling`]).
+    Key { ceiling: f32 },
+    /// The corners whose key (`ceiling` where none) the source is within `accept` of add
+    /// `w·gain·u` and `w` ([`splat_accumulate`]).
+    Accumulate {
+        gain: f32,
+        accept: f32,
+        ceiling: f32,
+    },
 }
 
 /// `a += v`: a plain load and store where the caller has the cell to itself (no other
@@ -417,6 +459,11 @@ fn splat_source(
     op: Op,
     exclusive: bool,
 ) {
+    if let Op::Key { ceiling } = op {
+        if v >= ceiling {
+            return;
+        }
+    }
     let Some((idx, w)) = block.corners(pos) else {
         return;
     };
@@ -426,7 +473,7 @@ fn splat_source(
         prefetch(cells, idx[k] + PREFETCH_AHEAD);
     }
     match op {
-        Op::Key => {
+        Op::Key { .. } => {
             let key = ordered(v);
             for k in 0..16 {
                 if w[k] > 0.0 {
@@ -434,7 +481,11 @@ fn splat_source(
                 }
             }
         }
-        Op::Accumulate { gain, accept } => {
+        Op::Accumulate {
+            gain,
+            accept,
+            ceiling,
+        } => {
             // All 16 corners' sums first, side by side (a vector loop), then the few
             // scattered adds.
             let mut q = [[0i32; 16]; 5];
@@ -450,7 +501,13 @@ fn splat_source(
             for k in 0..16 {
                 if w[k] > 0.0 {
                     let cell = &cells[idx[k]];
-                    if v <= unordered(cell.key.load(Relaxed)) + accept {
+                    let key = cell.key.load(Relaxed);
+                    let key = if key == NO_KEY {
+                        ceiling
+                    } else {
+                        unordered(key)
+                    };
+                    if v <= key + accept {
                         for a in 0..4 {
                             add_i32(&cell.acc[a], q[a][k], exclusive);
                         }
@@ -497,7 +554,8 @@ pub fn splat_key_list(
     shift: f32,
     f: Frames,
 ) {
-    splat_list(s, psi, at, u, shift, f, Op::Key);
+    let ceiling = s.ceiling;
+    splat_list(s, psi, at, u, shift, f, Op::Key { ceiling });
 }
 
 /// [`splat_accumulate`] for a list of sources, as [`splat_key_list`].
@@ -512,7 +570,13 @@ pub fn splat_accumulate_list(
     accept: f32,
     f: Frames,
 ) {
-    splat_list(s, psi, at, u, shift, f, Op::Accumulate { gain, accept });
+    let ceiling = s.ceiling;
+    let op = Op::Accumulate {
+        gain,
+        accept,
+        ceiling,
+    };
+    splat_list(s, psi, at, u, shift, f, op);
 }
 
 /// [`splat_block`] over a list of sources (atomically: listed sources may land anywhere).
@@ -1138,5 +1202,72 @@ mod tests {
             assert_eq!(cell.weight.load(Relaxed), acc[c][4], "weight, cell {c}");
         }
         assert!(acc.iter().any(|a| a[4] > 0));
+    }
+
+    /// Far air at the ceiling writes no key and moves no sum: on the striped and bucketed
+    /// sweeps, the atomic one (too few frames for stripes) and the listed sources, a splat
+    /// made with the sources' largest value as its ceiling has every sum and weight of one
+    /// made without, bit for bit, and its keys but where only ceiling sources reached.
+    #[test]
+    fn far_air_at_the_ceiling_changes_no_sum() {
+        for (nt, speed) in [(24, 1.7), (24, 9.0), (3, 1.7)] {
+            let d = Dims::new(5, 4, 3, nt);
+            // Capped at 1: a third of the cells are far air, as a clamped level set's.
+            let psi = Field4::from_fn(d, |[x, y, z, t]| {
+                ((x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32).min(1.0)
+            });
+            let u = VecField4::from_fn(d, |[x, y, z, t]| {
+                glam::Vec4::new(
+                    (y as f32 + t as f32).sin() * 2.0,
+                    (x as f32 * 0.7).cos(),
+                    0.3 * z as f32,
+                    (x as f32 + t as f32 * 0.5).sin() * speed,
+                )
+            });
+            let ceiling = psi.max_value();
+            assert_eq!(ceiling, 1.0);
+            let at = VecField4::from_fn(Dims::new(d.len(), 1, 1, 1), |[i, ..]| {
+                let c = d.coords(i);
+                glam::Vec4::new(c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32)
+            });
+            let flat =
+                |f: &Field4| Field4::from_vec(Dims::new(d.len(), 1, 1, 1), f.data().to_vec());
+            let (lp, lu) = (
+                flat(&psi).unwrap(),
+                VecField4::from_components(Dims::new(d.len(), 1, 1, 1), u.comps().clone()).unwrap(),
+            );
+            for listed in [false, true] {
+                let made = |ceiling: f32| {
+                    let s = SplatBuffers::with_ceiling(d, ceiling);
+                    let f = Frames::whole(d.nt);
+                    if listed {
+                        splat_key_list(&s, &lp, &at, &lu, 0.6, f);
+                        splat_accumulate_list(&s, &lp, &at, &lu, 0.6, -1.0, 0.8, f);
+                    } else {
+                        splat_key(&s, &psi, &u, 0.6, f);
+                        splat_accumulate(&s, &psi, &u, 0.6, -1.0, 0.8, f);
+                    }
+                    s
+                };
+                let (with, without) = (made(ceiling), made(NO_CEILING));
+                let mut unkeyed = 0;
+                for (c, (a, b)) in with.cells.iter().zip(&without.cells).enumerate() {
+                    let (ka, kb) = (a.key.load(Relaxed), b.key.load(Relaxed));
+                    if ka != kb {
+                        assert!(ka == NO_KEY && kb == ordered(ceiling), "key, cell {c}");
+                        assert!(b.weight.load(Relaxed) > 0, "cell {c}: no far-air sum");
+                        unkeyed += 1;
+                    }
+                    for k in 0..4 {
+                        assert_eq!(a.acc[k].load(Relaxed), b.acc[k].load(Relaxed), "cell {c}");
+                    }
+                    assert_eq!(a.weight.load(Relaxed), b.weight.load(Relaxed), "cell {c}");
+                }
+                assert!(
+                    unkeyed > 0,
+                    "nt {nt}, speed {speed}: no cell only far air reached"
+                );
+            }
+        }
     }
 }

@@ -30,7 +30,7 @@ use super::grid::map_axis;
 use super::resample::frame_on;
 use crate::backend::{Backend, Lent};
 use crate::error::{Error, Result};
-use crate::field::{Dims, Field4, Frames, VecField4};
+use crate::field::{max_of, Dims, Field4, Frames, VecField4};
 use crate::interpolate::{
     check_alpha, interpolate_block, sample_along, BlockFlows, Carry, Dir, Flows, Listed, Pass,
     Scheme,
@@ -897,17 +897,24 @@ fn material_block<B: Backend>(
     let dense = t0.saturating_sub(DENSE_REACH).max(reach.start)
         ..(t1 + DENSE_REACH).min(out.nt).min(reach.end);
     f12.make(be, sa, sb, reach.clone(), dense.start, dense.clone())?;
-    let listed = |c: &mut FlowCache<'_>| -> Result<_> {
+    // The splat's ceiling (SplatSources::ceiling): the largest level set of its sources,
+    // the dense window's frames of B (two-way A's too) and the listed ones, found on the
+    // host, where they are.
+    let mut ceiling = f32::NEG_INFINITY;
+    let mut listed = |c: &mut FlowCache<'_>| -> Result<_> {
         match c
             .far
             .as_mut()
             .and_then(|f| f.for_block(t0, t1, dense.clone(), out))
         {
-            Some((p, at, u)) => Ok(Some((
-                be.upload_scalar_owned(p)?,
-                be.upload_vector_owned(at)?,
-                be.upload_vector_owned(u)?,
-            ))),
+            Some((p, at, u)) => {
+                ceiling = ceiling.max(p.max_value());
+                Ok(Some((
+                    be.upload_scalar_owned(p)?,
+                    be.upload_vector_owned(at)?,
+                    be.upload_vector_owned(u)?,
+                )))
+            }
             None => Ok(None),
         }
     };
@@ -920,6 +927,12 @@ fn material_block<B: Backend>(
         }
         None => None,
     };
+    for t in dense.clone() {
+        ceiling = ceiling.max(max_of(sb.frame(t)?));
+        if two_way {
+            ceiling = ceiling.max(max_of(sa.frame(t)?));
+        }
+    }
     let fallback = f12.cached(be, out, block.clone())?;
     let f = Frames {
         src: dense.start,
@@ -931,7 +944,7 @@ fn material_block<B: Backend>(
     // the backend holds one frame of it, not the window. The price: a one-frame source
     // block is too short for the CPU splat's stripes, so its corners are written with
     // atomics (measured at 128³: 564 s → 580 s, one run each, within this VM's noise).
-    let mut carry = Carry::new(be, alpha, f, dims)?;
+    let mut carry = Carry::new(be, alpha, f, dims, ceiling)?;
     for pass in [Pass::Key, Pass::Accumulate] {
         for t in dense.clone() {
             let psi = be.upload_scalar_owned(sb.block(t..t + 1)?)?;

@@ -49,7 +49,7 @@ impl LevelSetOps for GpuBackend {
         );
     }
 
-    fn splat(&self, dims: Dims) -> Result<GpuSplat> {
+    fn splat(&self, dims: Dims, ceiling: f32) -> Result<GpuSplat> {
         Self::check_cells(dims)?;
         let bytes = 4 * dims.len() as u64;
         let b = |label| self.alloc(label, bytes, None);
@@ -63,6 +63,7 @@ impl LevelSetOps for GpuBackend {
             ],
             weight: b("splat weight")?,
             dims,
+            ceiling,
         };
         // New buffers are zeroed; the key starts at "no source", not 0.
         self.run("splat_clear", Params::grid(dims), &[], &s.all());
@@ -74,7 +75,8 @@ impl LevelSetOps for GpuBackend {
         b.extend(u.refs());
         b.push(&s.key);
         let p = Self::splat_params(s, psi, u, f);
-        self.run("splat_key", p, &[("shift", shift)], &b);
+        let scalars = [("shift", shift), ("ceiling", s.ceiling)];
+        self.run("splat_key", p, &scalars, &b);
     }
 
     fn splat_accumulate(
@@ -91,7 +93,12 @@ impl LevelSetOps for GpuBackend {
         b.extend(u.refs());
         b.extend(s.all());
         let p = Self::splat_params(s, psi, u, f);
-        let scalars = [("shift", shift), ("gain", gain), ("accept", accept)];
+        let scalars = [
+            ("shift", shift),
+            ("gain", gain),
+            ("accept", accept),
+            ("ceiling", s.ceiling),
+        ];
         self.run("splat_accumulate", p, &scalars, &b);
     }
 
@@ -109,7 +116,8 @@ impl LevelSetOps for GpuBackend {
         b.push(&s.key);
         b.extend(at.refs());
         let (p, n) = Self::splat_list_params(s, psi, at, u, f);
-        self.run_cells("splat_key_list", p, &[("shift", shift)], &b, n);
+        let scalars = [("shift", shift), ("ceiling", s.ceiling)];
+        self.run_cells("splat_key_list", p, &scalars, &b, n);
     }
 
     fn splat_accumulate_list(
@@ -128,7 +136,12 @@ impl LevelSetOps for GpuBackend {
         b.extend(s.all());
         b.extend(at.refs());
         let (p, n) = Self::splat_list_params(s, psi, at, u, f);
-        let scalars = [("shift", shift), ("gain", gain), ("accept", accept)];
+        let scalars = [
+            ("shift", shift),
+            ("gain", gain),
+            ("accept", accept),
+            ("ceiling", s.ceiling),
+        ];
         self.run_cells("splat_accumulate_list", p, &scalars, &b, n);
     }
 

@@ -157,12 +157,14 @@ fn words(dims: Dims) -> usize {
 }
 
 /// The forward splat's accumulators on the device: a key, four flow sums and a weight
-/// sum per cell (u32 / i32 atomics), one buffer each.
+/// sum per cell (u32 / i32 atomics), one buffer each, and the sources' ceiling
+/// ([`l0flow_core::kernels::splat::SplatBuffers::with_ceiling`]).
 pub struct GpuSplat {
     key: wgpu::Buffer,
     acc: [wgpu::Buffer; 4],
     weight: wgpu::Buffer,
     dims: Dims,
+    ceiling: f32,
 }
 
 impl GpuSplat {
