@@ -180,14 +180,16 @@ pub fn cg_iterations_on_host<B: LinearOps>(
             rz: rz_new,
             rr: rr_new,
         };
-        be.xpay_half(&w.z, beta, &mut w.d);
         if s.rr <= target {
+            // Converged: no next direction. Nothing reads `d` again before a new cycle
+            // makes it from its own `z` (`cg.wgsl`'s direction pass is a no-op here too).
             return CgBatch {
                 iterations: k + 1,
                 state: s,
                 breakdown: None,
             };
         }
+        be.xpay_half(&w.z, beta, &mut w.d);
     }
     CgBatch {
         iterations: n,
