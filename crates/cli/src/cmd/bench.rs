@@ -284,8 +284,12 @@ impl Job for BenchJob {
             // The in-between's forward splat (SPEC §7), one direction at α = 0.5; the
             // accumulators are reused across repetitions (the same work each time).
             let whole = l0flow_core::Frames::whole(d.nt);
-            // With the sources' ceiling, as the in-between makes its splat.
-            let mut sp = be.splat(d, b.max_value())?;
+            // A clamped level set's far air is one value: b capped at −4 (two thirds of its
+            // cells at 64⁴, as 68–73 % of the real 64⁴ takes' cells are), with that as the
+            // sources' ceiling, as the in-between makes its splat.
+            let capped = Field4::from_vec(d, b.data().iter().map(|v| v.min(-4.0)).collect())?;
+            let mut sp = be.splat(d, capped.max_value())?;
+            let gb = be.upload_scalar_owned(capped)?;
             row(
                 &mut rows,
                 "splat key",
