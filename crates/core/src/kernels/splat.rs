@@ -1152,19 +1152,24 @@ mod tests {
         }
     }
 
-    fn striped_against_sequential(speed: f32) {
-        let d = Dims::new(5, 4, 3, 24);
-        let psi = Field4::from_fn(d, |[x, y, z, t]| {
-            (x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32
-        });
-        let u = VecField4::from_fn(d, |[x, y, z, t]| {
+    /// A flow that moves along t by up to `speed` frames, and in space by a few cells.
+    fn moving_flow(d: Dims, speed: f32) -> VecField4 {
+        VecField4::from_fn(d, |[x, y, z, t]| {
             glam::Vec4::new(
                 (y as f32 + t as f32).sin() * 2.0,
                 (x as f32 * 0.7).cos(),
                 0.3 * z as f32,
                 (x as f32 + t as f32 * 0.5).sin() * speed,
             )
+        })
+    }
+
+    fn striped_against_sequential(speed: f32) {
+        let d = Dims::new(5, 4, 3, 24);
+        let psi = Field4::from_fn(d, |[x, y, z, t]| {
+            (x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32
         });
+        let u = moving_flow(d, speed);
         let (shift, gain, accept) = (0.6, -1.0, 0.8);
         let s = SplatBuffers::new(d);
         splat_key(&s, &psi, &u, shift, Frames::whole(d.nt));
@@ -1216,14 +1221,7 @@ mod tests {
             let psi = Field4::from_fn(d, |[x, y, z, t]| {
                 ((x as f32 * 0.8 + t as f32 * 0.3).sin() * 2.0 + y as f32 * 0.3 - z as f32).min(1.0)
             });
-            let u = VecField4::from_fn(d, |[x, y, z, t]| {
-                glam::Vec4::new(
-                    (y as f32 + t as f32).sin() * 2.0,
-                    (x as f32 * 0.7).cos(),
-                    0.3 * z as f32,
-                    (x as f32 + t as f32 * 0.5).sin() * speed,
-                )
-            });
+            let u = moving_flow(d, speed);
             let ceiling = psi.max_value();
             assert_eq!(ceiling, 1.0);
             let at = VecField4::from_fn(Dims::new(d.len(), 1, 1, 1), |[i, ..]| {
