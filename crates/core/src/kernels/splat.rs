@@ -22,8 +22,8 @@
 //! **Far air** — the sources at the inputs' largest value, where a level set is clamped
 //! (two thirds to three quarters of the real 64⁴ takes' cells) — writes no key: it cannot
 //! lower one, and a cell that only far air reaches counts as keyed at that value
-//! ([`SplatBuffers::with_ceiling`]). The same sums, bit for bit, in a key pass a third as
-//! long.
+//! ([`SplatBuffers::with_ceiling`]). The same sums, bit for bit, from a key pass that
+//! visits a third of the real takes' sources.
 //!
 //! Sums are fixed-point integers (WGSL has no float atomics), so the result does not depend
 //! on the order sources land in: the CPU's parallel splat is deterministic, and the GPU's
@@ -134,7 +134,8 @@ impl SplatBuffers {
     /// can lower no key other sources leave: a cell's key is the lowest `ψ` reaching it,
     /// which is the ceiling exactly where only ceiling sources reach. So the key pass
     /// skips them and the result is the same, bit for bit, for any ceiling no source
-    /// exceeds (sources above it would be taken as at it).
+    /// exceeds ([`NO_CEILING`] included). One below some sources is not a bound: they
+    /// would write no key either, and the cells they reach could accept other sources.
     pub fn with_ceiling(dims: Dims, ceiling: f32) -> Self {
         SplatBuffers {
             dims,
