@@ -3,6 +3,7 @@
 //! No numerics live here: every command is a thin layer over `l0flow-core` (and
 //! `l0flow-gpu` for `--backend gpu`).
 
+pub mod alloc;
 pub mod backend;
 pub mod cmd;
 pub mod output;
