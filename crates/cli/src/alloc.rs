@@ -8,7 +8,9 @@
 //! about 5 % faster, the same peak memory; glibc's `glibc.malloc.hugetlb=1` does the same,
 //! but only from the environment of a process being started). The hint changes no byte of
 //! any result, and where the system's huge pages are off (`/sys/kernel/mm/
-//! transparent_hugepage/enabled` = `never`) it does nothing.
+//! transparent_hugepage/enabled` = `never`) it does nothing. `L0FLOW_HUGE_PAGES=0` in the
+//! environment turns it off (where the kernel's compaction for huge pages stalls, as it
+//! can on a machine whose memory is fragmented).
 //!
 //! It is the binary's choice (`main.rs`), not the library's: a tool that links
 //! `l0flow_cli` keeps its own allocator unless it declares this one:
@@ -60,12 +62,35 @@ unsafe impl GlobalAlloc for HugePageHint {
     }
 }
 
+/// Whether the hint is on: not when `L0FLOW_HUGE_PAGES=0`. Read once, with `getenv`
+/// (`std::env` allocates, and this runs inside the allocator): 0 unread, 1 on, 2 off.
+#[cfg(target_os = "linux")]
+fn enabled() -> bool {
+    use std::sync::atomic::{AtomicU8, Ordering::Relaxed};
+    static STATE: AtomicU8 = AtomicU8::new(0);
+    match STATE.load(Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            // SAFETY: the name is a NUL-terminated literal; getenv returns null or a
+            // NUL-terminated string owned by the environment, read here at once and not
+            // kept (a race with a thread's setenv is the caller's, as for every getenv).
+            let off = unsafe {
+                let v = libc::getenv(c"L0FLOW_HUGE_PAGES".as_ptr());
+                !v.is_null() && std::ffi::CStr::from_ptr(v).to_bytes() == b"0"
+            };
+            STATE.store(if off { 2 } else { 1 }, Relaxed);
+            !off
+        }
+    }
+}
+
 /// Advises the whole pages inside the block `p .. p + size` for huge pages, if the block
 /// is large; a hint, whose failure changes nothing.
 #[inline]
 fn hint(p: *mut u8, size: usize) {
     #[cfg(target_os = "linux")]
-    if !p.is_null() && size >= LARGE {
+    if !p.is_null() && size >= LARGE && enabled() {
         const PAGE: usize = 4096;
         let start = (p as usize).next_multiple_of(PAGE);
         let end = (p as usize + size) & !(PAGE - 1);
