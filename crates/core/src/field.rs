@@ -299,10 +299,7 @@ impl Field4 {
 
     /// The first non-finite value, as (linear index, value), if any.
     pub fn first_non_finite(&self) -> Option<(usize, f32)> {
-        self.data
-            .iter()
-            .position(|v| !v.is_finite())
-            .map(|i| (i, self.data[i]))
+        first_non_finite_in(&self.data).map(|i| (i, self.data[i]))
     }
 }
 
@@ -451,7 +448,7 @@ impl VecField4 {
     /// The first non-finite value, as (component, linear index), if any.
     pub fn first_non_finite(&self) -> Option<(usize, usize)> {
         for (c, comp) in self.comps.iter().enumerate() {
-            if let Some(i) = comp.iter().position(|v| !v.is_finite()) {
+            if let Some(i) = first_non_finite_in(comp) {
                 return Some((c, i));
             }
         }
@@ -520,6 +517,23 @@ impl HalfVecField4 {
     }
 }
 
+/// The index of the first NaN or infinity in `data`, if any: chunks tested in parallel,
+/// each by a branch-free fold (a loop that stops at the first bad value tests a branch a
+/// value: every loaded field and flow is checked, 1.5 % of the 64⁴ in-between), then the
+/// first bad chunk searched.
+pub fn first_non_finite_in(data: &[f32]) -> Option<usize> {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 14;
+    let k = data
+        .par_chunks(CHUNK)
+        .position_first(|c| !c.iter().fold(true, |ok, v| ok & v.is_finite()))?;
+    let start = k * CHUNK;
+    data[start..]
+        .iter()
+        .position(|v| !v.is_finite())
+        .map(|i| start + i)
+}
+
 /// The largest value of `data`, NaN ignored (−∞ for none): [`Field4::max_value`] of a
 /// slice.
 pub fn max_of(data: &[f32]) -> f32 {
@@ -533,6 +547,32 @@ pub fn max_of(data: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The first bad value is found wherever it is — a chunk's first or last cell, behind
+    /// a later one, alone — and the largest value wherever it is, NaN skipped.
+    #[test]
+    fn scans_find_the_first_bad_value_and_the_largest() {
+        let n = 3 * (1 << 14) + 123;
+        let base: Vec<f32> = (0..n).map(|i| ((i * 37) % 1001) as f32 - 500.0).collect();
+        assert_eq!(first_non_finite_in(&base), None);
+        assert_eq!(max_of(&base), 500.0);
+        for first in [0, (1 << 14) - 1, 1 << 14, 2 * (1 << 14) + 5, n - 1] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                let mut v = base.clone();
+                v[first] = bad;
+                if first + 1 < n {
+                    v[n - 1] = f32::NAN; // a later bad value does not hide the first
+                }
+                assert_eq!(first_non_finite_in(&v), Some(first), "{bad} at {first}");
+            }
+            let mut v = base.clone();
+            v[first] = 1e9;
+            v[(first + 7) % n] = f32::NAN;
+            assert_eq!(max_of(&v), 1e9, "max at {first}");
+        }
+        assert_eq!(first_non_finite_in(&[]), None);
+        assert_eq!(max_of(&[]), f32::NEG_INFINITY);
+    }
 
     #[test]
     fn index_roundtrip_and_order() {
