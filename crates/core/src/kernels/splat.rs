@@ -147,11 +147,6 @@ impl SplatBuffers {
         }
     }
 
-    /// The ceiling the buffers were made with.
-    pub fn ceiling(&self) -> f32 {
-        self.ceiling
-    }
-
     /// The grid.
     pub fn dims(&self) -> Dims {
         self.dims
