@@ -103,9 +103,11 @@ fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector, B::Scalar,
 }
 
 /// One L0 increment from u = 0 between `source` and `target` (data-term gradient `g`), in
-/// fresh buffers, measured against a current error of ∞ (every improving step counts):
-/// what it did and its best increment.
-fn increment_from_zero<B: Backend>(
+/// fresh buffers, measured against a current error of ∞ (every improving step counts), on
+/// a level whose v-steps kept at most `level_kept` cells before it: what it did, its best
+/// increment, the guard's last warp and the level's most kept cells after it.
+#[allow(clippy::too_many_arguments)]
+fn increment_on_level<B: Backend>(
     be: &B,
     d: Dims,
     p: &Params,
@@ -113,7 +115,8 @@ fn increment_from_zero<B: Backend>(
     source: &B::Scalar,
     target: &B::Scalar,
     max_steps: usize,
-) -> (solve::l0::L0Stats, B::Vector) {
+    level_kept: usize,
+) -> (solve::l0::L0Stats, B::Vector, B::Scalar, usize) {
     let (mut b, mut mask, mut du, mut best, mut warped) = (
         be.vector(d).unwrap(),
         be.mask(d).unwrap(),
@@ -133,6 +136,7 @@ fn increment_from_zero<B: Backend>(
         warped: &mut warped,
         lin: &mut w,
     };
+    let mut level_kept = level_kept;
     let s = solve::l0::increment(
         be,
         p,
@@ -141,9 +145,24 @@ fn increment_from_zero<B: Backend>(
         f64::INFINITY,
         p.beta_a0,
         max_steps,
+        &mut level_kept,
         &mut scratch,
     )
     .unwrap();
+    (s, best, warped, level_kept)
+}
+
+/// [`increment_on_level`] as a level's first increment: its best step and what it did.
+fn increment_from_zero<B: Backend>(
+    be: &B,
+    d: Dims,
+    p: &Params,
+    g: &B::Vector,
+    source: &B::Scalar,
+    target: &B::Scalar,
+    max_steps: usize,
+) -> (solve::l0::L0Stats, B::Vector) {
+    let (s, best, _, _) = increment_on_level(be, d, p, g, source, target, max_steps, 0);
     (s, best)
 }
 
@@ -256,6 +275,7 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
     };
     let every = Params {
         l0_step_factor: 1.0,
+        l0_min_kept: 0.0,
         ..Params::default()
     };
     // best[k] = the best error after k + 1 steps, every step run.
@@ -293,6 +313,72 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
         err,
         best[want - 1],
         "the small-gain step is kept when it is the best"
+    );
+}
+
+/// `l0_min_kept`: a step after an increment's first whose v-step keeps fewer cells than
+/// that share of the level's most is not solved, and the increment is then exactly its
+/// steps before (the best step, its warp and its stats); on a level whose v-steps kept no
+/// more than this increment's own, every step runs as with the rule off, and the level's
+/// most kept cells come back raised to this increment's.
+pub fn l0_min_kept_ends_increment<B: Backend>(be: &B) {
+    // The first increment of the bundled droplets at 16⁴, as in l0_step_factor's test:
+    // several improving steps, each keeping cells.
+    let (a, b) = real_fields("droplets", 16);
+    let clamp = |f: &Field4| Field4::from_owned_array(f.view().mapv(|v| v.clamp(-5.0, 5.0)));
+    let (ga, gb) = (
+        be.upload_scalar(&clamp(&a)).unwrap(),
+        be.upload_scalar(&clamp(&b)).unwrap(),
+    );
+    let d = a.dims();
+    let mut g = be.vector(d).unwrap();
+    be.gradient(&ga, &mut g);
+    let cap = 6;
+    let off = Params {
+        l0_step_factor: 1.0,
+        l0_min_kept: 0.0,
+        ..Params::default()
+    };
+    let on = Params {
+        l0_min_kept: 0.01,
+        ..off.clone()
+    };
+    let run = |p: &Params, max_steps: usize, level_kept: usize| {
+        let (s, best, warped, kept) =
+            increment_on_level(be, d, p, &g, &ga, &gb, max_steps, level_kept);
+        let best = be.download_vector(&best).unwrap();
+        let warped = be.download_scalar(&warped).unwrap();
+        (s, best, warped, kept)
+    };
+    let (all, all_best, all_warped, all_kept) = run(&off, cap, 0);
+    assert!(
+        all.steps >= 3,
+        "the problem must run several steps ({})",
+        all.steps
+    );
+    assert!(
+        all.kept > 0 && all_kept >= all.kept,
+        "{all:?}, level {all_kept}"
+    );
+    // A level whose v-steps kept no more than this increment's: nothing is skipped.
+    let (s, best, warped, kept) = run(&on, cap, 0);
+    assert_eq!((s.steps, s.error, s.kept), (all.steps, all.error, all.kept));
+    assert_eq!((best, warped, kept), (all_best, all_warped, all_kept));
+    // A level that kept 200 times more cells before: the second step keeps under 1 % of
+    // them and is not solved, leaving the first step exactly.
+    let many = 200 * all_kept;
+    let (first, first_best, first_warped, _) = run(&off, 1, 0);
+    let (s, best, warped, kept) = run(&on, cap, many);
+    assert_eq!(
+        (s.steps, s.error, s.kept, s.warped_is_best),
+        (1, first.error, 0, first.warped_is_best)
+    );
+    assert_eq!(best, first_best, "the increment is its first step");
+    assert_eq!(warped, first_warped, "the guard's warp is the first step's");
+    assert_eq!(kept, many, "the level's most kept cells stay");
+    assert!(
+        first.error > all.error,
+        "the later steps gained: the skip mattered"
     );
 }
 
@@ -937,6 +1023,9 @@ macro_rules! backend_suite {
             t!(l0_energy_decreases, |be| suite::l0_energy_decreases(be));
             t!(l0_step_factor_ends_increment, |be| {
                 suite::l0_step_factor_ends_increment(be)
+            });
+            t!(l0_min_kept_ends_increment, |be| {
+                suite::l0_min_kept_ends_increment(be)
             });
             t!(composition_law, |be| suite::composition_law(be));
             t!(far_drop_is_carried, |be| suite::far_drop_is_carried(be));

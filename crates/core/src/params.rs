@@ -114,6 +114,14 @@ pub struct Params {
     /// kept cells settle, where a fresh residual iteration (re-linearised) gains several
     /// percent; 1 runs every step while the error falls (`docs/tuning.md` §13).
     pub l0_step_factor: f32,
+    /// A half-quadratic step after an increment's first whose v-step keeps fewer cells
+    /// than this share of the most any v-step kept on the level so far is not solved:
+    /// the increment ends with its best step so far. Such a step differs from the
+    /// increment's first (`v = 0`) on those few cells only, and so solves nearly the
+    /// same system again, at the cost of a right-hand side, a residual, a few CG
+    /// iterations, a composition, a warp and an error (`docs/tuning.md` §17). 0 solves
+    /// every step.
+    pub l0_min_kept: f32,
     /// How many of the finest pyramid levels run the L0 half-quadratic steps (L0). The
     /// coarser levels take the first step only, with `v = 0`: the L2 increment at weight
     /// `β_A0`, whose smoothness finds the large motion (`docs/tuning.md` §8). 1 = the finest
@@ -190,6 +198,7 @@ impl Default for Params {
             beta_max: 2.0,
             l0_iters: 6,
             l0_step_factor: 0.98,
+            l0_min_kept: 0.01,
             l0_levels: 1,
             beta_coarse: 1.0,
             solver: LinearSolver::Pcg,
@@ -271,6 +280,12 @@ impl Params {
         pos("stop_factor", self.stop_factor)?;
         pos("stop_factor_finest", self.stop_factor_finest)?;
         pos("l0_step_factor", self.l0_step_factor)?;
+        if !(0.0..=1.0).contains(&self.l0_min_kept) {
+            return Err(Error::invalid(format!(
+                "parameter l0_min_kept must be in [0, 1], got {}",
+                self.l0_min_kept
+            )));
+        }
         if !(self.kappa >= 1.0 && self.kappa.is_finite()) {
             return Err(Error::invalid(format!(
                 "parameter kappa must be at least 1, got {}",

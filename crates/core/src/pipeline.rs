@@ -156,6 +156,8 @@ struct LevelWork<B: Backend> {
     u_new: B::Vector,
     mask: B::Mask,
     lin: LinearWork<B>,
+    /// The most cells an L0 v-step kept on this level so far ([`solve::l0::increment`]).
+    l0_kept: usize,
 }
 
 impl<B: Backend> LevelWork<B> {
@@ -199,6 +201,7 @@ impl<B: Backend> LevelWork<B> {
             u_new: be.vector(dims)?,
             mask: be.mask(dims)?,
             lin: LinearWork::new(dims),
+            l0_kept: 0,
         })
     }
 
@@ -568,6 +571,7 @@ fn l0_increment<B: Backend>(
         current,
         beta_a0,
         max_steps,
+        &mut w.l0_kept,
         &mut scratch,
     )?;
     Ok((s.linear_iters, s.steps, s.kept, s.error, s.warped_is_best))

@@ -73,6 +73,10 @@ pub struct ParamArgs {
     /// step so far ends the increment (1 = every step while the error falls).
     #[arg(long)]
     pub l0_step_factor: Option<f32>,
+    /// An L0 half-quadratic step whose v-step keeps fewer cells than this share of the
+    /// most a v-step kept on the level is not solved (0 = solve every step). Default 0.01.
+    #[arg(long)]
+    pub l0_min_kept: Option<f32>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -124,6 +128,7 @@ impl ParamArgs {
             stop_patience,
             stop_factor_finest,
             l0_step_factor,
+            l0_min_kept,
             solver,
             max_residual_iters
         );

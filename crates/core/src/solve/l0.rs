@@ -6,7 +6,8 @@
 //!          u-step  (g gᵀ + β_T I + β_A L) du = g r + β_A Dᵀv   (warm start)
 //!          β_A ← κ β_A
 //! until β_A > β_max or l0_iters steps   (κ = 1: β_A held, l0_iters steps)
-//!       or the error rises, or a step gains less than l0_step_factor
+//!       or the error rises, or a step gains less than l0_step_factor,
+//!       or a v-step keeps under l0_min_kept of the level's most kept cells
 //! ```
 //!
 //! [`increment`] runs that schedule with the paper's error guard; it is the one the
@@ -48,7 +49,10 @@ pub struct DataTerm<'a, B: Backend> {
 }
 
 /// One half-quadratic step at weight `beta_a`: the v-step on the current `du`, then the
-/// u-step warm-started from it. Returns (kept cells, linear iterations).
+/// u-step warm-started from it. Returns (kept cells, linear iterations), or `None` when
+/// the v-step kept fewer than `params.l0_min_kept` of `level_kept` (the most cells a
+/// v-step kept on the level, which this one updates): then nothing but the mask was
+/// written.
 ///
 /// `from_zero` starts the step from `du = 0` (the step sets it; the first step of an
 /// increment): then `v = 0` without a v-step pass, and the u-step starts from the
@@ -64,13 +68,20 @@ fn step<B: Backend>(
     mask: &mut B::Mask,
     du: &mut B::Vector,
     from_zero: bool,
+    level_kept: &mut usize,
     work: &mut LinearWork<B>,
-) -> Result<(usize, usize)> {
+) -> Result<Option<(usize, usize)>> {
     let kept = if from_zero {
         0
     } else {
         be.vstep_mask(du, params.beta_s() / beta_a, mask)
     };
+    if !from_zero {
+        *level_kept = (*level_kept).max(kept);
+        if (kept as f64) < f64::from(params.l0_min_kept) * *level_kept as f64 {
+            return Ok(None);
+        }
+    }
     be.data_rhs(data.g, data.source, data.target, b);
     if kept > 0 {
         be.add_dtv(du, mask, beta_a, b);
@@ -84,7 +95,7 @@ fn step<B: Backend>(
     } else {
         linear_solve(be, params, data.g, p, b, du, work)?
     };
-    Ok((kept, s.iterations))
+    Ok(Some((kept, s.iterations)))
 }
 
 /// Where each step is measured (the paper's error guard): `W(source, compose(u, du))`
@@ -123,7 +134,11 @@ pub struct Scratch<'a, B: Backend> {
 /// is the last: the level's next residual iteration, re-linearised, gains more for its
 /// time). While no step has improved on the `current` error yet, with κ > 1 the increment
 /// restarts from zero at the next, stiffer weight (a fresh solve rather than one anchored,
-/// v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there.
+/// v = D du, to the overshoot: a trust-region step); with κ = 1 it ends there. A step
+/// whose v-step keeps fewer than `l0_min_kept` of `level_kept` cells (the most a v-step
+/// kept on this level so far, updated here) is not solved and ends the increment: once
+/// the motion boundaries of a level's increments have shrunk to a few cells, such a step
+/// solves the first step's system again but for them.
 /// When the returned error is below `current`, `u` composed with the best step is in
 /// `s.best`.
 #[allow(clippy::too_many_arguments)]
@@ -135,6 +150,7 @@ pub fn increment<B: Backend>(
     current: f64,
     beta_a0: f32,
     max_steps: usize,
+    level_kept: &mut usize,
     s: &mut Scratch<'_, B>,
 ) -> Result<L0Stats> {
     let mut beta_a = beta_a0;
@@ -148,9 +164,14 @@ pub fn increment<B: Backend>(
     // coarse level's weight may exceed it).
     while stats.steps < max_steps && (stats.steps == 0 || beta_a <= params.beta_max * (1.0 + 1e-6))
     {
-        let (kept, it) = step(
-            be, params, beta_a, data, s.b, s.mask, s.du, from_zero, s.lin,
-        )?;
+        let Some((kept, it)) = step(
+            be, params, beta_a, data, s.b, s.mask, s.du, from_zero, level_kept, s.lin,
+        )?
+        else {
+            // Nothing was solved or measured: `best`, `warped` and the stats are the
+            // best step's.
+            break;
+        };
         from_zero = false;
         stats.linear_iters += it;
         stats.steps += 1;
