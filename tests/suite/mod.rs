@@ -152,20 +152,6 @@ fn increment_on_level<B: Backend>(
     (s, best, warped, level_kept)
 }
 
-/// [`increment_on_level`] as a level's first increment: its best step and what it did.
-fn increment_from_zero<B: Backend>(
-    be: &B,
-    d: Dims,
-    p: &Params,
-    g: &B::Vector,
-    source: &B::Scalar,
-    target: &B::Scalar,
-    max_steps: usize,
-) -> (solve::l0::L0Stats, B::Vector) {
-    let (s, best, _, _) = increment_on_level(be, d, p, g, source, target, max_steps, 0);
-    (s, best)
-}
-
 /// `beta_coarse` is the weight of the levels coarser than `l0_levels` and of nothing else:
 /// with L0 on every level it changes no bit; on a two-level pyramid with L0 on the finest
 /// it changes the result; and a coarse weight above `beta_max` (which caps the growth of
@@ -226,7 +212,7 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
     };
     // The pipeline's schedule, measured from u = 0; any finite error improves on ∞, so
     // the one step is kept as the best increment.
-    let (s, du_l0) = increment_from_zero(be, d, &p0, &g, &ga, &gb, p0.l0_iters);
+    let (s, du_l0, _, _) = increment_on_level(be, d, &p0, &g, &ga, &gb, p0.l0_iters, 0);
     assert_eq!(s.steps, 1);
     assert!(s.error.is_finite());
     assert_eq!(s.kept, 0);
@@ -254,12 +240,9 @@ pub fn l2_is_l0_with_v_zero<B: Backend>(be: &B) {
     );
 }
 
-/// `l0_step_factor`: an increment ends at its first step (after the first) that gains less
-/// than the factor on the best so far. Checked against the same increment run every step
-/// (factor 1) with a growing step cap, whose best errors give each step's gain.
-pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
-    // The first increment of the bundled droplets at 16⁴ (band-clamped, the source's
-    // gradient): several steps that each lower the error, by different amounts.
+/// The problem of the bundled droplets' first increment at 16⁴: (grid, the source's
+/// gradient, the band-clamped source and target).
+fn droplets_first_increment<B: Backend>(be: &B) -> (Dims, B::Vector, B::Scalar, B::Scalar) {
     let (a, b) = real_fields("droplets", 16);
     let clamp = |f: &Field4| Field4::from_owned_array(f.view().mapv(|v| v.clamp(-5.0, 5.0)));
     let (ga, gb) = (
@@ -269,8 +252,17 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
     let d = a.dims();
     let mut g = be.vector(d).unwrap();
     be.gradient(&ga, &mut g);
+    (d, g, ga, gb)
+}
+
+/// `l0_step_factor`: an increment ends at its first step (after the first) that gains less
+/// than the factor on the best so far. Checked against the same increment run every step
+/// (factor 1) with a growing step cap, whose best errors give each step's gain.
+pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
+    // Several steps that each lower the error, by different amounts.
+    let (d, g, ga, gb) = droplets_first_increment(be);
     let run = |p: &Params, max_steps: usize| {
-        let (s, _) = increment_from_zero(be, d, p, &g, &ga, &gb, max_steps);
+        let (s, _, _, _) = increment_on_level(be, d, p, &g, &ga, &gb, max_steps, 0);
         (s.steps, s.error)
     };
     let every = Params {
@@ -322,17 +314,8 @@ pub fn l0_step_factor_ends_increment<B: Backend>(be: &B) {
 /// more than this increment's own, every step runs as with the rule off, and the level's
 /// most kept cells come back raised to this increment's.
 pub fn l0_min_kept_ends_increment<B: Backend>(be: &B) {
-    // The first increment of the bundled droplets at 16⁴, as in l0_step_factor's test:
-    // several improving steps, each keeping cells.
-    let (a, b) = real_fields("droplets", 16);
-    let clamp = |f: &Field4| Field4::from_owned_array(f.view().mapv(|v| v.clamp(-5.0, 5.0)));
-    let (ga, gb) = (
-        be.upload_scalar(&clamp(&a)).unwrap(),
-        be.upload_scalar(&clamp(&b)).unwrap(),
-    );
-    let d = a.dims();
-    let mut g = be.vector(d).unwrap();
-    be.gradient(&ga, &mut g);
+    // Several improving steps, each keeping cells.
+    let (d, g, ga, gb) = droplets_first_increment(be);
     let cap = 6;
     let off = Params {
         l0_step_factor: 1.0,
