@@ -168,8 +168,8 @@ pub fn increment<B: Backend>(
             be, params, beta_a, data, s.b, s.mask, s.du, from_zero, level_kept, s.lin,
         )?
         else {
-            // Nothing was solved or measured: `best`, `warped` and the stats are the
-            // best step's.
+            // Nothing was solved or measured: `best`, `warped` and the stats stay as the
+            // last measured step left them (`warped_is_best` says whose warp it is).
             break;
         };
         from_zero = false;
