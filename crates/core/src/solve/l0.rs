@@ -74,14 +74,13 @@ fn step<B: Backend>(
     let kept = if from_zero {
         0
     } else {
-        be.vstep_mask(du, params.beta_s() / beta_a, mask)
-    };
-    if !from_zero {
+        let kept = be.vstep_mask(du, params.beta_s() / beta_a, mask);
         *level_kept = (*level_kept).max(kept);
         if (kept as f64) < f64::from(params.l0_min_kept) * *level_kept as f64 {
             return Ok(None);
         }
-    }
+        kept
+    };
     be.data_rhs(data.g, data.source, data.target, b);
     if kept > 0 {
         be.add_dtv(du, mask, beta_a, b);
