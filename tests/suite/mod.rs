@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use l0flow::core::io::{self, npy, LoadOptions};
 use l0flow::core::kernels::ustep::OpParams;
 use l0flow::core::pipeline::register;
+use l0flow::core::report::{IterationReport, LevelReport};
 use l0flow::core::solve::{self, LinearWork};
 use l0flow::core::{
     interpolate::interpolate, Backend, Dims, Field4, LinearSolver, Method, Params, VecField4,
@@ -190,6 +191,53 @@ pub fn beta_coarse_acts_on_the_coarse_levels_only<B: Backend>(be: &B) {
         }
         assert!(r.report.final_error < 0.5 * r.report.initial_error);
     }
+}
+
+/// The finest level's solves loosen as its residual iterations slow (`tol_finest_max`):
+/// the coarse level and the finest level's iterations up to the first one after a slow
+/// iteration (factor > 1/2) run as with the schedule off, bit for bit; that one solves to
+/// `tol·ρ/(1 − ρ)` and takes fewer CG iterations; the registration ends as close.
+pub fn tol_finest_max_loosens_the_finest_level_only<B: Backend>(be: &B) {
+    let d = Dims::cube(16);
+    let a = ball4(d, [7.0, 7.5, 8.0, 7.5], 4.5);
+    let b = ball4(d, [9.0, 7.0, 8.0, 8.5], 4.5);
+    let run = |tol_finest_max: f32| {
+        let p = Params {
+            levels: Some(2),
+            tol_finest_max,
+            project: false,
+            ..Params::default()
+        };
+        register(be, &a, &b, &p, &mut |_| {}).unwrap()
+    };
+    let off = run(Params::default().tol);
+    let on = run(Params::default().tol_finest_max);
+    let (lo, ln) = (&off.report.levels, &on.report.levels);
+    assert_eq!(lo.len(), 2);
+    let key = |it: &IterationReport| (it.error.to_bits(), it.linear_iters, it.l0_steps);
+    let keys = |l: &LevelReport| l.iterations.iter().map(key).collect::<Vec<_>>();
+    assert_eq!(keys(&lo[0]), keys(&ln[0]), "the coarse level keeps tol");
+    let (fo, fnew) = (&lo[1].iterations, &ln[1].iterations);
+    let k = (1..fo.len())
+        .find(|&k| fo[k - 1].factor > 0.5)
+        .expect("the finest level slows down (a factor above 1/2) before its last iteration");
+    assert_eq!(
+        fo[..k].iter().map(key).collect::<Vec<_>>(),
+        fnew[..k].iter().map(key).collect::<Vec<_>>(),
+        "before a slow iteration the finest level solves at tol"
+    );
+    assert!(
+        fnew[k].linear_iters < fo[k].linear_iters,
+        "after a slow iteration (factor {}) the solve is looser: {} CG iterations, {} at tol",
+        fo[k - 1].factor,
+        fnew[k].linear_iters,
+        fo[k].linear_iters
+    );
+    let (eo, en) = (off.report.final_error, on.report.final_error);
+    assert!(
+        en < 1.2 * eo,
+        "the looser late solves end as close: {en} against {eo}"
+    );
 }
 
 /// L2 is the L0 u-step with v ≡ 0 and β_A = β_S.
@@ -800,13 +848,15 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
         let e1 = l0flow::core::kernels::metric::error(&at1, t);
         // At α = 1 the material lands where it started, so the one-way in-between is
         // W(s, u) but where the splat's collisions (liquid first) or hole filling pick
-        // another source. Measured never worse than the registration and close to it:
-        // within 2·10⁻⁵ relative on the 32⁴ pairs, 1.1–4.8 % lower on the 16⁴ dam break
-        // A→B (40 000 of its 65 536 cells differ slightly), whose whole error there is
-        // under one misaligned cell's (100/N %): closeness is 2 % or a tenth of a cell.
+        // another source. Measured close to it and at most 0.1 % above: within 2·10⁻⁵
+        // relative on the 32⁴ pairs with every solve at `tol`, 1.04·10⁻³ above on the 32⁴
+        // dam break A→B with the finest level's late solves loosened (`tol_finest_max`),
+        // 1.1–4.8 % lower on the 16⁴ dam break A→B (40 000 of its 65 536 cells differ
+        // slightly), whose whole error there is under one misaligned cell's (100/N %):
+        // closeness is 2 % or a tenth of a cell, and never more than 0.2 % above.
         let cell = 100.0 / s.dims().len() as f64;
         assert!(
-            e1 <= e0 * (1.0 + 1e-3) && (e1 - e0).abs() < (0.02 * e0).max(0.1 * cell),
+            e1 <= e0 * (1.0 + 2e-3) && (e1 - e0).abs() < (0.02 * e0).max(0.1 * cell),
             "one-way α = 1 error {e1} vs registration {e0}"
         );
     }
@@ -995,6 +1045,9 @@ macro_rules! backend_suite {
                 [1.0, -1.5, 0.5, 1.0]
             ));
             t!(l2_is_l0_with_v_zero, |be| suite::l2_is_l0_with_v_zero(be));
+            t!(tol_finest_max_loosens_the_finest_level_only, |be| {
+                suite::tol_finest_max_loosens_the_finest_level_only(be)
+            });
             t!(beta_coarse_acts_on_the_coarse_levels_only, |be| {
                 suite::beta_coarse_acts_on_the_coarse_levels_only(be)
             });

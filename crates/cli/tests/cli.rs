@@ -448,12 +448,15 @@ fn ctrl_c_stops_cleanly_and_leaves_no_output() {
         repo().join("data/droplets/A"),
         repo().join("data/droplets/B"),
     );
+    // Solves to 10⁻⁷ (each at its iteration cap) keep the run going well past the signal:
+    // at the default tolerance it can end before it (1.2 s here).
     let child = bin()
         .args(["-q", "register"])
         .arg(&a)
         .arg(&b)
         .arg("-o")
         .arg(&flow)
+        .args(["--tol", "1e-7"])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();

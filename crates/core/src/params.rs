@@ -142,6 +142,16 @@ pub struct Params {
     /// about a fifth less time), their errors 0.96–1.10×, their separate pieces as well
     /// or better covered, their in-betweens within 3 % (`docs/tuning.md` §16).
     pub tol: f32,
+    /// The loosest relative tolerance of the finest level's solves. A finest-level residual
+    /// iteration after one that cut the error by the factor ρ solves to `tol·ρ/(1 − ρ)`,
+    /// between `tol` and this: an inexact step of relative error η leaves the error at
+    /// about `ρ + η(1 − ρ)` of what it was instead of ρ, so where the level has slowed
+    /// (ρ near 1) a looser solve costs it almost nothing, and where it still gains fast
+    /// (ρ ≤ 1/2) the solve stays at `tol`. On the shared pairs the finest level's late
+    /// iterations take 3–7 CG iterations instead of 10–11, their factors within 0.01
+    /// (`docs/tuning.md` §18). The coarse levels keep `tol` (loosened there too, the
+    /// 32⁴ dam break B→A ended 1.26× higher). At or below `tol`: every solve at `tol`.
+    pub tol_finest_max: f32,
     /// Iteration cap of one linear solve.
     pub max_linear_iters: usize,
     /// Damping ω of Jacobi sweeps.
@@ -203,6 +213,7 @@ impl Default for Params {
             beta_coarse: 1.0,
             solver: LinearSolver::Pcg,
             tol: 2e-2,
+            tol_finest_max: 0.1,
             max_linear_iters: 200,
             jacobi_omega: 0.8,
             mg_sweeps: 2,
@@ -256,6 +267,30 @@ impl Params {
         Ok(p)
     }
 
+    /// The relative tolerance of a finest-level solve in a residual iteration after one
+    /// whose error factor (new error / old) was `last_factor` (none on the level's first):
+    /// `tol·ρ/(1 − ρ)` clamped to `[tol, max(tol, tol_finest_max)]` ([`Params::tol_finest_max`]
+    /// says why).
+    ///
+    /// ```
+    /// use l0flow_core::Params;
+    /// let p = Params::default(); // tol 0.02, tol_finest_max 0.1
+    /// assert_eq!(p.finest_tol(None), 0.02);
+    /// assert_eq!(p.finest_tol(Some(0.5)), 0.02);
+    /// assert!((p.finest_tol(Some(0.75)) - 0.06).abs() < 1e-6);
+    /// assert_eq!(p.finest_tol(Some(0.95)), 0.1);
+    /// ```
+    pub fn finest_tol(&self, last_factor: Option<f64>) -> f32 {
+        let top = self.tol.max(self.tol_finest_max);
+        match last_factor {
+            // A factor of 1 or more (no gain, or a discarded iteration) or NaN: the
+            // loosest, as the limit ρ → 1 gives.
+            Some(r) if !(r < 1.0) => top,
+            Some(r) => ((f64::from(self.tol) * r / (1.0 - r)) as f32).clamp(self.tol, top),
+            None => self.tol,
+        }
+    }
+
     /// Checks ranges; returns a message naming the first bad parameter.
     pub fn validate(&self) -> Result<()> {
         let pos = |name: &str, v: f32| {
@@ -275,6 +310,7 @@ impl Params {
         pos("beta_coarse", self.beta_coarse)?;
         pos("beta_max", self.beta_max)?;
         pos("tol", self.tol)?;
+        pos("tol_finest_max", self.tol_finest_max)?;
         pos("project_max_step", self.project_max_step)?;
         pos("stop_factor_coarsest", self.stop_factor_coarsest)?;
         pos("stop_factor", self.stop_factor)?;
@@ -365,5 +401,52 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("stop_factor_finest"), "{e}");
+        for bad in [0.0, -0.1, f32::NAN, f32::INFINITY] {
+            let e = Params {
+                tol_finest_max: bad,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains("tol_finest_max"), "{e}");
+        }
+    }
+
+    /// The finest level's tolerance: `tol` where the level gains fast, `tol·ρ/(1 − ρ)`
+    /// between, the cap where it has stalled (or got worse); off when the cap is `tol`.
+    #[test]
+    fn finest_tol_follows_the_last_factor() {
+        let p = Params::default();
+        let (tol, top) = (p.tol, p.tol_finest_max);
+        assert_eq!(p.finest_tol(None), tol);
+        for r in [0.0, 0.1, 0.3, 0.5] {
+            assert_eq!(p.finest_tol(Some(r)), tol, "ρ = {r}");
+        }
+        let mut last = tol;
+        for r in [0.6, 0.7, 0.8] {
+            let t = p.finest_tol(Some(r));
+            let want = (f64::from(tol) * r / (1.0 - r)) as f32;
+            assert!(
+                (t - want).abs() <= 1e-7 && t > last && t < top,
+                "ρ = {r}: {t}"
+            );
+            last = t;
+        }
+        for r in [0.9, 0.99, 1.0, 1.3, f64::NAN, f64::INFINITY] {
+            assert_eq!(p.finest_tol(Some(r)), top, "ρ = {r}");
+        }
+        let off = Params {
+            tol_finest_max: tol,
+            ..Params::default()
+        };
+        let below = Params {
+            tol_finest_max: tol / 2.0,
+            ..Params::default()
+        };
+        for r in [None, Some(0.2), Some(0.8), Some(0.999), Some(2.0)] {
+            assert_eq!(off.finest_tol(r), tol);
+            assert_eq!(below.finest_tol(r), tol);
+        }
     }
 }

@@ -366,7 +366,19 @@ pub fn register_owned<B: Backend>(
         let mut slow = 0;
         while iterations.len() < params.max_residual_iters && err > 0.0 {
             // A backend error (GPU) explains a numerical failure better than the NaN it left.
-            let it = residual_iteration(be, params, &mut w, err, l)
+            // The finest level's solves loosen as its iterations slow (`tol_finest_max`).
+            let loosened;
+            let level_params = if l == 0 {
+                let tol = params.finest_tol(iterations.last().map(|i: &IterationReport| i.factor));
+                loosened = Params {
+                    tol,
+                    ..params.clone()
+                };
+                &loosened
+            } else {
+                params
+            };
+            let it = residual_iteration(be, level_params, &mut w, err, l)
                 .map_err(|e| be.check().err().unwrap_or(e))?;
             let (accepted, factor) = (it.accepted, it.factor);
             if accepted {

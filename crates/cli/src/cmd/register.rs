@@ -77,6 +77,14 @@ pub struct ParamArgs {
     /// most a v-step kept on the level is not solved (0 = solve every step). Default 0.01.
     #[arg(long)]
     pub l0_min_kept: Option<f32>,
+    /// Relative residual tolerance of the linear solves. Default 0.02.
+    #[arg(long)]
+    pub tol: Option<f32>,
+    /// The loosest relative tolerance of the finest level's linear solves, which loosen
+    /// from --tol as its residual iterations slow (at or below --tol: every solve at
+    /// --tol). Default 0.1.
+    #[arg(long)]
+    pub tol_finest_max: Option<f32>,
     /// Linear solver: pcg (block-Jacobi preconditioned CG), mg (multigrid-preconditioned
     /// CG) or jacobi.
     #[arg(long)]
@@ -129,6 +137,8 @@ impl ParamArgs {
             stop_factor_finest,
             l0_step_factor,
             l0_min_kept,
+            tol,
+            tol_finest_max,
             solver,
             max_residual_iters
         );
