@@ -285,7 +285,7 @@ impl Params {
         match last_factor {
             // A factor of 1 or more (no gain, or a discarded iteration) or NaN: the
             // loosest, as the limit ρ → 1 gives.
-            Some(r) if !(r < 1.0) => top,
+            Some(r) if r >= 1.0 || r.is_nan() => top,
             Some(r) => ((f64::from(self.tol) * r / (1.0 - r)) as f32).clamp(self.tol, top),
             None => self.tol,
         }
