@@ -361,7 +361,7 @@ pub fn register_owned<B: Backend>(
         } else {
             params.stop_factor
         } as f64;
-        let mut iterations = Vec::new();
+        let mut iterations: Vec<IterationReport> = Vec::new();
         let mut err = start_error;
         let mut slow = 0;
         while iterations.len() < params.max_residual_iters && err > 0.0 {
@@ -369,7 +369,7 @@ pub fn register_owned<B: Backend>(
             // The finest level's solves loosen as its iterations slow (`tol_finest_max`).
             let loosened;
             let level_params = if l == 0 {
-                let tol = params.finest_tol(iterations.last().map(|i: &IterationReport| i.factor));
+                let tol = params.finest_tol(iterations.last().map(|i| i.factor));
                 loosened = Params {
                     tol,
                     ..params.clone()
