@@ -14,3 +14,9 @@ pub fn request() {
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::Relaxed)
 }
+
+/// Withdraws a request, so that the next solve runs: for a host process that goes on after
+/// an interrupted solve (the Python package, after it raised `KeyboardInterrupt`).
+pub fn clear() {
+    REQUESTED.store(false, Ordering::SeqCst);
+}

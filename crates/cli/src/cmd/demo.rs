@@ -51,6 +51,7 @@ pub fn run(a: DemoArgs, v: Verbosity) -> anyhow::Result<()> {
                 params: &params,
                 verbosity: v,
                 profile: false,
+                events: None,
             },
         )?;
         let out = a.output.join(format!("{name}.npz"));

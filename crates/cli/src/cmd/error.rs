@@ -44,9 +44,16 @@ struct Measure<'x> {
     streaming: bool,
 }
 
+/// The error of A against B before and, with a flow, after warping A, on the grid measured.
+pub struct Errors {
+    pub initial: Measures,
+    pub after: Option<Measures>,
+    pub dims: Dims,
+}
+
 impl Job for Measure<'_> {
-    type Output = ();
-    fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+    type Output = Errors;
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<Errors> {
         if self.streaming {
             run_streaming(be, self.a, self.flow)
         } else {
@@ -61,7 +68,7 @@ fn run_streaming<B: Backend>(
     be: &B,
     a: &ErrorArgs,
     flow: Option<npy::FlowFile>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Errors> {
     let (mut ra, mut rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
     resolution::check_same_domain(ra.dims(), &a.a, rb.dims(), &a.b)?;
     let identity = VecField4::zeros(Dims::new(1, 1, 1, 1));
@@ -82,21 +89,31 @@ fn run_streaming<B: Backend>(
         }
         _ => None,
     };
-    print_errors(a, initial, after, rb.dims())
+    Ok(Errors {
+        initial,
+        after,
+        dims: rb.dims(),
+    })
 }
 
 pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
+    let flow = a.flow.as_deref().map(npy::read_flow_file).transpose()?;
+    let e = measure(&a, flow)?;
+    print_errors(&a, e)
+}
+
+/// The errors `run` prints, with the flow file (if any) already read.
+pub fn measure(a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<Errors> {
     // The flow file is read once. A flow solved on a coarser grid is measured at full
     // resolution, frame by frame, and so is a flow between takes of different sizes
     // (`register --grid`); without a flow, A and B must match.
-    let flow = a.flow.as_deref().map(npy::read_flow_file).transpose()?;
     let coarse_flow = flow.as_ref().is_some_and(|f| f.full != f.u.dims());
     let sizes_differ = flow.is_some() && {
         let (ra, rb) = (a.load.reader(&a.a)?, a.load.reader(&a.b)?);
         ra.dims() != rb.dims()
     };
     let job = Measure {
-        a: &a,
+        a,
         flow,
         streaming: coarse_flow || sizes_differ,
     };
@@ -104,7 +121,11 @@ pub fn run(a: ErrorArgs) -> anyhow::Result<()> {
 }
 
 /// The same-grid path: the whole animations at once.
-fn run_whole<B: Backend>(be: &B, a: &ErrorArgs, flow: Option<npy::FlowFile>) -> anyhow::Result<()> {
+fn run_whole<B: Backend>(
+    be: &B,
+    a: &ErrorArgs,
+    flow: Option<npy::FlowFile>,
+) -> anyhow::Result<Errors> {
     let (fa, fb) = load_pair(&a.load, &a.a, &a.b)?;
     let initial = Measures::of(&fa.field, &fb.field);
     let after = match (flow, &a.flow) {
@@ -122,32 +143,51 @@ fn run_whole<B: Backend>(be: &B, a: &ErrorArgs, flow: Option<npy::FlowFile>) -> 
         }
         _ => None,
     };
-    print_errors(a, initial, after, fa.field.dims())
+    Ok(Errors {
+        initial,
+        after,
+        dims: fa.field.dims(),
+    })
 }
 
-fn print_errors(
-    a: &ErrorArgs,
-    initial: Measures,
-    after: Option<Measures>,
-    d: Dims,
-) -> anyhow::Result<()> {
-    let last = after.as_ref().unwrap_or(&initial);
+/// The errors as `l0flow error --json` prints them; `a`, `b` and `flow` describe the inputs
+/// (paths, or what the caller held).
+pub fn errors_json(
+    e: &Errors,
+    a: serde_json::Value,
+    b: serde_json::Value,
+    flow: Option<serde_json::Value>,
+) -> serde_json::Value {
+    let (initial, d) = (&e.initial, e.dims);
+    let last = e.after.as_ref().unwrap_or(initial);
+    let mut j = serde_json::json!({
+        "error": last.error,
+        "initial_error": initial.error,
+        "unit": "percent of the 4D domain",
+        "pieces": last.pieces,
+        "initial_pieces": initial.pieces,
+        "dims": {"x": d.nx, "y": d.ny, "z": d.nz, "t": d.nt},
+        "a": a, "b": b,
+    });
+    if let Some(f) = flow {
+        j["flow"] = f;
+    }
+    j
+}
+
+fn print_errors(a: &ErrorArgs, e: Errors) -> anyhow::Result<()> {
     if a.json {
-        let mut j = serde_json::json!({
-            "error": last.error,
-            "initial_error": initial.error,
-            "unit": "percent of the 4D domain",
-            "pieces": last.pieces,
-            "initial_pieces": initial.pieces,
-            "dims": {"x": d.nx, "y": d.ny, "z": d.nz, "t": d.nt},
-            "a": a.a, "b": a.b,
-        });
-        if let Some(p) = &a.flow {
-            j["flow"] = serde_json::json!(p);
-        }
+        let j = errors_json(
+            &e,
+            serde_json::json!(a.a),
+            serde_json::json!(a.b),
+            a.flow.as_ref().map(|p| serde_json::json!(p)),
+        );
         println!("{}", serde_json::to_string_pretty(&j).context("json")?);
         return Ok(());
     }
+    let Errors { initial, after, .. } = e;
+    let last = after.as_ref().unwrap_or(&initial);
     if let Some(e) = &after {
         println!(
             "{:.4} %  (W(A, u) vs B; A vs B: {:.4} %, {:.1}% of it)",

@@ -135,6 +135,7 @@ fn register(
             params,
             verbosity: v,
             profile: false,
+            events: None,
         },
     )
 }

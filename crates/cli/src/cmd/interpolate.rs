@@ -339,17 +339,94 @@ fn stream_on<B: Backend>(
 }
 
 pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
-    if let Some(bad) = a.alpha.iter().find(|x| !(0.0..=1.0).contains(*x)) {
-        anyhow::bail!("--alpha {bad} is outside [0, 1]");
-    }
-    // Each flow file is read once, the two side by side (a 64⁴ flow is 268 MB). Flows
-    // solved on a coarser grid (which may map takes of different sizes) take the
-    // streaming path; so does --stream.
+    check_alphas(&a.alpha)?;
+    // Each flow file is read once, the two side by side (a 64⁴ flow is 268 MB).
     let (fab, fba) = rayon::join(
         || npy::read_flow_file(&a.flow_ab),
         || a.flow_ba.as_deref().map(npy::read_flow_file).transpose(),
     );
-    let (fab, fba) = (fab?, fba?);
+    run_with_flows(a, v, fab?, fba?)
+}
+
+/// Every weight in [0, 1], or an error naming the first that is not.
+pub fn check_alphas(alphas: &[f32]) -> anyhow::Result<()> {
+    if let Some(bad) = alphas.iter().find(|x| !(0.0..=1.0).contains(*x)) {
+        anyhow::bail!("--alpha {bad} is outside [0, 1]");
+    }
+    Ok(())
+}
+
+/// One in-between made in memory, its volume kept (or not), with the per-frame liquid
+/// volumes (cells) that `interpolate.json` reports.
+pub struct InBetween {
+    pub alpha: f32,
+    pub field: Field4,
+    /// Liquid cells per frame as the scheme made them.
+    pub volume_before_keep: Vec<u64>,
+    /// Liquid cells per frame as written.
+    pub volume_cells: Vec<u64>,
+    /// (1 − α)·V_A + α·V_B per frame.
+    pub volume_target: Vec<f64>,
+    /// The level-set shift of each frame, when the volume was kept.
+    pub level_set_offsets: Option<Vec<f32>>,
+}
+
+/// The in-betweens of two same-grid animations at each α, on the chosen backend, each
+/// frame's volume kept at (1 − α)·V_A + α·V_B when `keep_volume`.
+#[allow(clippy::too_many_arguments)]
+pub fn make_inbetweens(
+    backend: BackendChoice,
+    a: &Field4,
+    b: &Field4,
+    u12: &VecField4,
+    u21: Option<&VecField4>,
+    alphas: &[f32],
+    scheme: Scheme,
+    keep_volume: bool,
+) -> anyhow::Result<Vec<InBetween>> {
+    check_alphas(alphas)?;
+    let fields = with_backend(
+        backend,
+        InterpJob {
+            a,
+            b,
+            u12,
+            u21,
+            alphas,
+            scheme,
+        },
+    )?;
+    let (va, vb) = (volume::frame_volumes(a), volume::frame_volumes(b));
+    Ok(alphas
+        .iter()
+        .zip(fields)
+        .map(|(&alpha, mut field)| {
+            let want = volume::blended_volumes(&va, &vb, alpha);
+            let before = volume::frame_volumes(&field);
+            let offsets =
+                keep_volume.then(|| volume::keep_volume(&mut field, &want, volume::MAX_SHIFT));
+            InBetween {
+                alpha,
+                volume_cells: volume::frame_volumes(&field),
+                field,
+                volume_before_keep: before,
+                volume_target: want,
+                level_set_offsets: offsets,
+            }
+        })
+        .collect())
+}
+
+/// `run` with the flow files already read (the Python package hands over flows it holds).
+pub fn run_with_flows(
+    a: InterpolateArgs,
+    v: Verbosity,
+    fab: npy::FlowFile,
+    fba: Option<npy::FlowFile>,
+) -> anyhow::Result<()> {
+    check_alphas(&a.alpha)?;
+    // Flows solved on a coarser grid (which may map takes of different sizes) take the
+    // streaming path; so does --stream.
     let coarse = |f: &npy::FlowFile| f.full != f.u.dims();
     let mut stream =
         a.stream || a.output_frames.is_some() || coarse(&fab) || fba.as_ref().is_some_and(coarse);
@@ -371,26 +448,21 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         _ => None,
     };
     ensure_dir(&a.output)?;
-    let mut fields = with_backend(
+    let made = make_inbetweens(
         a.backend,
-        InterpJob {
-            a: &fa.field,
-            b: &fb.field,
-            u12: &u12,
-            u21: u21.as_ref(),
-            alphas: &a.alpha,
-            scheme: a.scheme,
-        },
+        &fa.field,
+        &fb.field,
+        &u12,
+        u21.as_ref(),
+        &a.alpha,
+        a.scheme,
+        keep_volume,
     )?;
     let first = if fa.source.folder.is_some() {
         fa.source.first_frame
     } else {
         1
     };
-    let (va, vb) = (
-        volume::frame_volumes(&fa.field),
-        volume::frame_volumes(&fb.field),
-    );
     let vdb_opts = (a.format == Format::Vdb)
         .then(|| {
             a.vdb
@@ -398,16 +470,13 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
         })
         .transpose()?;
     let mut report = Vec::new();
-    for (al, f) in a.alpha.iter().zip(fields.iter_mut()) {
-        let want = volume::blended_volumes(&va, &vb, *al);
-        let before = volume::frame_volumes(f);
-        let offsets = keep_volume.then(|| volume::keep_volume(f, &want, volume::MAX_SHIFT));
-        let got = volume::frame_volumes(f);
+    for m in &made {
+        let al = m.alpha;
         let p = match &vdb_opts {
-            Some(o) => write_vdb_sequence(&a.output.join(alpha_name(*al)), f, first, o)?,
-            None => write_result(&a.output, a.format, *al, f, first)?,
+            Some(o) => write_vdb_sequence(&a.output.join(alpha_name(al)), &m.field, first, o)?,
+            None => write_result(&a.output, a.format, al, &m.field, first)?,
         };
-        let (mean, worst) = volume::deviation(&got, &want);
+        let (mean, worst) = volume::deviation(&m.volume_cells, &m.volume_target);
         if v != Verbosity::Quiet {
             println!(
                 "alpha {al:.2} ({}, {} scheme): {}  volume vs (1 − α)·V_A + α·V_B: mean {:+.1} %, worst frame {:.1} %{}",
@@ -423,10 +492,10 @@ pub fn run(a: InterpolateArgs, v: Verbosity) -> anyhow::Result<()> {
             "alpha": al,
             "written": p,
             "frames": (0..d.nt).map(|t| first as usize + t).collect::<Vec<_>>(),
-            "volume_cells": got,
-            "volume_before_keep": before,
-            "volume_target": want,
-            "level_set_offsets": offsets,
+            "volume_cells": m.volume_cells,
+            "volume_before_keep": m.volume_before_keep,
+            "volume_target": m.volume_target,
+            "level_set_offsets": m.level_set_offsets,
         }));
     }
     let json = serde_json::json!({

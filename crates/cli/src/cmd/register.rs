@@ -7,7 +7,7 @@ use clap::Args;
 use std::borrow::Cow;
 
 use l0flow_core::io::{atomic, npy};
-use l0flow_core::pipeline::{self, Registration};
+use l0flow_core::pipeline::{self, Event, Registration};
 use l0flow_core::profile::{KernelTotals, Profiled};
 use l0flow_core::{
     resolution, Backend, Dims, Field4, GradientChoice, LinearSolver, Method, Params,
@@ -206,17 +206,33 @@ fn parse_grid(s: &str) -> Result<Dims, String> {
     resolution::parse_grid(s)
 }
 
+/// Where a registration solves: on the inputs' own grid, on a given grid, or on the
+/// largest grid of the source's proportions with at most so many cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolveGrid {
+    /// `--grid`.
+    pub grid: Option<Dims>,
+    /// `--max-cells`.
+    pub max_cells: Option<usize>,
+}
+
 /// Source and target on the grid to solve on, and the source's full-resolution grid.
-fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4, Dims)> {
-    if a.grid.is_none() && a.max_cells.is_none() {
-        let (src, tgt) = load_pair(&a.load, &a.src, &a.tgt)?;
+pub fn load_inputs(
+    src_path: &Path,
+    tgt_path: &Path,
+    load: &LoadArgs,
+    solve: SolveGrid,
+    v: Verbosity,
+) -> anyhow::Result<(Field4, Field4, Dims)> {
+    if solve.grid.is_none() && solve.max_cells.is_none() {
+        let (src, tgt) = load_pair(load, src_path, tgt_path)?;
         let full = src.field.dims();
         return Ok((src.field, tgt.field, full));
     }
-    let (mut rs, mut rt) = (a.load.reader(&a.src)?, a.load.reader(&a.tgt)?);
+    let (mut rs, mut rt) = (load.reader(src_path)?, load.reader(tgt_path)?);
     let full = rs.dims();
-    resolution::check_same_domain(full, &a.src, rt.dims(), &a.tgt)?;
-    let grid = match (a.grid, a.max_cells) {
+    resolution::check_same_domain(full, src_path, rt.dims(), tgt_path)?;
+    let grid = match (solve.grid, solve.max_cells) {
         (Some(g), _) => g,
         (None, Some(n)) => resolution::grid_for_max_cells(full, n),
         (None, None) => unreachable!("checked above"),
@@ -230,9 +246,9 @@ fn load_inputs(a: &RegisterArgs, v: Verbosity) -> anyhow::Result<(Field4, Field4
     if v != Verbosity::Quiet {
         eprintln!(
             "resampling {} ({}) and {} ({}) onto the solve grid {grid}",
-            a.src.display(),
+            src_path.display(),
             full,
-            a.tgt.display(),
+            tgt_path.display(),
             rt.dims()
         );
     }
@@ -252,7 +268,13 @@ pub struct RegisterJob<'a> {
     pub verbosity: Verbosity,
     /// Time every kernel ([`l0flow_core::profile::Profiled`]) and print the totals.
     pub profile: bool,
+    /// Where the solve's progress events go instead of the command line's display
+    /// ([`progress`]): a caller with a display of its own (the Python package).
+    pub events: Option<EventSink<'a>>,
 }
+
+/// A receiver of a registration's progress events.
+pub type EventSink<'a> = Box<dyn for<'e> FnMut(Event<'e>) + Send + 'a>;
 
 impl Job for RegisterJob<'_> {
     type Output = Registration;
@@ -264,7 +286,10 @@ impl Job for RegisterJob<'_> {
                 method_name(self.params.method)
             );
         }
-        let mut on_event = progress(self.verbosity);
+        let mut on_event: EventSink<'_> = match self.events {
+            Some(sink) => sink,
+            None => Box::new(progress(self.verbosity)),
+        };
         let (source, target) = (self.source.into_owned(), self.target.into_owned());
         if !self.profile {
             return Ok(pipeline::register_owned(
@@ -325,11 +350,11 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        anyhow::bail!(
-            "{}: output folder {} does not exist",
-            path.display(),
-            dir.display()
-        );
+        return Err(l0flow_core::Error::file(
+            path,
+            format!("output folder {} does not exist", dir.display()),
+        )
+        .into());
     }
     let probe = atomic::temp_path(&path.with_extension("probe"));
     std::fs::write(&probe, b"")
@@ -338,15 +363,49 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Records in the report where the inputs came from (paths, when they were files) and the
+/// source's full-resolution grid when the solve ran on a coarser one.
+pub fn describe_inputs(reg: &mut Registration, src: Option<&Path>, tgt: Option<&Path>, full: Dims) {
+    reg.report.source = src.map(|p| p.display().to_string());
+    reg.report.target = tgt.map(|p| p.display().to_string());
+    if full != reg.u.dims() {
+        reg.report.full_dims = Some(full);
+    }
+}
+
 /// Writes `u` (mapping a source of `full` cells) and its report next to each other. A
 /// flow solved on a coarser grid carries the refinement to run when it is applied at full
 /// resolution ([`resolution::Refine::for_registration`]).
 pub fn write_registration(out: &Path, reg: &Registration, full: Dims) -> anyhow::Result<PathBuf> {
     let refine = resolution::Refine::for_registration(&reg.report.params, full, reg.u.dims());
-    npy::write_flow_for(out, &reg.u, full, refine)?;
-    let rp = report_path(out);
     let json = serde_json::to_string_pretty(&reg.report)?;
-    atomic::write_bytes(&rp, json.as_bytes())?;
+    write_flow(out, &reg.u, full, refine, Some(&json))
+}
+
+/// The flow file a registration makes: `u`, the source's full grid, and the refinement
+/// to run when it is applied there.
+pub fn flow_file(reg: Registration, full: Dims) -> npy::FlowFile {
+    npy::FlowFile {
+        refine: resolution::Refine::for_registration(&reg.report.params, full, reg.u.dims()),
+        u: reg.u,
+        full,
+    }
+}
+
+/// Writes a flow file (`u` mapping a source of `full` cells, with its refinement) and,
+/// when there is one, its JSON report next to it (`a2b.json`); returns the report's path.
+pub fn write_flow(
+    out: &Path,
+    u: &l0flow_core::VecField4,
+    full: Dims,
+    refine: Option<resolution::Refine>,
+    report: Option<&str>,
+) -> anyhow::Result<PathBuf> {
+    npy::write_flow_for(out, u, full, refine)?;
+    let rp = report_path(out);
+    if let Some(json) = report {
+        atomic::write_bytes(&rp, json.as_bytes())?;
+    }
     Ok(rp)
 }
 
@@ -356,8 +415,11 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
         anyhow::bail!("{}: the flow file must end in .npz", a.output.display());
     }
     check_output_file(&a.output)?;
-    let (src, tgt, full) = load_inputs(&a, v)?;
-    let solve_dims = src.dims();
+    let solve = SolveGrid {
+        grid: a.grid,
+        max_cells: a.max_cells,
+    };
+    let (src, tgt, full) = load_inputs(&a.src, &a.tgt, &a.load, solve, v)?;
     // The inputs go to the solve; only a preview needs them afterwards (and then pays
     // for a copy).
     let (keep, source, target) = if a.preview.is_some() {
@@ -373,13 +435,10 @@ pub fn run(a: RegisterArgs, v: Verbosity) -> anyhow::Result<()> {
             params: &params,
             verbosity: v,
             profile: a.profile,
+            events: None,
         },
     )?;
-    reg.report.source = Some(a.src.display().to_string());
-    reg.report.target = Some(a.tgt.display().to_string());
-    if full != solve_dims {
-        reg.report.full_dims = Some(full);
-    }
+    describe_inputs(&mut reg, Some(&a.src), Some(&a.tgt), full);
     let rp = write_registration(&a.output, &reg, full)?;
     if let (Some(sheet), Some((src, tgt))) = (&a.preview, &keep) {
         let warped = reg.warped(src);

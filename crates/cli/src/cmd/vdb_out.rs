@@ -61,6 +61,18 @@ pub struct VdbOutArgs {
     pub origin: Option<Vec<f64>>,
 }
 
+impl Default for VdbOutArgs {
+    /// The options with no `--vdb-*` flag given (the defaults stay with the flags).
+    fn default() -> Self {
+        #[derive(clap::Parser)]
+        struct Line {
+            #[command(flatten)]
+            vdb: VdbOutArgs,
+        }
+        <Line as clap::Parser>::parse_from(["vdb"]).vdb
+    }
+}
+
 impl VdbOutArgs {
     /// The writer's options for frames of `dims` cells made from an input placed at
     /// `source` (None: not OpenVDB), whose cells are `grow` times smaller than the output's
