@@ -7,8 +7,22 @@ pub mod alloc;
 pub mod backend;
 pub mod cmd;
 pub mod output;
+pub mod reference;
 
 use clap::Parser;
+
+/// What `l0flow --version` prints after the name: the crate version and the git commit it
+/// was built from (`unknown` when built outside a checkout without `L0FLOW_COMMIT`; see
+/// `build.rs`), e.g. `0.1.0 (commit 1a2b3c4d5)`.
+pub const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("L0FLOW_COMMIT"),
+    ")"
+);
+
+/// The git commit this build came from (short hash), or `unknown`.
+pub const COMMIT: &str = env!("L0FLOW_COMMIT");
 
 /// Runs `l0flow` with these arguments; returns the process exit code.
 pub fn main_with_args<I, T>(args: I) -> i32

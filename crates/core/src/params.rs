@@ -3,7 +3,7 @@
 //!
 //! Units: ψ is a signed distance in cells of the grid it lives on, so the weights below
 //! are for data in cells and are the same at every pyramid level. The defaults were
-//! chosen by measurement on the shared mantaflow pairs; `docs/tuning.md` holds the table.
+//! chosen by measurement on real Blender/mantaflow bakes; `docs/defaults.md` holds the table.
 
 use serde::{Deserialize, Serialize};
 
@@ -13,13 +13,13 @@ use crate::error::{Error, Result};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// The paper's L0 gradient regulariser, by half-quadratic splitting (SPEC §4.2).
+    /// The paper's L0 gradient regulariser, by half-quadratic splitting (docs/method.md §4.2).
     L0,
-    /// Thuerey's L2 smoothness (SPEC §4.1), the baseline.
+    /// Thuerey's L2 smoothness (docs/method.md §4.1), the baseline.
     L2,
 }
 
-/// Which gradient linearises the data term (SPEC §3).
+/// Which gradient linearises the data term (docs/method.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GradientChoice {
@@ -72,9 +72,9 @@ pub struct Params {
     pub gradient: GradientChoice,
     /// Pyramid levels; `None` halves until the shortest axis would drop below 8.
     pub levels: Option<usize>,
-    /// Narrow band half-width `b` in cells of each level (SPEC §1).
+    /// Narrow band half-width `b` in cells of each level (docs/method.md §1).
     pub band: f32,
-    /// Re-distance the inputs (SPEC §1, [`crate::levelset::redistance`]): a signed
+    /// Re-distance the inputs (docs/method.md §1, [`levelset::redistance`](mod@crate::levelset::redistance)): a signed
     /// distance rebuilt per frame far beyond the narrow band a cache stores, on every
     /// coarse pyramid level (and the finest with `redistance_finest`), so that the coarse
     /// levels still see a band of `band` cells. `false` (`--no-redistance`) registers the
@@ -87,7 +87,7 @@ pub struct Params {
     /// re-distanced from its own restriction either way). `false` (the default) solves the
     /// finest level on the inputs as stored: the coarse levels find the large motion, and
     /// the finest aligns the stored band only — measured at 64⁴ as good or better on the
-    /// error and the pieces, and 2× faster (docs/tuning.md §10).
+    /// error and the pieces, and 2× faster (docs/defaults.md §4).
     pub redistance_finest: bool,
     /// `β_S`: for L2 the smoothness weight, for L0 the weight of the count of non-zero
     /// Jacobians (the v-step threshold is `β_S/β_A`). The two play different roles, so
@@ -100,7 +100,7 @@ pub struct Params {
     /// Growth of `β_A` per half-quadratic step (L0). `κ > 1` is the paper's continuation
     /// towards the L0 energy; `κ = 1` (the default) alternates v- and u-steps at the fixed
     /// weight `β_A0`, which minimises the truncated quadratic `Σ min(β_A |J|², β_S)` — the
-    /// L0 count's robust relaxation (`docs/tuning.md` §8 has the measurements).
+    /// L0 count's robust relaxation (`docs/defaults.md` §5 has the measurements).
     pub kappa: f32,
     /// Largest `β_A` (L0): the half-quadratic loop stops past it (no effect at κ = 1).
     pub beta_max: f32,
@@ -112,19 +112,19 @@ pub struct Params {
     /// the increment's last (kept when it is the best). The steps after the first cost a
     /// guard warp and a few CG iterations each and gain fractions of a percent once the
     /// kept cells settle, where a fresh residual iteration (re-linearised) gains several
-    /// percent; 1 runs every step while the error falls (`docs/tuning.md` §13).
+    /// percent; 1 runs every step while the error falls (`docs/defaults.md` §8).
     pub l0_step_factor: f32,
     /// A half-quadratic step after an increment's first whose v-step keeps fewer cells
     /// than this share of the most any v-step kept on the level so far is not solved:
     /// the increment ends with its best step so far. Such a step differs from the
     /// increment's first (`v = 0`) on those few cells only, and so solves nearly the
     /// same system again, at the cost of a right-hand side, a residual, a few CG
-    /// iterations, a composition, a warp and an error (`docs/tuning.md` §17). 0 solves
+    /// iterations, a composition, a warp and an error (`docs/defaults.md` §8). 0 solves
     /// every step.
     pub l0_min_kept: f32,
     /// How many of the finest pyramid levels run the L0 half-quadratic steps (L0). The
     /// coarser levels take the first step only, with `v = 0`: the L2 increment at weight
-    /// `β_A0`, whose smoothness finds the large motion (`docs/tuning.md` §8). 1 = the finest
+    /// `β_A0`, whose smoothness finds the large motion (`docs/defaults.md` §5). 1 = the finest
     /// level only (the default); a number ≥ the level count = every level.
     pub l0_levels: usize,
     /// The smoothness weight of the levels coarser than `l0_levels` (L0): their one step
@@ -132,7 +132,7 @@ pub struct Params {
     /// level's, so that the coarse levels find the large motion as one smooth field and
     /// the finest level's steps add the detail: in-betweens 19–25 % closer to the
     /// simulated half-way take on the droplets, registrations as close or closer, at
-    /// about the finest level's cost (`docs/tuning.md` §14; 4 lost the droplets' drop).
+    /// about the finest level's cost (`docs/defaults.md` §6; 4 lost the droplets' drop).
     pub beta_coarse: f32,
     /// Linear solver of the u-step.
     pub solver: LinearSolver,
@@ -140,7 +140,7 @@ pub struct Params {
     /// by the next residual iteration, so it need not be solved tightly: at 2e-2 rather
     /// than 1e-2 the shared pairs take 23–30 % fewer CG iterations (64⁴ droplets A→B in
     /// about a fifth less time), their errors 0.96–1.10×, their separate pieces as well
-    /// or better covered, their in-betweens within 3 % (`docs/tuning.md` §16).
+    /// or better covered, their in-betweens within 3 % (`docs/defaults.md` §9).
     pub tol: f32,
     /// The loosest relative tolerance of the finest level's solves. A finest-level residual
     /// iteration after one that cut the error by the factor ρ solves to `tol·ρ/(1 − ρ)`,
@@ -149,7 +149,7 @@ pub struct Params {
     /// (ρ near 1) a looser solve costs it almost nothing, and where it still gains fast
     /// (ρ ≤ 1/2) the solve stays at `tol`. On the shared pairs the finest level's late
     /// iterations take 3–7 CG iterations instead of 10–11, their factors within 0.01
-    /// (`docs/tuning.md` §18). The coarse levels keep `tol` (loosened there too, the
+    /// (`docs/defaults.md` §9). The coarse levels keep `tol` (loosened there too, the
     /// 32⁴ dam break B→A ended 1.26× higher). At or below `tol`: every solve at `tol`.
     pub tol_finest_max: f32,
     /// Iteration cap of one linear solve.
@@ -171,7 +171,7 @@ pub struct Params {
     /// Its iterations are what a registration costs (each one 16× the level above's), so
     /// it stops on a larger gain than the levels above it: at 0.92 rather than 0.95 the
     /// shared 64⁴ pairs register in 18 % less time, their errors 1.00–1.06×, their
-    /// in-betweens the same to 0.1 % (`docs/tuning.md` §12; 0.90 saved more but stopped
+    /// in-betweens the same to 0.1 % (`docs/defaults.md` §7; 0.90 saved more but stopped
     /// a 32⁴ level just before its motion unlocked).
     pub stop_factor_finest: f32,
     /// Residual iterations the coarsest level always gets (unless one is rejected).
@@ -180,10 +180,10 @@ pub struct Params {
     /// the coarsest level's forced iterations do not count), and at once when an
     /// iteration is rejected. 1 is the paper's rule (the first slow iteration ends the
     /// level); the default, 2, lets a level go on through one slow iteration, after which
-    /// the motion often unlocks again (`docs/tuning.md` §8: errors up to 7.7× lower, never
+    /// the motion often unlocks again (`docs/defaults.md` §7: errors up to 7.7× lower, never
     /// higher, for both methods).
     pub stop_patience: usize,
-    /// Run the projection step after the last level (SPEC §5).
+    /// Run the projection step after the last level (docs/method.md §5).
     pub project: bool,
     /// Projection passes (each accepted only if the error falls).
     pub project_iters: usize,
@@ -230,9 +230,9 @@ impl Default for Params {
     }
 }
 
-/// Default `β_S` of L2 (smoothness weight), measured: `docs/tuning.md`.
+/// Default `β_S` of L2 (smoothness weight), measured: `docs/defaults.md`.
 pub const DEFAULT_BETA_S_L2: f32 = 0.5;
-/// Default `β_S` of L0 (count weight), measured: `docs/tuning.md`.
+/// Default `β_S` of L0 (count weight), measured: `docs/defaults.md`.
 pub const DEFAULT_BETA_S_L0: f32 = 0.05;
 
 impl Params {

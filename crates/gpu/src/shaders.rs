@@ -1,4 +1,5 @@
-//! The WGSL sources: one file per kernel family in the workspace's `shaders/`, each
+//! The WGSL sources: one file per kernel family in the workspace's `shaders/` (read
+//! through the crate's `shaders` link, so that the packaged crate carries them), each
 //! compiled with the shared prelude `common.wgsl` prepended, and their reflection: naga
 //! parses and validates each module (no GPU involved) and reports, per entry point, its
 //! workgroup size and the `@group(0) @binding(n)` buffers it uses with their address
@@ -6,39 +7,27 @@
 //! this reflection ([`crate::registry`] says which kernel is which).
 
 /// The shared prelude.
-pub const COMMON: &str = include_str!("../../../shaders/common.wgsl");
+pub const COMMON: &str = include_str!("../shaders/common.wgsl");
 
 /// (file name, source) of every kernel file.
 pub const FILES: &[(&str, &str)] = &[
-    ("band.wgsl", include_str!("../../../shaders/band.wgsl")),
-    ("blend.wgsl", include_str!("../../../shaders/blend.wgsl")),
-    ("cg.wgsl", include_str!("../../../shaders/cg.wgsl")),
-    (
-        "half_cg.wgsl",
-        include_str!("../../../shaders/half_cg.wgsl"),
-    ),
-    (
-        "compose.wgsl",
-        include_str!("../../../shaders/compose.wgsl"),
-    ),
-    ("dot.wgsl", include_str!("../../../shaders/dot.wgsl")),
-    ("grad.wgsl", include_str!("../../../shaders/grad.wgsl")),
-    ("metric.wgsl", include_str!("../../../shaders/metric.wgsl")),
-    (
-        "project.wgsl",
-        include_str!("../../../shaders/project.wgsl"),
-    ),
-    ("reduce.wgsl", include_str!("../../../shaders/reduce.wgsl")),
-    (
-        "resample.wgsl",
-        include_str!("../../../shaders/resample.wgsl"),
-    ),
-    ("rhs.wgsl", include_str!("../../../shaders/rhs.wgsl")),
-    ("splat.wgsl", include_str!("../../../shaders/splat.wgsl")),
-    ("ustep.wgsl", include_str!("../../../shaders/ustep.wgsl")),
-    ("vecops.wgsl", include_str!("../../../shaders/vecops.wgsl")),
-    ("vstep.wgsl", include_str!("../../../shaders/vstep.wgsl")),
-    ("warp.wgsl", include_str!("../../../shaders/warp.wgsl")),
+    ("band.wgsl", include_str!("../shaders/band.wgsl")),
+    ("blend.wgsl", include_str!("../shaders/blend.wgsl")),
+    ("cg.wgsl", include_str!("../shaders/cg.wgsl")),
+    ("half_cg.wgsl", include_str!("../shaders/half_cg.wgsl")),
+    ("compose.wgsl", include_str!("../shaders/compose.wgsl")),
+    ("dot.wgsl", include_str!("../shaders/dot.wgsl")),
+    ("grad.wgsl", include_str!("../shaders/grad.wgsl")),
+    ("metric.wgsl", include_str!("../shaders/metric.wgsl")),
+    ("project.wgsl", include_str!("../shaders/project.wgsl")),
+    ("reduce.wgsl", include_str!("../shaders/reduce.wgsl")),
+    ("resample.wgsl", include_str!("../shaders/resample.wgsl")),
+    ("rhs.wgsl", include_str!("../shaders/rhs.wgsl")),
+    ("splat.wgsl", include_str!("../shaders/splat.wgsl")),
+    ("ustep.wgsl", include_str!("../shaders/ustep.wgsl")),
+    ("vecops.wgsl", include_str!("../shaders/vecops.wgsl")),
+    ("vstep.wgsl", include_str!("../shaders/vstep.wgsl")),
+    ("warp.wgsl", include_str!("../shaders/warp.wgsl")),
 ];
 
 /// The full source of one kernel file: the prelude, then the file.

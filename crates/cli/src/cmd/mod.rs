@@ -25,7 +25,7 @@ use crate::output::Verbosity;
 /// Register two liquid (or smoke) simulations in space-time and make in-between animations,
 /// without re-simulating.
 #[derive(Debug, Parser)]
-#[command(name = "l0flow", version, about, long_about = None, propagate_version = true)]
+#[command(name = "l0flow", version = crate::VERSION, long_about = None, propagate_version = true)]
 pub struct Cli {
     /// Worker threads (default: all cores).
     #[arg(long, global = true, value_name = "N")]
@@ -56,7 +56,7 @@ impl Cli {
 pub enum Command {
     /// Describe an animation: size, frames, value range, format, grid type.
     Info(info::InfoArgs),
-    /// The SPEC §6 error between two animations (percent of the 4D domain misaligned).
+    /// The misalignment error between two animations (percent of the 4D domain).
     Error(error::ErrorArgs),
     /// Register SRC onto TGT: writes the deformation (.npz) and a report (.json).
     Register(register::RegisterArgs),
@@ -74,6 +74,9 @@ pub enum Command {
     Mesh(mesh::MeshArgs),
     /// Reproduce the paper's evaluation (tables, convergence plot, contact sheets).
     Experiment(experiment::ExperimentArgs),
+    /// Print the command-line reference as Markdown (docs/cli.md).
+    #[command(hide = true)]
+    HelpMarkdown,
 }
 
 /// Options shared by every command that reads animations.
@@ -151,6 +154,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Resample(a) => resample::run(a, v),
         Command::Mesh(a) => mesh::run(a, v),
         Command::Experiment(a) => experiment::run(a, v),
+        Command::HelpMarkdown => {
+            print!("{}", crate::reference::markdown());
+            Ok(())
+        }
     }
 }
 

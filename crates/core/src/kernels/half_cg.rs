@@ -1,4 +1,4 @@
-//! PCG's kernels on 16-bit vectors (SPEC §4.3): the operator, the residual, the
+//! PCG's kernels on 16-bit vectors (docs/method.md §4.3): the operator, the residual, the
 //! preconditioner, the fused update and `d = z + β d`, with `r`, `z`, `d`, `q` stored as
 //! IEEE binary16 ([`HalfVecField4`]), `x`, `b` and `g` as f32, and every operation in f32.
 //! Twin of `shaders/half_cg.wgsl`.
@@ -6,9 +6,9 @@
 //! Why: PCG is most of a registration, and its kernels are bound by memory traffic; f16
 //! storage moves 144 bytes a cell an iteration instead of 224. It takes the same
 //! iterations as f32 storage, and a 64⁴ iteration 110–118 ms instead of 147 ms on the
-//! 2-core development machine (BENCHMARKS.md, sessions 19 and 20).
+//! 2-core development machine (measured 2026-12-20 and 2026-12-22).
 //!
-//! Each kernel is written once, over [`Lanes`] (eight f32 lanes): [`Portable`] is plain
+//! Each kernel is written once, over `Lanes` (eight f32 lanes): `Portable` is plain
 //! Rust, `Avx` (x86-64) the same operations in AVX2 registers with F16C conversions, so
 //! both give the same bits (IEEE f32 operations without fused multiply-adds, and
 //! round-to-nearest-even conversions, in the same order). A kernel walks each (t, z)
@@ -16,9 +16,9 @@
 //! and streams a few arrays a pass — each component's neighbour sums, then the operator;
 //! `x` and `r` a component at a time, then `g`, then `z` — so that a run's scratch stays
 //! in the caches: streaming all 28 component arrays in one loop was no faster than f32
-//! (BENCHMARKS.md, session 19). Rows of a multiple of eight cells take a whole-block form
+//! (measured 2026-12-20). Rows of a multiple of eight cells take a whole-block form
 //! without the partial block's tests (a bounds test on every load made the first version
-//! slower than f32, session 20); it gives the partial-block form's bits. Reductions add each block's lanes into eight
+//! slower than f32); it gives the partial-block form's bits. Reductions add each block's lanes into eight
 //! f32 lane sums per plane (per component, in row order, where a pass runs a component
 //! at a time), then the plane's lanes in f64, then the planes in order, so results
 //! depend neither on the number of threads nor on the run length.
@@ -375,8 +375,7 @@ macro_rules! avx_kernel {
 }
 
 /// Cells a run of rows holds, at most: its scratch (ten runs of f32, 80 KiB) stays in the
-/// second-level cache; runs of 512 and 1024 cells were no faster (BENCHMARKS.md, session
-/// 20).
+/// second-level cache; runs of 512 and 1024 cells were no faster (measured 2026-12-22).
 const RUN_CELLS: usize = 2048;
 
 /// The (t, z) planes next to plane `k` along z and t that exist, in axis order

@@ -1,5 +1,5 @@
 //! Conjugate gradients preconditioned by a geometric multigrid V-cycle on the u-step
-//! operator (SPEC §4.3's "stronger preconditioner"), over [`Backend`].
+//! operator (docs/method.md §4.3), over [`Backend`].
 //!
 //! The V-cycle: `ν` damped block-Jacobi sweeps (ω = [`OMEGA`]) before and after the
 //! coarse correction; residuals restricted by averaging the 2⁴ children; corrections
@@ -10,8 +10,8 @@
 //! prolongation's transpose, so the outer iteration is flexible CG (Polak–Ribière β),
 //! which tolerates a slightly non-symmetric preconditioner.
 //!
-//! Measured on the 64⁴ droplets system (`examples/multigrid_preconditioner.rs`,
-//! BENCHMARKS.md): 4–10× fewer iterations than block-Jacobi PCG for the same residual.
+//! Measured on the 64⁴ droplets system (`examples/multigrid_preconditioner.rs`):
+//! 4–10× fewer iterations than block-Jacobi PCG for the same residual.
 //!
 //! Scratch: the fine level uses the solve's [`F32Work`] (`z` and `q` take turns as the
 //! smoother's iterate); the coarse levels own theirs ([`Hierarchy`], ≈ 1/15 of a fine
@@ -169,7 +169,7 @@ fn vcycle<B: Backend>(
 }
 
 /// Solves `A x = b` to `|r| ≤ tol·|b|` or `max_iter` iterations from `x`, with flexible
-/// CG preconditioned by [`vcycle`] (`nu` sweeps before and after each correction).
+/// CG preconditioned by `vcycle` (`nu` sweeps before and after each correction).
 #[allow(clippy::too_many_arguments)]
 pub fn mg_pcg<B: Backend>(
     be: &B,

@@ -1,5 +1,5 @@
 //! Preconditioned conjugate gradients with the block-Jacobi (Sherman–Morrison)
-//! preconditioner (SPEC §4.3), over [`Backend`]. Three kernel passes per iteration:
+//! preconditioner (docs/method.md §4.3), over [`Backend`]. Three kernel passes per iteration:
 //! `q = A d` (+ `d·q`), the fused update (`x`, `r`, `z = M⁻¹ r`, + `r·z`, `r·r`), and
 //! `d = z + β d`. The iterations run in batches ([`LinearOps::cg_iterations`]) so that a
 //! device backend reads its scalars back once per batch.
@@ -9,7 +9,7 @@
 //! 224, and these kernels are bound by memory traffic. The 16-bit vectors hold their
 //! values divided by a power of two near `b`'s RMS (exact scaling), so the precision
 //! does not depend on the units of the inputs. On the u-step's systems this converges in
-//! the same number of iterations as f32 storage (BENCHMARKS.md, session 19).
+//! the same number of iterations as f32 storage (measured 2026-12-20).
 
 use super::{PcgWork, SolveStats};
 use crate::backend::{Backend, CgBatch, CgState, LinearOps};
@@ -49,7 +49,7 @@ const CYCLE_GAIN: f64 = 2e-3;
 /// (scaled to 16 bits), and the operator pass that would compute `b − A·0` is skipped
 /// (the same values, up to the sign of zeros, which no iterate inherits).
 ///
-/// A tolerance tighter than one cycle reaches ([`CYCLE_GAIN`]) takes several cycles, each
+/// A tolerance tighter than one cycle reaches (`CYCLE_GAIN`) takes several cycles, each
 /// starting from the true residual `b − A x` at its own scale (residual replacement), so
 /// the tolerance is met by the true residual, not only by the updated one.
 #[allow(clippy::too_many_arguments)]
