@@ -4,11 +4,11 @@
 //! ```sh
 //! cargo bench --bench register                      # 32⁴, every backend present
 //! cargo bench --bench register -- NONE              # the guard lines only (below)
-//! L0FLOW_BENCH_64=1 cargo bench --bench register    # also 64⁴ on shared/data (slow)
+//! L0FLOW_BENCH_64=1 cargo bench --bench register    # also 64⁴ (slow)
 //! ```
 //!
-//! The 64⁴ rows read `../shared/data/mantaflow/droplets/{A,B}` (or the folder in
-//! `L0FLOW_BENCH_64_DATA`); each sample is one whole registration, so criterion's minimum
+//! The 64⁴ rows read `A/` and `B/` of a 64³ × 64-frame droplets bake from the folder in
+//! `L0FLOW_BENCH_64_DATA`; each sample is one whole registration, so criterion's minimum
 //! of 10 samples makes them minutes long on a 2-core machine. Without a GPU adapter only
 //! the CPU rows run; on a software adapter (lavapipe) the GPU rows take ten times the
 //! CPU's, so they run only with `L0FLOW_BENCH_SOFTWARE_GPU=1`.
@@ -88,8 +88,7 @@ fn gpu() -> Option<(GpuBackend, &'static str)> {
 /// The regression guard (no timing assertion): the 32⁴ end-to-end time beside the copy
 /// bandwidth measured in the same minute, and their product — the time in units of
 /// "bytes this machine could copy meanwhile", which stays put when the machine is merely
-/// busier or slower and grows when the code does more work. BENCHMARKS.md records it per
-/// session.
+/// busier or slower and grows when the code does more work (docs/performance.md).
 fn guard(a: &Field4, b: &Field4) {
     let bw_before = l0flow::core::profile::copy_bandwidth(3);
     let best = |f: &mut dyn FnMut()| {

@@ -1,6 +1,6 @@
-//! The α = 0.5 in-between of a pair against its simulated half-way take M (SPEC §6 error
+//! The α = 0.5 in-between of a pair against its simulated half-way take M (the error of docs/method.md §6
 //! and M's separate pieces), for every scheme, from flows made by `l0flow register`:
-//! the rows of EXPERIMENTS.md's in-between table at any size.
+//! the rows of docs/quality.md's in-between table at any size.
 //!
 //! ```sh
 //! cargo run --release --example inbetween_quality -- PAIR_DIR a2b.npz b2a.npz [ALPHA]
@@ -81,7 +81,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    // Design variants (docs/tuning.md §11): the two directions as two one-way in-betweens
+    // Design variants (docs/defaults.md §11): the two directions as two one-way in-betweens
     // blended, instead of one merged flow; and the flows without their t component.
     let t0 = Instant::now();
     let ab = interpolate_with(&CpuBackend, &a, &b, &u12, None, alpha, Scheme::Material)?;

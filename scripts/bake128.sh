@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Bake the 128^3 x 128-frame droplets takes A, B and the half-way M (issue 20) with
-# shared/datagen, skipping those already baked, and say how long each took.
+# Bake the 128^3 x 128-frame droplets takes A, B and the half-way M with
+# the Blender/mantaflow scene generator used to bake data/ (not part of this repository), skipping those already baked, and say how long each took.
 # 128 frames at 48 fps keep the simulated time of the 64^3 x 64 bakes (24 fps, time scale 0.5).
-# Usage: scripts/bake128.sh [CACHE]   (CACHE defaults to /tmp/bpygen/cache; needs the bpy venv
-# of shared/datagen/README.md at $PY, default /tmp/bpyenv/bin/python). Bakes stay out of git.
+# Usage: scripts/bake128.sh [CACHE]   (CACHE defaults to /tmp/bpygen/cache; needs the
+# generator's bpy venv at $PY, default /tmp/bpyenv/bin/python). Bakes stay out of git.
 set -u
 root=$(cd "$(dirname "$0")/.." && pwd)
 gen=$root/../shared/datagen/gen_scene.py

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Bakes the failure case of EXPERIMENTS.md with shared/datagen: a wave (dam break)
+"""Bakes the failure case (data/wave) with the scene generator that baked data/: a wave (dam break)
 released against an obstacle, a box in A and a cylinder in B; M is datagen's derived
 in-between scene (the obstacle a prism halfway between the two shapes).
 

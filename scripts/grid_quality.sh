@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Issue 9's quality table: the shared 64^3 x 64 pairs registered on a 32^4 grid
-# (register --grid) and measured at 64^4 (SPEC §6), with and without the full-resolution
+# The coarse-grid quality table: the 64^3 x 64 pairs registered on a 32^4 grid
+# (register --grid) and measured at 64^4 (docs/method.md §6), with and without the full-resolution
 # projection, next to the error on the solve grid itself.
-# Usage: scripts/grid_quality.sh [WORKDIR] [GRID]   (needs ../shared/data, a release build)
+# Usage: scripts/grid_quality.sh [WORKDIR] [GRID]   (needs the 64^3 x 64 bakes, a release build)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=$root/target/release/l0flow

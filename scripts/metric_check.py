@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Independent check of SPEC §6 with numpy and the reference .uni reader in
-shared/datagen: prints the error in percent for the given A B folders."""
+"""Independent check of the error (docs/method.md §6) with numpy and the reference .uni
+reader of the Blender/mantaflow scene generator used to bake data/ (not part of this repository): prints the error in percent for the given A B folders."""
 import sys, os
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datagen"))
 import numpy as np

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Error and separate-piece measures (SPEC §6) of `register` on both pairs, both directions,
-# for one set of register flags: the table docs/tuning.md §10 and EXPERIMENTS.md are made of.
+# Error and separate-piece measures (docs/method.md §6) of `register` on both pairs, both directions,
+# for one set of register flags (docs/defaults.md §4).
 # Usage: scripts/pieces.sh DATA_ROOT OUT_DIR LABEL [register flags...]
-#   DATA_ROOT holds droplets/{A,B} and dambreak/{A,B} (data/ or ../shared/data/mantaflow)
+#   DATA_ROOT holds droplets/{A,B} and dambreak/{A,B} (data/, or a folder of 64³ × 64 bakes)
 # Prints: pair dir label error% recall(≥8) half-covered(≥8) recall(≥32) half-covered(≥32) pieces(≥32) seconds
 set -euo pipefail
 root=$1; out=$2; label=$3; shift 3

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Production scale on real bakes (issue 20): the 128³ × 128-frame droplets takes A, B and
+# Production scale on real bakes: the 128³ × 128-frame droplets takes A, B and
 # their simulated half-way take M (scripts/bake128.sh bakes what is missing), registered on
 # a coarse grid both ways and interpolated (two-way, α = 0.5, the defaults: material scheme,
 # volume kept) at full resolution frame by frame; wall time and peak RSS of every stage
-# (/usr/bin/time), then the in-between against M (SPEC §6 error, M's separate pieces) and
+# (/usr/bin/time), then the in-between against M (the error of docs/method.md §6, M's separate pieces) and
 # against a cross-fade, for --grid 64⁴ and 32⁴.
 # Usage: scripts/production.sh [WORKDIR] [CACHE]   (needs a release build; bakes need the
-# bpy venv of shared/datagen; the cross-fade needs python3 with numpy)
+# data generator's bpy venv; the cross-fade needs python3 with numpy)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${L0FLOW:-$root/target/release/l0flow}

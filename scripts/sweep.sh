@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Parameter sweep: for each line of flags on stdin, register every case and print the
-# final errors (percent, SPEC §6) and seconds. Cases: droplets/dambreak x a2b/b2a.
+# final errors (percent, docs/method.md §6) and seconds. Cases: droplets/dambreak x a2b/b2a.
 # Usage: scripts/sweep.sh DATA_ROOT < configs.txt
 root=${1:-data}
 bin=${L0FLOW:-target/release/l0flow}

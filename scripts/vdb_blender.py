@@ -5,14 +5,14 @@ written as its own OpenVDB liquid cache?
 1. makes the in-between with l0flow (unless --inbetween is given): `l0flow demo` for the
    flows of the bundled pair data/droplets, then
    `l0flow interpolate ... --alpha 0.5 --format vdb` -> alpha_0.50/data/fluid_data_####.vdb;
-2. bakes the droplets A scene of shared/datagen at 32^3 x 32 frames (12 fps, time scale
+2. bakes the droplets A scene of the data generator at 32^3 x 32 frames (12 fps, time scale
    0.5: how data/droplets was made) with Cache: Modular, Format: OpenVDB, Is Resumable,
    data only, then bakes its mesh (Blender's own surface of A, for reference);
 3. replaces the cache's data/fluid_data_####.vdb by the in-between's files, frees the mesh
    and bakes it again: Blender's mesher now reads the in-between's phi;
 4. prints vertices and faces per frame for both bakes (Blender's fluid_mesh_####.bobj.gz).
 
-Usage (the datagen venv, see shared/datagen/README.md):
+Usage (the data generator's bpy venv):
   cargo build --release -p l0flow-cli
   /tmp/bpyenv/bin/python scripts/vdb_blender.py [--work /tmp/l0flow-vdb-blender] \
       [--inbetween OUT/alpha_0.50/data] [--half]

@@ -1,4 +1,4 @@
-// Narrow-band clamp (SPEC §1). CPU twin: kernels::band::clamp_band.
+// Narrow-band clamp (docs/method.md §1). CPU twin: kernels::band::clamp_band.
 // out = clamp(psi, -band, band)
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).

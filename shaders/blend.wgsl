@@ -1,4 +1,4 @@
-// Interpolation blend (SPEC §7): out = (1 - alpha)·fa + alpha·fb. CPU twin: kernels::blend::blend.
+// Interpolation blend (docs/method.md §7): out = (1 - alpha)·fa + alpha·fb. CPU twin: kernels::blend::blend.
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).
 fn alpha() -> f32 { return P.a; }

@@ -1,5 +1,5 @@
 // PCG with its scalars on the device, so that a batch of iterations needs one read-back
-// (SPEC §4.3): α and β; the vector steps that read them are half_cg.wgsl's (PCG's vectors
+// (docs/method.md §4.3): α and β; the vector steps that read them are half_cg.wgsl's (PCG's vectors
 // are 16-bit). CPU twin: solve::pcg::cg_iterations_on_host (the host loop over
 // apply_half, cg_update_half and xpay_half), which stops after the same iteration.
 //

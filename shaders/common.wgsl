@@ -1,5 +1,5 @@
 // Shared prelude of every l0flow kernel: the uniform block, indexing, interpolation taps.
-// Storage order (SPEC §1): idx = ((t*nz + z)*ny + y)*nx + x. Vector fields are one buffer
+// Storage order (docs/method.md §1): idx = ((t*nz + z)*ny + y)*nx + x. Vector fields are one buffer
 // per component (x, y, z, t). One invocation per cell, 256 per workgroup; the grid of
 // workgroups is 2D when a dispatch needs more than 65 535 of them.
 

@@ -1,4 +1,4 @@
-// Composition of backward maps (SPEC §5): out(p) = du(p) + u1(p - du(p)).
+// Composition of backward maps (docs/method.md §5): out(p) = du(p) + u1(p - du(p)).
 // CPU twin: kernels::compose::compose.
 
 @group(0) @binding(1) var<storage, read> ax: array<f32>;

@@ -1,4 +1,4 @@
-// PCG's kernels on 16-bit vectors (SPEC §4.3): r, z, d, q are IEEE binary16, two cells a
+// PCG's kernels on 16-bit vectors (docs/method.md §4.3): r, z, d, q are IEEE binary16, two cells a
 // u32 word (cell 2w in the low half, 2w + 1 in the high half: pack2x16float's order), x,
 // b and g are f32, and every operation is f32. PCG is memory bound, and 16-bit storage
 // moves 144 bytes a cell an iteration instead of 224.

@@ -1,4 +1,4 @@
-// SPEC §6 error: partial sums of h(a, b) per workgroup (reduce.wgsl finishes the sum).
+// Error (docs/method.md §6): partial sums of h(a, b) per workgroup (reduce.wgsl finishes the sum).
 // CPU twin: kernels::metric::error.
 
 @group(0) @binding(1) var<storage, read> fa: array<f32>;

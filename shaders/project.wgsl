@@ -1,4 +1,4 @@
-// The projection step (SPEC §5): a bounded, per-cell correction δ that moves the warped
+// The projection step (docs/method.md §5): a bounded, per-cell correction δ that moves the warped
 // source's surface onto the target's. CPU twin: kernels::project::project_step.
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).

@@ -1,4 +1,4 @@
-// The forward splat of SPEC §7 (CPU twin: kernels::splat, which documents the method).
+// The forward splat of docs/method.md §7 (CPU twin: kernels::splat, which documents the method).
 // A source cell p lands at p - shift·u(p) and reaches the 2^4 cells around it with
 // quadrilinear weights. splat_key keeps each cell's lowest psi (atomicMin on an
 // order-preserving u32); splat_accumulate adds, in fixed point, w·gain·u and w of the

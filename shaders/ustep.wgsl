@@ -1,4 +1,4 @@
-// The u-step (SPEC §4.3): A u = (g gᵀ + β_T I) u + β L u, its block-Jacobi inverse
+// The u-step (docs/method.md §4.3): A u = (g gᵀ + β_T I) u + β L u, its block-Jacobi inverse
 // (Sherman–Morrison), the residual and a damped Jacobi sweep (the data right-hand side is
 // rhs.wgsl).
 // CPU twins: kernels::ustep::{apply, residual, precondition, jacobi_sweep}.

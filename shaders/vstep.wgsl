@@ -1,4 +1,4 @@
-// The L0 v-step (SPEC §4.2): the kept-cell mask of the hard threshold, and b += β_A Dᵀv
+// The L0 v-step (docs/method.md §4.2): the kept-cell mask of the hard threshold, and b += β_A Dᵀv
 // with v = mask · D u. CPU twins: kernels::vstep::{vstep_mask, add_dtv}.
 // threshold = β_S/β_A (vstep_mask), beta_a = β_A (add_dtv).
 

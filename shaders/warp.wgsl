@@ -1,5 +1,5 @@
 // Semi-Lagrangian warp W(psi, u, alpha)(p) = psi(p - alpha u(p)), quadrilinear, clamped
-// (SPEC §2), between blocks of one animation: u and dst hold frames P.t_out.. (the grid
+// (docs/method.md §2), between blocks of one animation: u and dst hold frames P.t_out.. (the grid
 // P.n*), psi frames P.t_src.. (P.mt of them), of P.t_all in all; the whole animation is
 // t_src = t_out = 0, mt = t_all = nt. CPU twins: kernels::warp::warp_frames (and warp, its
 // whole-animation case). rewarp writes only the cells whose flow moved (m* non-zero), the

@@ -23,7 +23,7 @@ pub fn gpu_or_skip() -> Option<GpuBackend> {
 backend_suite!(cpu, || Some(CpuBackend), 32);
 backend_suite!(gpu, gpu_or_skip, 16);
 
-/// CPU and GPU run the same registration to the same result (SPEC §8: the same error
+/// CPU and GPU run the same registration to the same result (docs/method.md §8: the same error
 /// figure to 1e-3 relative; deformations within a small absolute tolerance).
 #[test]
 fn gpu_matches_cpu_on_real_pairs() {

@@ -832,7 +832,7 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
             "{pair} {name}: too little improvement"
         );
         if size == 32 {
-            // Measured on the bundled 32⁴ pairs as stored (docs/tuning.md §8): L0 ends
+            // Measured on the bundled 32⁴ pairs as stored (docs/defaults.md §5): L0 ends
             // below L2 in all four cases, by 15 % to 51 %. (Re-distanced, both end within
             // a few cells of zero error at 32⁴ and the comparison is noise: §10; at 64⁴ L0
             // wins all four there too.)
@@ -864,7 +864,7 @@ pub fn real_pair<B: Backend>(be: &B, pair: &str, size: usize) {
 }
 
 /// A drop that moves further than 4× the stored band, beside a large still body (a pool),
-/// is carried by the registration because the inputs are re-distanced (SPEC §1) — and is
+/// is carried by the registration because the inputs are re-distanced (docs/method.md §1) — and is
 /// lost without it, which the test checks too, so it cannot pass for another reason.
 pub fn far_drop_is_carried<B: Backend>(be: &B) {
     let d = Dims::new(24, 24, 24, 16);
@@ -911,7 +911,7 @@ pub fn far_drop_is_carried<B: Backend>(be: &B) {
     );
 }
 
-/// SPEC §7: a blob translated 12 cells, with a piecewise-constant flow (the shift on the
+/// docs/method.md §7: a blob translated 12 cells, with a piecewise-constant flow (the shift on the
 /// blob, zero elsewhere), gives the blob whole at α = 0.5, exactly half-way, with the
 /// material-following scheme — and the scaled warp does not (it reads the flow of the air
 /// half-way). α = 0 gives A, α = 1 gives B (two-way) and W(A, u) (one-way).

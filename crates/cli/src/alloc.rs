@@ -4,7 +4,7 @@
 //! Why: a registration or an in-between allocates fields of tens to hundreds of megabytes
 //! and touches each page once or a few times, so much of the time they cost is page faults
 //! (14 % of the 64⁴ in-between in `perf`). Backed by 2 MiB pages they fault 512× less
-//! often (measured, BENCHMARKS.md session 23: the 64⁴ in-between and the 32⁴ registration
+//! often (measured 2026-12-23: the 64⁴ in-between and the 32⁴ registration
 //! about 5 % faster, the same peak memory; glibc's `glibc.malloc.hugetlb=1` does the same,
 //! but only from the environment of a process being started). The hint changes no byte of
 //! any result, and where the system's huge pages are off (`/sys/kernel/mm/

@@ -126,7 +126,7 @@ fn info_on_bundled_data() {
 
 #[test]
 fn error_matches_numpy_on_real_pairs() {
-    // Reference values from scripts/metric_check.py (numpy + shared/datagen/uni_reader.py).
+    // Reference values from scripts/metric_check.py (numpy and an independent .uni reader).
     let mut cases = vec![
         (repo().join("data/droplets"), 1.685180),
         (repo().join("data/dambreak"), 7.301521),

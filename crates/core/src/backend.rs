@@ -251,7 +251,7 @@ pub trait LinearOps: Buffers {
         r: &mut Self::Vector,
         z: &mut Self::Vector,
     ) -> [f64; 2];
-    /// Runs up to `n` PCG iterations from the state `s` (SPEC §4.3) on the 16-bit vectors
+    /// Runs up to `n` PCG iterations from the state `s` (docs/method.md §4.3) on the 16-bit vectors
     /// of `w` (scaled by `w.scale`, so `x += α·scale·d`), stopping after the iteration
     /// that brings `r·r` to `target` or below, or at a breakdown (`d·Ad ≤ 0` or not
     /// finite, which leaves `x` as it was before that iteration).
@@ -344,7 +344,7 @@ pub trait LinearOps: Buffers {
     fn all_finite(&self, v: &Self::Vector) -> bool;
 }
 
-/// The L0 v-step (SPEC §4.2, [`crate::kernels::vstep`]).
+/// The L0 v-step (docs/method.md §4.2, [`crate::kernels::vstep`]).
 pub trait VStepOps: Buffers {
     /// The v-step mask for `threshold = β_S/β_A`; returns the number of kept cells.
     fn vstep_mask(&self, u: &Self::Vector, threshold: f32, mask: &mut Self::Mask) -> usize;
@@ -357,7 +357,7 @@ pub trait VStepOps: Buffers {
 pub trait LevelSetOps: Buffers {
     /// `out = clamp(ψ, −b, b)` ([`crate::kernels::band`]).
     fn clamp_band(&self, psi: &Self::Scalar, band: f32, out: &mut Self::Scalar);
-    /// SPEC §6 error in percent ([`crate::kernels::metric`]).
+    /// Error (docs/method.md §6) in percent ([`crate::kernels::metric`]).
     fn error(&self, a: &Self::Scalar, b: &Self::Scalar) -> f64;
     /// `out = (1 − α) a + α b` ([`crate::kernels::blend`]).
     fn blend(&self, a: &Self::Scalar, b: &Self::Scalar, alpha: f32, out: &mut Self::Scalar);

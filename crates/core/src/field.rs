@@ -1,6 +1,6 @@
 //! 4D field types: [`Dims`], the scalar [`Field4`] and the 4-component [`VecField4`].
 //!
-//! Storage order everywhere (CPU, GPU, files we write) is SPEC §1's: x fastest, then y,
+//! Storage order everywhere (CPU, GPU, files we write) is docs/method.md §1's: x fastest, then y,
 //! then z, t slowest, `idx = ((t*nz + z)*ny + y)*nx + x`. Seen from `ndarray` a field is a
 //! C-order array of shape `(T, Z, Y, X)`.
 //!

@@ -1,4 +1,4 @@
-//! In-between animations (SPEC §7), two schemes:
+//! In-between animations (docs/method.md §7), two schemes:
 //!
 //! - [`Scheme::Material`] (the default) follows the material. `u12` lives on ψ2's grid: the
 //!   material of ψ2's `p` came from `p − u12(p)` and sits at `q = p − (1 − α)·u12(p)` at
@@ -55,7 +55,7 @@ impl std::fmt::Display for Scheme {
 }
 
 /// Sources within this many cells (in ψ) of a cell's most liquid one are averaged there
-/// (0.5–4 measured within 1 % of each other on the droplets pair: docs/tuning.md §11).
+/// (0.5–4 measured within 1 % of each other on the droplets pair: docs/defaults.md §11).
 pub const ACCEPT: f32 = 1.0;
 /// Hole-filling passes; what is left takes `u12` at the cell.
 pub const FILL_PASSES: usize = 4;
@@ -72,7 +72,7 @@ pub fn check_alpha(alpha: f32) -> Result<()> {
 }
 
 /// The cross-fade `(1 − α) a + α b` on the host: the baseline an in-between is measured
-/// against (SPEC §7's blend without a flow).
+/// against (docs/method.md §7's blend without a flow).
 pub fn cross_fade(a: &Field4, b: &Field4, alpha: f32) -> Field4 {
     let mut out = Field4::zeros(a.dims());
     crate::kernels::blend::blend(a, b, alpha, &mut out);

@@ -1,4 +1,4 @@
-//! The registration driver, written once over [`Backend`] (SPEC §5): the pyramid, the
+//! The registration driver, written once over [`Backend`] (docs/method.md §5): the pyramid, the
 //! residual iterations with their acceptance and stop rules, composition, and projection.
 //!
 //! Data stays on the backend for the whole run: ψ1, ψ2 are uploaded once, `u` is
@@ -25,7 +25,7 @@ pub enum Event<'a> {
         count: usize,
         /// The level's grid.
         dims: Dims,
-        /// SPEC §6 error (percent, this level's grid) when the level starts.
+        /// Error (docs/method.md §6; percent, this level's grid) when the level starts.
         error: f64,
     },
     /// A residual iteration finished.
@@ -63,9 +63,9 @@ impl Registration {
     }
 }
 
-/// The automatic pyramid halves while the shortest axis stays at least this long. SPEC §5
-/// suggests "about 16"; measured on the real pairs, a coarsest level of 8 (32⁴ → 8⁴) gives
-/// the far-moving drops a capture range that 16 does not (docs/tuning.md §6).
+/// The automatic pyramid halves while the shortest axis stays at least this long
+/// (docs/method.md §5). Measured on the real pairs, a coarsest level of 8 (32⁴ → 8⁴) gives
+/// the far-moving drops a capture range that 16 does not (docs/defaults.md §3).
 pub const MIN_COARSEST: usize = 8;
 
 /// The pyramid's grid sizes, finest first.
@@ -439,7 +439,7 @@ pub fn register_owned<B: Backend>(
     // The finest level's solve is over: what the backend keeps for a level goes before
     // the host copies below.
     be.end_level();
-    // The separate pieces (SPEC §6), on the host: the target's, covered by the source and
+    // The separate pieces (docs/method.md §6), on the host: the target's, covered by the source and
     // by W(source, u) (left in `warped` by the last error). One host field at a time
     // beside the target's.
     let (initial_pieces, pieces) = {
@@ -589,11 +589,11 @@ fn l0_increment<B: Backend>(
     Ok((s.linear_iters, s.steps, s.kept, s.error, s.warped_is_best))
 }
 
-/// The band (in cells) of the projection's per-cell correction (SPEC §5), on the finest
+/// The band (in cells) of the projection's per-cell correction (docs/method.md §5), on the finest
 /// level and in the full-resolution apply alike.
 pub const PROJECT_BAND: f32 = 1.5;
 
-/// The projection step on the finest level (SPEC §5): bounded per-cell corrections,
+/// The projection step on the finest level (docs/method.md §5): bounded per-cell corrections,
 /// composed with `u`, each pass kept only if the error fell.
 fn project<B: Backend>(be: &B, params: &Params, w: &mut LevelWork<B>) -> Result<ProjectionReport> {
     let t0 = Instant::now();
@@ -730,8 +730,8 @@ mod tests {
     fn memory_estimate_of_64_cubed() {
         // About 2.6 GiB at 64⁴ on the CPU (1-byte mask) with PCG, 3.1 GiB with Jacobi;
         // the measured peak RSS of a 64⁴ `l0flow register` is 2.49 GiB with PCG's 16-bit
-        // vectors and compose's interleaved copy (BENCHMARKS.md, session 22), 2.28–2.35 GiB
-        // without the copy, 2.85 GiB with f32 PCG vectors before (session 20).
+        // vectors and compose's interleaved copy (measured 2026-12-22), 2.28–2.35 GiB
+        // without the copy, 2.85 GiB with f32 PCG vectors.
         let gib = |s| memory_estimate(Dims::cube(64), 1, s) as f64 / (1u64 << 30) as f64;
         assert!(
             (2.45..2.8).contains(&gib(LinearSolver::Pcg)),

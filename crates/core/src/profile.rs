@@ -54,7 +54,7 @@ pub mod traffic {
     pub const PROLONG: u64 = 17;
     /// Composition: read du 16 and u1 16 (taps cached), write 16.
     pub const COMPOSE: u64 = 48;
-    /// SPEC §6 error: read two scalars.
+    /// Error (docs/method.md §6): read two scalars.
     pub const ERROR: u64 = 8;
     /// Blend: read two scalars, write one.
     pub const BLEND: u64 = 12;

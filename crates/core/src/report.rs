@@ -9,7 +9,7 @@ use crate::params::Params;
 /// One residual iteration.
 #[derive(Clone, Debug, Serialize)]
 pub struct IterationReport {
-    /// Error (SPEC §6, this level's grid) after the increment.
+    /// Error (docs/method.md §6, this level's grid) after the increment.
     pub error: f64,
     /// `error / previous error`.
     pub factor: f64,
@@ -39,10 +39,10 @@ pub struct LevelReport {
 /// The projection step.
 #[derive(Clone, Debug, Serialize)]
 pub struct ProjectionReport {
-    /// SPEC §6 error before and after the projection, on the raw finest grids (as
+    /// Error (docs/method.md §6) before and after the projection, on the raw finest grids (as
     /// `Report::final_error`; the passes are accepted on the band-clamped level grids).
     pub error_before: f64,
-    /// SPEC §6 error after the projection, percent (see `error_before`).
+    /// Error (docs/method.md §6) after the projection, percent (see `error_before`).
     pub error_after: f64,
     /// Passes kept (each pass is kept only if the error fell; the first rejected one ends
     /// the step).
@@ -68,11 +68,11 @@ pub struct Report {
     /// (`register --grid`); the errors below are on the solve grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub full_dims: Option<Dims>,
-    /// SPEC §6 error of source vs target on the finest grid, percent.
+    /// Error (docs/method.md §6) of source vs target on the finest grid, percent.
     pub initial_error: f64,
-    /// SPEC §6 error of W(source, u) vs target on the finest grid, percent.
+    /// Error (docs/method.md §6) of W(source, u) vs target on the finest grid, percent.
     pub final_error: f64,
-    /// The target's separate liquid pieces (SPEC §6) covered by the source as it is, on
+    /// The target's separate liquid pieces (docs/method.md §6) covered by the source as it is, on
     /// the finest grid.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub initial_pieces: Option<PieceMeasure>,

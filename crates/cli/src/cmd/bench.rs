@@ -281,7 +281,7 @@ impl Job for BenchJob {
             );
         }
         {
-            // The in-between's forward splat (SPEC §7), one direction at α = 0.5; the
+            // The in-between's forward splat (docs/method.md §7), one direction at α = 0.5; the
             // accumulators are reused across repetitions (the same work each time).
             let whole = l0flow_core::Frames::whole(d.nt);
             // A clamped level set's far air is one value: b capped at −4 (two thirds of its

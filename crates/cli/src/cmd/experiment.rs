@@ -1,6 +1,6 @@
 //! `l0flow experiment PAIR… -o DIR`: the paper's evaluation on real data — Table 1 and
 //! Table 2 analogues, the κ convergence plot (Figure 3), and contact sheets (Figures 4–9) —
-//! written as `DIR/results.md`, `DIR/results.json` and PNGs. EXPERIMENTS.md is made from it.
+//! written as `DIR/results.md`, `DIR/results.json` and PNGs (docs/experiments/).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -73,7 +73,7 @@ struct Row {
     pieces_l0_stored: PieceCols,
 }
 
-/// The two piece figures a table shows (SPEC §6).
+/// The two piece figures a table shows (docs/method.md §6).
 #[derive(serde::Serialize, Clone, Copy)]
 struct PieceCols {
     recall_8: Option<f64>,
@@ -472,7 +472,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
         a.grid.map(|g| format!(", solved on {g}")).unwrap_or_default(),
         a.backend
     );
-    let _ = writeln!(md, "## Table 1: errors (SPEC §6, % of the 4D domain)\n");
+    let _ = writeln!(md, "## Table 1: errors (% of the 4D domain)\n");
     let _ = writeln!(md, "| pair | dir | grid | initial | L2 | L0 | L0 + projection | L0 + projection, as stored | L2/initial | L0/initial | s L2 | s L0 |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
@@ -493,7 +493,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             r.seconds_l0
         );
     }
-    let _ = writeln!(md, "\nThe target's separate liquid pieces (SPEC §6) in W(source, u): % of their cells covered (pieces ≥ 8 cells) / % of the pieces of ≥ 32 cells at least half covered:\n");
+    let _ = writeln!(md, "\nThe target's separate liquid pieces (docs/method.md §6) in W(source, u): % of their cells covered (pieces ≥ 8 cells) / % of the pieces of ≥ 32 cells at least half covered:\n");
     let _ = writeln!(
         md,
         "| pair | dir | L2 | L0 + projection | L0 + projection, as stored |\n|---|---|---|---|---|"
@@ -535,7 +535,7 @@ pub fn run(a: ExperimentArgs, v: Verbosity) -> anyhow::Result<()> {
             md,
             "\n## α = 0.5 against the simulated in-between (variant M)\n"
         );
-        let _ = writeln!(md, "Error (SPEC §6, %) of each animation against M, the simulation of the parameters halfway between A's and B's:\n");
+        let _ = writeln!(md, "Error (docs/method.md §6, %) of each animation against M, the simulation of the parameters halfway between A's and B's:\n");
         let _ = writeln!(md, "| pair | A | B | cross-fade ½A + ½B | scaled warp, two-way | material, one-way | material, two-way, volume kept (default) | M's pieces: cross-fade | scaled | material |\n|---|---|---|---|---|---|---|---|---|---|");
         for m in &mids {
             let _ = writeln!(

@@ -1,4 +1,4 @@
-//! Narrow-band clamp of a level set (SPEC §1). Twin of `shaders/band.wgsl`.
+//! Narrow-band clamp of a level set (docs/method.md §1). Twin of `shaders/band.wgsl`.
 
 use rayon::prelude::*;
 

@@ -1,4 +1,4 @@
-//! The interpolation blend of SPEC §7: `out = (1 − α)·a + α·b`. Twin of `shaders/blend.wgsl`.
+//! The interpolation blend of docs/method.md §7: `out = (1 − α)·a + α·b`. Twin of `shaders/blend.wgsl`.
 
 use rayon::prelude::*;
 

@@ -1,4 +1,4 @@
-//! Composition of backward maps (SPEC §5, the paper's alignVelocity). Twin of
+//! Composition of backward maps (docs/method.md §5, the paper's alignVelocity). Twin of
 //! `shaders/compose.wgsl`.
 
 use std::sync::{Mutex, TryLockError};

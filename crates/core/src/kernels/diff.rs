@@ -1,5 +1,5 @@
 //! Forward differences `D_a`, their adjoint `D_aᵀ` and the graph Laplacian
-//! `L = Σ_a D_aᵀ D_a` with Neumann borders (SPEC §3), cell by cell: the formulas the
+//! `L = Σ_a D_aᵀ D_a` with Neumann borders (docs/method.md §3), cell by cell: the formulas the
 //! u-step's and v-step's row kernels ([`super::ustep`], [`super::vstep`]) are tested
 //! against. No kernel of its own: `ustep.wgsl` and `vstep.wgsl` inline them per cell.
 //!

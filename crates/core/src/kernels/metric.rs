@@ -1,4 +1,4 @@
-//! The error metric of SPEC §6 (paper eq. 14–15). Twin of `shaders/metric.wgsl`.
+//! The error metric of docs/method.md §6 (paper eq. 14–15). Twin of `shaders/metric.wgsl`.
 
 use multiversion::multiversion;
 

@@ -275,7 +275,7 @@ impl Stencil {
 }
 
 /// Quadrilinear (16-tap) sample of a scalar plane set at `pos = (x, y, z, t)`, coordinates
-/// clamped to the grid: the `W` of SPEC §2.
+/// clamped to the grid: the `W` of docs/method.md §2.
 #[inline(always)]
 pub fn sample(data: &[f32], dims: Dims, pos: [f32; 4]) -> f32 {
     Stencil::new(dims, pos).apply(data)

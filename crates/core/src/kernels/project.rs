@@ -1,4 +1,4 @@
-//! The projection step (SPEC §5, `--project`): a per-cell, unregularised correction that
+//! The projection step (docs/method.md §5, `--project`): a per-cell, unregularised correction that
 //! moves the warped source's surface onto the target's. Twin of `shaders/project.wgsl`.
 //!
 //! At a cell near either surface (`min(|w|, |t|) < band`), with `w` the warped source,

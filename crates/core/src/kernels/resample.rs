@@ -86,8 +86,8 @@ pub fn prolong(coarse: &VecField4, fine: &mut VecField4) {
     // Separable: each fine (t, z) plane first blends its four coarse (t, z) planes into
     // one coarse-sized plane, then each fine row blends two rows of that, then the x taps.
     // About 4 operations a fine cell and component instead of the 8-row stencil's 16 taps
-    // (it runs in every multigrid cycle; at 64⁴ 670–700 ms → 40 ms, BENCHMARKS.md session
-    // 14). The same quadrilinear weights as `sample_vec`, summed in another order.
+    // (it runs in every multigrid cycle; at 64⁴ 670–700 ms → 40 ms, measured
+    // 2026-12-18). The same quadrilinear weights as `sample_vec`, summed in another order.
     let axis = |n: usize, m: usize| -> Vec<(usize, usize, f32)> {
         (0..n).map(|f| taps(coarse_pos(f, n), m)).collect()
     };

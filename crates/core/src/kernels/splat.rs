@@ -1,4 +1,4 @@
-//! The forward splat of SPEC §7: a flow carried to the positions its material has at time
+//! The forward splat of docs/method.md §7: a flow carried to the positions its material has at time
 //! α, so that an in-between follows the material instead of reading the flow of whatever
 //! sits at a point at the end. Twin of `shaders/splat.wgsl`.
 //!

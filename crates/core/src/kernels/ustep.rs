@@ -1,4 +1,4 @@
-//! The u-step: the matrix-free operator `A u = (g gᵀ + β_T I) u + β L u` (SPEC §4.3), its
+//! The u-step: the matrix-free operator `A u = (g gᵀ + β_T I) u + β L u` (docs/method.md §4.3), its
 //! block-Jacobi (Sherman–Morrison) preconditioner, the residual, a damped Jacobi sweep,
 //! and CG's fused update. Twin of `shaders/ustep.wgsl`; the update's `x += α d`,
 //! `r −= α q` are `axpy` in `shaders/vecops.wgsl` on the GPU.

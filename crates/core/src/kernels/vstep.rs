@@ -1,4 +1,4 @@
-//! The L0 v-step (SPEC §4.2): hard threshold of the 4×4 Jacobian, and its contribution
+//! The L0 v-step (docs/method.md §4.2): hard threshold of the 4×4 Jacobian, and its contribution
 //! `β_A Dᵀv` to the u-step right-hand side. Twin of `shaders/vstep.wgsl`.
 //!
 //! `v` (16 numbers per cell) is never stored: it equals `D u` where the cell is kept and 0

@@ -1,5 +1,5 @@
 //! Semi-Lagrangian warp `W(ψ, u, α)(p) = ψ(p − α·u(p))`, quadrilinear, coordinates
-//! clamped to the grid (SPEC §2). Twin of `shaders/warp.wgsl`.
+//! clamped to the grid (docs/method.md §2). Twin of `shaders/warp.wgsl`.
 
 use multiversion::multiversion;
 

@@ -1,5 +1,5 @@
 //! Level-set geometry on the host, frame by frame: re-distancing the narrow-band inputs
-//! (SPEC §1) and the separate-pieces measure (SPEC §6). Neither is a solver kernel: both
+//! (docs/method.md §1) and the separate-pieces measure (docs/method.md §6). Neither is a solver kernel: both
 //! run once per registration (or measure), before the upload or after the download, on
 //! either backend.
 

@@ -1,7 +1,7 @@
-//! The separate-pieces measure (SPEC §6): how much of a target's drops, spray and
+//! The separate-pieces measure (docs/method.md §6): how much of a target's drops, spray and
 //! detached jets a result also has as liquid.
 //!
-//! The SPEC §6 error is a domain average: a whole drop is a tiny share of the 4D domain,
+//! The error (docs/method.md §6) is a domain average: a whole drop is a tiny share of the 4D domain,
 //! so a registration that loses it still scores well. This measure looks at the target's
 //! **separate liquid pieces** — per frame, the 3D connected components of ψ < 0 (face
 //! neighbours, as scipy.ndimage.label's default) other than the largest — and reports

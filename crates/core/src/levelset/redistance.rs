@@ -1,4 +1,4 @@
-//! Re-distancing (SPEC §1): a narrow-band level set rebuilt, frame by frame in 3D, into a
+//! Re-distancing (docs/method.md §1): a narrow-band level set rebuilt, frame by frame in 3D, into a
 //! signed distance in cells that reaches across the whole grid.
 //!
 //! Blender/mantaflow store true distances only within a few cells of the surface and a
@@ -18,7 +18,7 @@
 //! is not on p's normal; walking along the surface from `q` fixes both: the test measures under 0.1 cell on a sphere). Cells within
 //! `keep` cells of the surface keep their stored values (true distances there); beyond,
 //! the rebuilt distance, never below `keep`, so the field stays monotone across the seam.
-//! Signs never change, so the SPEC §6 error and the liquid pieces of a field are the same
+//! Signs never change, so the error (docs/method.md §6) and the liquid pieces of a field are the same
 //! before and after.
 //!
 //! Why hand-written: the Rust EDT crates (`distance-transform`, `dt`, `edt`) give squared
@@ -26,8 +26,8 @@
 //! 2D or unmaintained; the transform is sixty lines.
 //!
 //! Cost: linear in the cells (three 1D passes per transform, two transforms), frames in
-//! parallel; a host pass before the upload, on either backend (BENCHMARKS.md has its share
-//! of a registration).
+//! parallel; a host pass before the upload, on either backend (under 1 % of a
+//! registration, docs/defaults.md §4).
 
 use rayon::prelude::*;
 
@@ -35,7 +35,7 @@ use crate::field::{Dims, Field4};
 
 /// Cells whose stored |ψ| is below this keep their stored value by default: mantaflow's
 /// band holds true distances to about 3 cells from the surface, and the probe that
-/// measured re-distancing (SPEC §1) kept 2.5.
+/// measured re-distancing (docs/method.md §1) kept 2.5.
 pub const DEFAULT_KEEP: f32 = 2.5;
 
 /// "No seed on this line yet", for the squared distances.

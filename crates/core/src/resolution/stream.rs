@@ -41,7 +41,7 @@ use crate::kernels::{metric, taps, Stencil};
 /// The band of the per-frame projection, as the registration's own projection uses it.
 pub use crate::pipeline::PROJECT_BAND;
 
-/// The full-resolution projection (SPEC §5) a coarse-grid flow gets when it is applied:
+/// The full-resolution projection (docs/method.md §5) a coarse-grid flow gets when it is applied:
 /// per output frame, up to `passes` bounded per-cell corrections of at most `max_step`
 /// cells, each kept only if that frame's error against the target fell. It recovers the
 /// sub-cell alignment the solve grid could not represent.
@@ -175,8 +175,7 @@ impl Blocks {
 /// Why one field: a frame's refinement reads 20 to 75 input frames at 128³ (up to
 /// 600 MB) and a block's lookups along the carried flow as many of both takes; copied
 /// into a fresh block for each, they were 18 % of the in-between's time (paged in and
-/// zeroed by the kernel: 523 s → 427 s) and 0.18 GB of its peak (docs/production.md,
-/// session 11).
+/// zeroed by the kernel: 523 s → 427 s) and 0.18 GB of its peak (measured 2026-12-15).
 struct Source<'r> {
     reader: &'r mut FrameReader,
     out: Dims,
@@ -449,7 +448,7 @@ fn refine_frame<B: Backend>(
 
 /// A refinement pass that leaves more than this share of its frame's error is the last,
 /// as a registration's finest level stops ([`crate::Params::stop_factor`]'s default).
-/// Measured (docs/production.md, session 10): the 128³ in-between 742 s → 564 s with its
+/// Measured (2026-12-15): the 128³ in-between 742 s → 564 s with its
 /// error against the simulated half-way take unchanged (0.3354 %); the error of a 32⁴ solve
 /// applied at 64⁴ 0.0397 → 0.0413 % (dam break A→B), 0.0079 → 0.0084 % (droplets A→B).
 pub const REFINE_STALL: f64 = 0.95;
@@ -479,7 +478,7 @@ pub const DENSE_REACH: usize = 4;
 /// at 128 frames a fifth of the cells move more than 3 frames and are held from their
 /// frame's making (up to the fastest cell's reach ahead of the block) until they land.
 /// One list grown by doubling, 32 bytes a source, was 3.2 GB of the peak of a 128³
-/// in-between's last 18 frames (heaptrack, docs/production.md, session 11); the whole
+/// in-between's last 18 frames (heaptrack, measured 2026-12-15); the whole
 /// run's peak fell 4.44 → 3.91 GiB.
 struct FarSources {
     shift: f32,
@@ -743,7 +742,7 @@ impl<'a> FlowCache<'a> {
     }
 }
 
-/// The in-between animation of SPEC §7 on grid `out` by `scheme`, block by block:
+/// The in-between animation of docs/method.md §7 on grid `out` by `scheme`, block by block:
 /// two-way when `ba` is given; each deformation refined against the other animation when
 /// asked ([`Refine`]). `emit` receives each frame `(t, values)` in order, as soon as its
 /// block is made.
@@ -982,7 +981,7 @@ fn material_block<B: Backend>(
     sample_along(be, &ga, &gb, &ua, two_way, alpha, fa, fb, dims)
 }
 
-/// SPEC §6's error of `W(A, u)` against `B`, at `B`'s resolution, block by block.
+/// The error (docs/method.md §6) of `W(A, u)` against `B`, at `B`'s resolution, block by block.
 pub fn error_stream<B: Backend>(
     be: &B,
     a: &mut FrameReader,
@@ -992,10 +991,10 @@ pub fn error_stream<B: Backend>(
     Ok(measure_stream(be, a, b, ap, Blocks::default())?.error)
 }
 
-/// What [`measure_stream`] measures: the SPEC §6 error and the separate-pieces measure.
+/// What [`measure_stream`] measures: the error (docs/method.md §6) and the separate-pieces measure.
 #[derive(Clone, Debug)]
 pub struct Measures {
-    /// SPEC §6 error, percent of the domain.
+    /// Error (docs/method.md §6), percent of the domain.
     pub error: f64,
     /// `B`'s separate liquid pieces covered by `W(A, u)`.
     pub pieces: crate::levelset::PieceMeasure,
@@ -1025,7 +1024,7 @@ pub fn measure_warped<B: Backend>(
     Ok(Measures::of(&be.download_scalar_owned(w)?, b))
 }
 
-/// SPEC §6's error of `W(A, u)` against `B` and how much of `B`'s separate liquid pieces
+/// The error (docs/method.md §6) of `W(A, u)` against `B` and how much of `B`'s separate liquid pieces
 /// it covers, at `B`'s resolution, block by block.
 pub fn measure_stream<B: Backend>(
     be: &B,
@@ -1073,7 +1072,7 @@ pub fn measure_stream<B: Backend>(
     })
 }
 
-/// One frame's SPEC §6 sum (not yet a percentage).
+/// One frame's error sum (docs/method.md §6; not yet a percentage).
 fn frame_error(a: &[f32], b: &[f32], nx: usize) -> f64 {
     // Row sums in f64, added in row order: deterministic for any thread count.
     let rows: Vec<f64> = a

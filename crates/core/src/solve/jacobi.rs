@@ -1,4 +1,4 @@
-//! Damped block-Jacobi iteration (SPEC §4.3), over [`Backend`]: the simple smoother, and
+//! Damped block-Jacobi iteration (docs/method.md §4.3), over [`Backend`]: the simple smoother, and
 //! the check that PCG solves the same system. The residual is measured every
 //! [`CHECK_EVERY`] sweeps to keep reductions (and GPU read-backs) rare.
 

@@ -1,4 +1,4 @@
-//! The L0 increment by half-quadratic splitting (SPEC §4.2):
+//! The L0 increment by half-quadratic splitting (docs/method.md §4.2):
 //!
 //! ```text
 //! β_A ← β_A0
@@ -28,7 +28,7 @@ pub struct L0Stats {
     pub linear_iters: usize,
     /// Kept cells of the v-step of the best step.
     pub kept: usize,
-    /// SPEC §6 error of the best step (∞ before any step).
+    /// Error (docs/method.md §6) of the best step (∞ before any step).
     pub error: f64,
     /// The last step was the best: [`Scratch::warped`] is then `W(source, best)`, the
     /// data term's source of the next residual iteration when the step is kept.

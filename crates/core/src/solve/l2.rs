@@ -1,4 +1,4 @@
-//! The L2 increment (SPEC §4.1): one linear solve `(g gᵀ + β_T I + β_S L) du = g r`.
+//! The L2 increment (docs/method.md §4.1): one linear solve `(g gᵀ + β_T I + β_S L) du = g r`.
 
 use super::{linear_solve_from_zero, LinearWork, SolveStats};
 use crate::backend::Backend;
