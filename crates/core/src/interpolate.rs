@@ -362,6 +362,40 @@ pub fn interpolate_with<B: Backend>(
     alpha: f32,
     scheme: Scheme,
 ) -> Result<Field4> {
+    Ok(whole(be, a, b, u12, u21, alpha, scheme, false)?.0)
+}
+
+/// The material in-between at `alpha` and the flow at time α it was sampled along, `u_α`
+/// (in u12's sense: at `q`, A's material came from `q − α·u_α(q)` and B's from
+/// `q + (1 − α)·u_α(q)`): what carries the rest of a take — particles, velocities — to the
+/// in-between the way its level set went ([`crate::blender`]).
+pub fn interpolate_carried<B: Backend>(
+    be: &B,
+    a: &Field4,
+    b: &Field4,
+    u12: &VecField4,
+    u21: Option<&VecField4>,
+    alpha: f32,
+) -> Result<(Field4, VecField4)> {
+    let (psi, ua) = whole(be, a, b, u12, u21, alpha, Scheme::Material, true)?;
+    Ok((
+        psi,
+        ua.expect("the material scheme keeps its flow when asked"),
+    ))
+}
+
+/// The whole-animation in-between, and the carried flow when `keep_flow` (material).
+#[allow(clippy::too_many_arguments)]
+fn whole<B: Backend>(
+    be: &B,
+    a: &Field4,
+    b: &Field4,
+    u12: &VecField4,
+    u21: Option<&VecField4>,
+    alpha: f32,
+    scheme: Scheme,
+    keep_flow: bool,
+) -> Result<(Field4, Option<VecField4>)> {
     let d = a.dims();
     check_alpha(alpha)?;
     if b.dims() != d || u12.dims() != d || u21.is_some_and(|u| u.dims() != d) {
@@ -405,6 +439,16 @@ pub fn interpolate_with<B: Backend>(
             fallback: gu,
         },
     };
-    let out = interpolate_block(be, ga, gb, flows, alpha, Frames::whole(d.nt), d)?;
-    be.download_scalar_owned(out)
+    let f = Frames::whole(d.nt);
+    if let (true, BlockFlows::Material { sources, fallback }) = (keep_flow, &flows) {
+        // interpolate_block's material branch, with its flow kept.
+        let ua = carried_flow(be, sources, fallback, alpha, f, d)?;
+        let out = sample_along(be, ga, gb, &ua, gv.is_some(), alpha, f, f, d)?;
+        return Ok((
+            be.download_scalar_owned(out)?,
+            Some(be.download_vector_owned(ua)?),
+        ));
+    }
+    let out = interpolate_block(be, ga, gb, flows, alpha, f, d)?;
+    Ok((be.download_scalar_owned(out)?, None))
 }

@@ -55,6 +55,7 @@
 #![warn(missing_docs)]
 
 pub mod backend;
+pub mod blender;
 pub mod cancel;
 pub mod cpu;
 pub mod error;

@@ -965,6 +965,7 @@ fn interpolate<'py>(
             &alphas,
             scheme,
             keep_volume,
+            false,
         )
     })?;
     let mut arrays = Vec::with_capacity(made.len());

@@ -6,7 +6,7 @@ use clap::Args;
 use l0flow_core::interpolate::Scheme;
 use l0flow_core::io::{anim, npy, uni};
 use l0flow_core::levelset::volume;
-use l0flow_core::{interpolate, resolution, Backend, Dims, Field4, VecField4};
+use l0flow_core::{blender, interpolate, resolution, Backend, Dims, Field4, VecField4};
 
 use super::flows::{for_source, same_size};
 use super::results::{alpha_name, write_mesh_frame, write_result, write_vdb_sequence, Format};
@@ -69,6 +69,11 @@ pub struct InterpolateArgs {
     /// formats only. (`--frames` selects input frames.)
     #[arg(long, value_name = "FIRST..LAST")]
     pub output_frames: Option<anim::FrameRange>,
+    /// With --format uni, write only phi_####.uni, even when A and B are whole Blender
+    /// caches (by default their particles, velocities and flags are carried too, so that
+    /// Blender meshes the in-between as it meshes its own takes).
+    #[arg(long)]
+    pub phi_only: bool,
     #[command(flatten)]
     pub vdb: VdbOutArgs,
     #[command(flatten)]
@@ -100,15 +105,23 @@ struct InterpJob<'a> {
     u21: Option<&'a VecField4>,
     alphas: &'a [f32],
     scheme: Scheme,
+    /// Keep each in-between's carried flow (material scheme), for the whole cache.
+    keep_flow: bool,
 }
 
 impl Job for InterpJob<'_> {
-    type Output = Vec<Field4>;
-    fn run<B: Backend>(self, be: &B) -> anyhow::Result<Vec<Field4>> {
+    type Output = Vec<(Field4, Option<VecField4>)>;
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<Self::Output> {
         self.alphas
             .iter()
             .map(|&al| {
-                Ok(interpolate::interpolate_with(
+                if self.keep_flow && self.scheme == Scheme::Material {
+                    let (f, ua) = interpolate::interpolate_carried(
+                        be, self.a, self.b, self.u12, self.u21, al,
+                    )?;
+                    return Ok((f, Some(ua)));
+                }
+                let f = interpolate::interpolate_with(
                     be,
                     self.a,
                     self.b,
@@ -116,7 +129,8 @@ impl Job for InterpJob<'_> {
                     self.u21,
                     al,
                     self.scheme,
-                )?)
+                )?;
+                Ok((f, None))
             })
             .collect()
     }
@@ -162,6 +176,12 @@ fn stream_on<B: Backend>(
     };
     let material = a.scheme == Scheme::Material;
     let keep_volume = a.keeps_volume(out, rb.dims())?;
+    if whole_caches(a).is_some() && v != Verbosity::Quiet {
+        eprintln!(
+            "l0flow: note: the frame-by-frame path writes phi_####.uni alone: Blender meshes it \
+             without particles (a whole cache needs flows solved on the takes' own grid)"
+        );
+    }
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
@@ -190,13 +210,13 @@ fn stream_on<B: Backend>(
     };
     // Per-frame liquid volumes of A and B for --keep-volume: one pass over the output
     // frames made (0 elsewhere), so that a run of frames reads only its own.
-    let volumes = |path: &Path| -> anyhow::Result<Vec<u64>> {
+    let volumes = |path: &Path| -> anyhow::Result<Vec<f64>> {
         let mut r = a.load.reader(path)?;
-        let mut v = vec![0u64; r.dims().nt];
+        let mut v = vec![0.0; r.dims().nt];
         for t in only.clone() {
             let f = r.frame(t)?;
             r.keep(t + 1, usize::MAX);
-            v[t] = f.iter().filter(|&&x| x < 0.0).count() as u64;
+            v[t] = volume::volume_of(&f);
         }
         Ok(v)
     };
@@ -232,8 +252,8 @@ fn stream_on<B: Backend>(
         let dims3 = [out.nx, out.ny, out.nz];
         let d3 = Dims::new(out.nx, out.ny, out.nz, 1);
         // Per frame made: (index, liquid cells before and after keeping, offset).
-        let mut made: Vec<(usize, u64, u64, f32)> = Vec::with_capacity(only.len());
-        let liquid = |f: &[f32]| f.iter().filter(|&&x| x < 0.0).count() as u64;
+        let mut made: Vec<(usize, f64, f64, f32)> = Vec::with_capacity(only.len());
+        let liquid = volume::volume_of;
         let emit = |t: usize, mut f: Vec<f32>| -> l0flow_core::Result<()> {
             bar.inc(1);
             let before = liquid(&f);
@@ -274,7 +294,7 @@ fn stream_on<B: Backend>(
             None => dir,
         };
         bar.finish_and_clear();
-        let got: Vec<u64> = made.iter().map(|m| m.2).collect();
+        let got: Vec<f64> = made.iter().map(|m| m.2).collect();
         let want_made: Option<Vec<f64>> =
             want.as_ref().map(|w| made.iter().map(|m| w[m.0]).collect());
         if v != Verbosity::Quiet {
@@ -361,14 +381,16 @@ pub fn check_alphas(alphas: &[f32]) -> anyhow::Result<()> {
 pub struct InBetween {
     pub alpha: f32,
     pub field: Field4,
-    /// Liquid cells per frame as the scheme made them.
-    pub volume_before_keep: Vec<u64>,
-    /// Liquid cells per frame as written.
-    pub volume_cells: Vec<u64>,
+    /// Liquid volume per frame (cells, [`volume::volume_of`]) as the scheme made it.
+    pub volume_before_keep: Vec<f64>,
+    /// Liquid volume per frame as written.
+    pub volume_cells: Vec<f64>,
     /// (1 − α)·V_A + α·V_B per frame.
     pub volume_target: Vec<f64>,
     /// The level-set shift of each frame, when the volume was kept.
     pub level_set_offsets: Option<Vec<f32>>,
+    /// The flow at time α it was sampled along (material scheme, when asked for).
+    pub carried_flow: Option<VecField4>,
 }
 
 /// The in-betweens of two same-grid animations at each α, on the chosen backend, each
@@ -383,6 +405,7 @@ pub fn make_inbetweens(
     alphas: &[f32],
     scheme: Scheme,
     keep_volume: bool,
+    keep_flow: bool,
 ) -> anyhow::Result<Vec<InBetween>> {
     check_alphas(alphas)?;
     let fields = with_backend(
@@ -394,13 +417,14 @@ pub fn make_inbetweens(
             u21,
             alphas,
             scheme,
+            keep_flow,
         },
     )?;
     let (va, vb) = (volume::frame_volumes(a), volume::frame_volumes(b));
     Ok(alphas
         .iter()
         .zip(fields)
-        .map(|(&alpha, mut field)| {
+        .map(|(&alpha, (mut field, carried_flow))| {
             let want = volume::blended_volumes(&va, &vb, alpha);
             let before = volume::frame_volumes(&field);
             let offsets =
@@ -412,9 +436,22 @@ pub fn make_inbetweens(
                 volume_before_keep: before,
                 volume_target: want,
                 level_set_offsets: offsets,
+                carried_flow,
             }
         })
         .collect())
+}
+
+/// A and B as whole Blender UNI caches, when the in-between is to be written as one
+/// (`--format uni`, the material scheme, no `--phi-only`, and both takes hold particles).
+fn whole_caches(a: &InterpolateArgs) -> Option<(blender::UniCache, blender::UniCache)> {
+    if a.format != Format::Uni || a.phi_only || a.scheme != Scheme::Material {
+        return None;
+    }
+    Some((
+        blender::UniCache::find(&a.a)?,
+        blender::UniCache::find(&a.b)?,
+    ))
 }
 
 /// `run` with the flow files already read (the Python package hands over flows it holds).
@@ -448,6 +485,7 @@ pub fn run_with_flows(
         _ => None,
     };
     ensure_dir(&a.output)?;
+    let caches = whole_caches(&a);
     let made = make_inbetweens(
         a.backend,
         &fa.field,
@@ -457,6 +495,7 @@ pub fn run_with_flows(
         &a.alpha,
         a.scheme,
         keep_volume,
+        caches.is_some(),
     )?;
     let first = if fa.source.folder.is_some() {
         fa.source.first_frame
@@ -470,11 +509,42 @@ pub fn run_with_flows(
         })
         .transpose()?;
     let mut report = Vec::new();
+    let b_first = if fb.source.folder.is_some() {
+        fb.source.first_frame
+    } else {
+        1
+    };
     for m in &made {
         let al = m.alpha;
-        let p = match &vdb_opts {
-            Some(o) => write_vdb_sequence(&a.output.join(alpha_name(al)), &m.field, first, o)?,
-            None => write_result(&a.output, a.format, al, &m.field, first)?,
+        let mut cache_report = None;
+        let p = match (&vdb_opts, &caches, &m.carried_flow) {
+            (Some(o), _, _) => {
+                write_vdb_sequence(&a.output.join(alpha_name(al)), &m.field, first, o)?
+            }
+            (None, Some((ca, cb)), Some(ua)) => {
+                let dir = a.output.join(alpha_name(al));
+                let takes = blender::Takes {
+                    a: ca,
+                    b: cb,
+                    a_first: first,
+                    b_first,
+                };
+                let spin = crate::output::spinner(format!("writing {}", alpha_name(al)));
+                let r = blender::write_whole_cache(
+                    &l0flow_core::cpu::CpuBackend,
+                    &dir,
+                    &takes,
+                    &m.field,
+                    ua,
+                    u21.is_some(),
+                    al,
+                    0..d.nt,
+                );
+                spin.finish_and_clear();
+                cache_report = Some(r?);
+                dir.join("data")
+            }
+            _ => write_result(&a.output, a.format, al, &m.field, first)?,
         };
         let (mean, worst) = volume::deviation(&m.volume_cells, &m.volume_target);
         if v != Verbosity::Quiet {
@@ -496,6 +566,7 @@ pub fn run_with_flows(
             "volume_before_keep": m.volume_before_keep,
             "volume_target": m.volume_target,
             "level_set_offsets": m.level_set_offsets,
+            "blender_cache": cache_report,
         }));
     }
     let json = serde_json::json!({

@@ -4,6 +4,7 @@ pub mod anim;
 pub mod atomic;
 pub mod exr;
 pub mod frames;
+pub mod mantaflow;
 pub mod mesh;
 pub mod npy;
 pub mod preview;

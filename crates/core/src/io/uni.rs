@@ -188,8 +188,14 @@ pub fn read(path: &Path) -> Result<UniGrid> {
 /// Decodes the bytes of a `.uni` file (gzip or plain); `path` only names it in errors.
 /// Any byte string gives a grid or an error, never a panic (fuzzed: `fuzz/`).
 pub fn decode(path: &Path, raw: &[u8]) -> Result<UniGrid> {
+    parse(path, &inflate(path, raw)?)
+}
+
+/// The decompressed bytes of a mantaflow file (gzip, or plain as mantaflow's gzopen also
+/// accepts), at most [`MAX_DECODED`] of them; `path` only names it in errors.
+pub fn inflate<'a>(path: &Path, raw: &'a [u8]) -> Result<std::borrow::Cow<'a, [u8]>> {
     if !raw.starts_with(&[0x1f, 0x8b]) {
-        return parse(path, raw);
+        return Ok(std::borrow::Cow::Borrowed(raw));
     }
     let mut out = Vec::with_capacity(HEADER_SIZE + 4 * 64 * 64 * 64);
     // Guard the decompressed size so a gzip bomb cannot exhaust memory: no valid grid is
@@ -207,7 +213,7 @@ pub fn decode(path: &Path, raw: &[u8]) -> Result<UniGrid> {
             ),
         ));
     }
-    parse(path, &out)
+    Ok(std::borrow::Cow::Owned(out))
 }
 
 /// The largest decompressed `.uni` accepted (a 1024³ float frame and its header).
@@ -232,18 +238,31 @@ pub fn encode(dims_xyz: [usize; 3], data: &[f32]) -> Result<Vec<u8>> {
     raw.extend_from_slice(&(GRID_REAL | GRID_LEVELSET).to_le_bytes());
     raw.extend_from_slice(&1i32.to_le_bytes());
     raw.extend_from_slice(&4i32.to_le_bytes());
-    let mut info = [0u8; 252];
+    raw.extend_from_slice(&info_field(252));
+    raw.extend_from_slice(&0i32.to_le_bytes());
+    raw.extend_from_slice(&timestamp_ms().to_le_bytes());
+    for v in data {
+        raw.extend_from_slice(&v.to_le_bytes());
+    }
+    Ok(gzip(&raw))
+}
+
+/// The header's info string: which program wrote the file, NUL-padded to `len` bytes.
+pub(crate) fn info_field(len: usize) -> Vec<u8> {
+    let mut info = vec![0u8; len];
     let s = format!(
         "l0flow {} (mantaflow uni v4 writer)",
         env!("CARGO_PKG_VERSION")
     );
     info[..s.len()].copy_from_slice(s.as_bytes());
-    raw.extend_from_slice(&info);
-    raw.extend_from_slice(&0i32.to_le_bytes());
-    // The write time, as mantaflow records it; SOURCE_DATE_EPOCH (seconds, the
-    // reproducible-builds convention) fixes it, so that jobs writing runs of frames
-    // (`interpolate --output-frames`) give the bytes of a whole run.
-    let ts = std::env::var("SOURCE_DATE_EPOCH")
+    info
+}
+
+/// The write time, as mantaflow records it; SOURCE_DATE_EPOCH (seconds, the
+/// reproducible-builds convention) fixes it, so that jobs writing runs of frames
+/// (`interpolate --output-frames`) give the bytes of a whole run.
+pub(crate) fn timestamp_ms() -> u64 {
+    std::env::var("SOURCE_DATE_EPOCH")
         .ok()
         .and_then(|s| s.trim().parse::<u64>().ok())
         .map(|s| s.saturating_mul(1000))
@@ -252,14 +271,14 @@ pub fn encode(dims_xyz: [usize; 3], data: &[f32]) -> Result<Vec<u8>> {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_millis() as u64)
                 .unwrap_or(0)
-        });
-    raw.extend_from_slice(&ts.to_le_bytes());
-    for v in data {
-        raw.extend_from_slice(&v.to_le_bytes());
-    }
+        })
+}
+
+/// gzip at the fast level, as mantaflow writes its files.
+pub(crate) fn gzip(raw: &[u8]) -> Vec<u8> {
     let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-    enc.write_all(&raw).expect("writing to memory");
-    Ok(enc.finish().expect("writing to memory"))
+    enc.write_all(raw).expect("writing to memory");
+    enc.finish().expect("writing to memory")
 }
 
 /// Writes one frame to `path` atomically (temporary name, then rename).

@@ -1,0 +1,258 @@
+"""In-betweens in Blender: a new liquid domain whose cache is the in-between of two baked
+domains, meshed by Blender's own mesher.
+
+Run inside Blender (``bpy``)::
+
+    import bpy, l0flow.blender as lb
+    a, b = bpy.data.objects["Take A"], bpy.data.objects["Take B"]
+    half = lb.make_inbetween(a, b, alpha=0.5, result_name="In-between", bake_mesh=True)
+
+The takes are liquid domains baked with *Cache Type: Modular* (or *All*), *Format: Uni
+Cache* and *Is Resumable* (without it Blender writes no ``phi``), of one resolution and
+frame range. The new domain is a copy of take A's object and settings, at A's place, with
+its own cache folder: ``data/`` holds the whole in-between cache l0flow writes (the level
+set, the FLIP particles and velocities carried along the material flow, flags, the
+scene's obstacles), so Blender's *Bake Mesh* meshes it as it meshes its own takes. The two
+registrations are kept in the new cache folder's ``l0flow/``: another α for the same takes
+does not register again.
+
+Errors are :class:`BlenderError` (a ``ValueError``) with a message for a report; nothing
+is written before the takes are checked.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from . import _l0flow as _core
+
+
+class BlenderError(ValueError):
+    """A take or setting that cannot make an in-between, in words for a Blender report."""
+
+
+@dataclass(frozen=True)
+class Take:
+    """A baked liquid domain, as the in-between reads it."""
+
+    name: str
+    cache: str
+    """The domain's cache folder (absolute)."""
+    data: str
+    """Its ``data/`` folder."""
+    frame_start: int
+    frame_end: int
+    resolution: int
+    data_format: str
+
+
+def _bpy():
+    import bpy  # type: ignore[import-not-found]  # Blender's own module
+
+    return bpy
+
+
+def fluid_modifier(obj):
+    """The object's Fluid modifier, when it is a liquid domain; else None."""
+    if obj is None or getattr(obj, "modifiers", None) is None:
+        return None
+    for md in obj.modifiers:
+        if md.type == "FLUID" and md.fluid_type == "DOMAIN":
+            if md.domain_settings.domain_type == "LIQUID":
+                return md
+    return None
+
+
+def take(obj) -> Take:
+    """Checks that ``obj`` is a liquid domain with a complete, resumable UNI bake."""
+    bpy = _bpy()
+    md = fluid_modifier(obj)
+    name = getattr(obj, "name", str(obj))
+    if md is None:
+        raise BlenderError(f"{name} is not a liquid domain (Physics: Fluid, Type Domain, Liquid)")
+    ds = md.domain_settings
+    cache = os.path.abspath(bpy.path.abspath(ds.cache_directory))
+    data = os.path.join(cache, "data")
+    start, end = ds.cache_frame_start, ds.cache_frame_end
+    if ds.cache_data_format != "UNI":
+        raise BlenderError(
+            f"{name}: its cache format is {ds.cache_data_format}; l0flow carries Blender's "
+            "particles only in Uni Cache bakes (Cache > Format: Uni Cache), so bake the takes "
+            "in that format"
+        )
+    if not os.path.isdir(data):
+        raise BlenderError(f"{name} is not baked: {data} does not exist (Bake Data first)")
+    missing = [f for f in range(start, end + 1)
+               if not os.path.isfile(os.path.join(data, f"pp_{f:04d}.uni"))]
+    if missing:
+        raise BlenderError(
+            f"{name} is not baked over its frame range {start}..{end}: no data for frame "
+            f"{missing[0]} in {data} (Bake Data first)"
+        )
+    no_phi = [f for f in range(start, end + 1)
+              if not os.path.isfile(os.path.join(data, f"phi_{f:04d}.uni"))]
+    if no_phi:
+        raise BlenderError(
+            f"{name}: its bake has no level set (phi) for frame {no_phi[0]}: bake it with "
+            "Cache > Is Resumable on, or Blender writes no phi"
+        )
+    return Take(name, cache, data, start, end, ds.resolution_max, ds.cache_data_format)
+
+
+def check_pair(a: Take, b: Take) -> None:
+    """Two takes an in-between can be made of: one resolution, one frame range."""
+    if a.resolution != b.resolution:
+        raise BlenderError(
+            f"{a.name} has resolution {a.resolution} but {b.name} has {b.resolution}: "
+            "bake both at one resolution"
+        )
+    if (a.frame_start, a.frame_end) != (b.frame_start, b.frame_end):
+        raise BlenderError(
+            f"{a.name} spans frames {a.frame_start}..{a.frame_end} but {b.name} spans "
+            f"{b.frame_start}..{b.frame_end}: bake both over one frame range"
+        )
+    if os.path.samefile(a.cache, b.cache):
+        raise BlenderError(f"{a.name} and {b.name} share one cache folder: they are one take")
+
+
+def _flows(a: Take, b: Take, folder: str, progress: Callable | None) -> tuple:
+    """The two registrations, kept in ``folder`` and reused while the takes are unchanged."""
+    os.makedirs(folder, exist_ok=True)
+    stamp = os.path.join(folder, "takes.json")
+
+    def signature(t: Take) -> dict[str, Any]:
+        files = sorted(os.listdir(t.data))
+        phi = [f for f in files if f.startswith("phi_")]
+        newest = max(os.path.getmtime(os.path.join(t.data, f)) for f in phi)
+        return {"cache": t.cache, "phi_files": len(phi), "newest": newest,
+                "frames": [t.frame_start, t.frame_end]}
+
+    want = {"a": signature(a), "b": signature(b), "l0flow": _core.__version__}
+    ab, ba = os.path.join(folder, "a2b.npz"), os.path.join(folder, "b2a.npz")
+    have = None
+    if os.path.isfile(stamp) and os.path.isfile(ab) and os.path.isfile(ba):
+        try:
+            with open(stamp) as f:
+                have = json.load(f)
+        except (OSError, ValueError):
+            have = None
+    if have == want:
+        return _core.load_flow(ab), _core.load_flow(ba)
+    frames = (a.frame_start, a.frame_end)
+    fab = _core.register(a.data, b.data, frames=frames, progress=progress)
+    fab.save(ab)
+    fba = _core.register(b.data, a.data, frames=frames, progress=progress)
+    fba.save(ba)
+    with open(stamp, "w") as f:
+        json.dump(want, f, indent=1)
+    return fab, fba
+
+
+def write_inbetween_cache(a: Take, b: Take, alpha: float, cache: str,
+                          progress: Callable | None = None) -> dict[str, Any]:
+    """Writes the in-between of two takes at ``alpha`` as a Blender cache folder
+    ``cache`` (``data/``, ``config/``; an existing ``data/`` and ``mesh/`` there are
+    replaced), registering the takes first unless ``cache/l0flow/`` holds their flows.
+    Returns the in-between's report (``l0flow interpolate``'s)."""
+    check_pair(a, b)
+    if not 0.0 <= alpha <= 1.0:
+        raise BlenderError(f"alpha {alpha} is outside [0, 1]")
+    created = not os.path.exists(cache)
+    try:
+        os.makedirs(cache, exist_ok=True)
+        probe = os.path.join(cache, ".l0flow-write-test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as e:
+        raise BlenderError(f"cannot write the cache folder {cache}: {e.strerror or e}") from e
+    work = os.path.join(cache, "l0flow")
+    out = os.path.join(work, "out")
+    try:
+        fab, fba = _flows(a, b, work, progress)
+        shutil.rmtree(out, ignore_errors=True)
+        report = _core.interpolate(a.data, b.data, fab, fba, alpha=alpha, out=out,
+                                   frames=(a.frame_start, a.frame_end))
+    except BaseException:
+        # Interrupted or failed: a folder made for it goes again, an old one keeps its cache.
+        if created:
+            shutil.rmtree(cache, ignore_errors=True)
+        else:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    made = os.path.join(out, f"alpha_{alpha:.2f}")
+    # Only now, with the whole in-between made, is the cache's old content replaced.
+    for part in ("data", "config", "mesh"):
+        shutil.rmtree(os.path.join(cache, part), ignore_errors=True)
+    for part in ("data", "config"):
+        if os.path.isdir(os.path.join(made, part)):
+            shutil.move(os.path.join(made, part), os.path.join(cache, part))
+    shutil.rmtree(out, ignore_errors=True)
+    return report
+
+
+def new_domain(obj_a, name: str, cache: str):
+    """A copy of take A's domain object and settings, at A's place, pointing at ``cache``.
+
+    The cache folder is set before anything else: a Fluid setting changed while a domain
+    points at a baked cache makes Blender delete that bake."""
+    bpy = _bpy()
+    new = obj_a.copy()
+    new.data = obj_a.data.copy()
+    new.name = name
+    ds = fluid_modifier(new).domain_settings
+    ds.cache_directory = cache
+    for coll in obj_a.users_collection:
+        coll.objects.link(new)
+    if ds.cache_type == "REPLAY":
+        # Replay re-simulates over the cache; the in-between is meshed from its bake.
+        ds.cache_type = "MODULAR"
+    ds.use_mesh = True
+    bpy.context.view_layer.update()
+    return new
+
+
+def bake_mesh(obj) -> None:
+    """Bakes Blender's mesh of a domain's cache (all its frames), replacing an old one."""
+    bpy = _bpy()
+    ds = fluid_modifier(obj).domain_settings
+    cache = os.path.abspath(bpy.path.abspath(ds.cache_directory))
+    # A mesh bake resumes where the last one paused: start afresh.
+    shutil.rmtree(os.path.join(cache, "mesh"), ignore_errors=True)
+    ds.cache_frame_pause_mesh = 0
+    ds.cache_frame_pause_data = ds.cache_frame_end
+    scene = bpy.context.scene
+    view_layer = bpy.context.view_layer
+    with bpy.context.temp_override(scene=scene, view_layer=view_layer, active_object=obj,
+                                   object=obj, selected_objects=[obj]):
+        result = bpy.ops.fluid.bake_mesh()
+    if "FINISHED" not in result:
+        raise BlenderError(f"{obj.name}: Blender's mesh bake did not finish ({result})")
+
+
+def make_inbetween(take_a, take_b, alpha: float = 0.5, result_name: str = "In-between",
+                   bake_mesh_too: bool = False, cache_directory: str | None = None,
+                   progress: Callable | None = None):
+    """Makes the in-between domain of two baked liquid domains (objects) at ``alpha``.
+
+    The new domain copies take A's object and settings; its cache folder is
+    ``cache_directory`` or a folder named after it beside A's cache. With
+    ``bake_mesh_too`` Blender's mesh is baked as well. Returns the new object."""
+    bpy = _bpy()
+    a, b = take(take_a), take(take_b)
+    check_pair(a, b)
+    name = result_name.strip() or "In-between"
+    cache = os.path.abspath(cache_directory or os.path.join(
+        os.path.dirname(a.cache.rstrip(os.sep)), bpy.path.clean_name(name)))
+    for t in (a, b):
+        if os.path.abspath(t.cache) == cache:
+            raise BlenderError(f"the in-between's cache folder {cache} is {t.name}'s")
+    write_inbetween_cache(a, b, alpha, cache, progress)
+    new = new_domain(take_a, name, cache)
+    if bake_mesh_too:
+        bake_mesh(new)
+    return new

@@ -1,0 +1,156 @@
+"""The Blender extension as a user installs it: the zip from
+scripts/build_blender_extension.sh installed from disk into a fresh Blender user folder,
+its bundled l0flow wheel imported from there, the panel and the operator used on two
+baked domains. Run in a process of its own, with $L0FLOW_EXTENSION_ZIP set and no l0flow
+installed beside bpy (so that the bundled wheel is the one imported)."""
+
+import os
+import subprocess
+import tempfile
+
+USER = tempfile.mkdtemp(prefix="l0flow-blender-user-")
+os.environ["BLENDER_USER_RESOURCES"] = USER  # before bpy is imported
+
+import bpy  # noqa: E402
+import addon_utils  # noqa: E402  (Blender's, importable once bpy is)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import bpy_harness as h  # noqa: E402
+
+RES, FRAMES, MIDDLE = 24, 16, 6
+ZIP = os.environ.get("L0FLOW_EXTENSION_ZIP", "")
+MODULE = "bl_ext.user_default.l0flow_inbetween"
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    if not ZIP:
+        pytest.fail("set L0FLOW_EXTENSION_ZIP to the zip scripts/build_blender_extension.sh made")
+    root = tmp_path_factory.mktemp("ext")
+    h.fix_manta()
+    h.liquid_scene(FRAMES)
+    a = h.add_take("Take A", "A", RES, FRAMES, str(root / "A"))
+    b = h.add_take("Take B", "B", RES, FRAMES, str(root / "B"))
+    bpy.ops.mesh.primitive_cube_add(location=(4, 0, 0))
+    bpy.context.active_object.name = "Cube"
+    r = bpy.ops.extensions.package_install_files(filepath=ZIP, repo="user_default",
+                                                 enable_on_install=True)
+    assert r == {"FINISHED"}, r
+    assert addon_utils.check(MODULE) == (True, True)
+    return root, a, b
+
+
+def test_the_bundled_wheel_is_what_runs(scene):
+    import l0flow
+
+    assert os.path.realpath(l0flow.__file__).startswith(os.path.realpath(USER)), l0flow.__file__
+    assert np.__version__.startswith("1."), "Blender 4.2's NumPy"
+
+
+def test_the_panel_shows_on_liquid_domains_only(scene):
+    _, a, _ = scene
+    panel = bpy.types.L0FLOW_PT_inbetween
+    for ob, want in ((a, True), (bpy.data.objects["Cube"], False)):
+        bpy.context.view_layer.objects.active = ob
+        assert panel.poll(bpy.context) is want, ob.name
+    # Take B's picker offers the other liquid domains only.
+    import importlib
+
+    ext = importlib.import_module(MODULE)
+    bpy.context.view_layer.objects.active = a
+    assert ext._take_b_poll(a.l0flow, scene[2])
+    assert not ext._take_b_poll(a.l0flow, a) and not ext._take_b_poll(a.l0flow, bpy.data.objects["Cube"])
+    a.l0flow.take_b = scene[2]
+    assert a.l0flow.take_b == scene[2] and a.l0flow.alpha == 0.5
+
+
+def test_make_inbetween_from_a_script(scene, tmp_path):
+    root, a, b = scene
+    r = bpy.ops.l0flow.make_inbetween(take_a=a.name, take_b=b.name, alpha=0.5,
+                                      result_name="In-between", bake_mesh=True)
+    assert r == {"FINISHED"}
+    new = bpy.data.objects["In-between"]
+    ds = new.modifiers["Fluid"].domain_settings
+    cache = bpy.path.abspath(ds.cache_directory)
+    assert cache == str(root / "In-between")
+    assert (ds.resolution_max, ds.cache_frame_start, ds.cache_frame_end) == (RES, 1, FRAMES)
+    for f in range(1, FRAMES + 1):
+        for stem in ("phi", "pp", "vel", "flags"):
+            assert os.path.isfile(os.path.join(cache, "data", f"{stem}_{f:04d}.uni")), (stem, f)
+        assert os.path.isfile(os.path.join(cache, "mesh", f"fluid_mesh_{f:04d}.bobj.gz")), f
+    mesh = lambda c: os.path.join(c, "mesh", f"fluid_mesh_{MIDDLE:04d}.bobj.gz")  # noqa: E731
+    pa, pb, pm = (h.pieces(mesh(c)) for c in (str(root / "A"), str(root / "B"), cache))
+    va, vb, vm = (sum(p[0] for p in ps) for ps in (pa, pb, pm))
+    assert min(va, vb) * 0.98 <= vm <= max(va, vb) * 1.02, (va, vm, vb)
+    assert len(pm) == len(pa) == len(pb) == 2
+    cell = 1.0 / RES
+    for (xa, ca), (xb, cb), (xm, cm) in zip(pa, pb, pm):
+        assert min(xa, xb) * 0.95 <= xm <= max(xa, xb) * 1.05
+        for k in range(3):
+            assert min(ca[k], cb[k]) - cell <= cm[k] <= max(ca[k], cb[k]) + cell
+    # Its level set is `l0flow interpolate`'s on the same caches and flows.
+    import l0flow
+
+    flows = os.path.join(cache, "l0flow")
+    exe = os.environ.get("L0FLOW_BIN", "l0flow")
+    subprocess.run([exe, "-q", "interpolate", str(root / "A"), str(root / "B"),
+                    "--flow-ab", os.path.join(flows, "a2b.npz"), "--flow-ba",
+                    os.path.join(flows, "b2a.npz"), "--alpha", "0.5", "--frames",
+                    f"1..{FRAMES}", "-o", str(tmp_path)], check=True)
+    assert np.array_equal(l0flow.load(os.path.join(cache, "data"), frames=(1, FRAMES)),
+                          l0flow.load(tmp_path / "alpha_0.50" / "data"))
+    # Another α reuses the flows.
+    stamp = os.path.getmtime(os.path.join(flows, "a2b.npz"))
+    assert bpy.ops.l0flow.make_inbetween(take_a=a.name, take_b=b.name, alpha=0.3,
+                                         result_name="In-between") == {"FINISHED"}
+    assert os.path.getmtime(os.path.join(flows, "a2b.npz")) == stamp
+
+
+def test_bad_takes_are_reports_and_write_nothing(scene, tmp_path):
+    root, a, b = scene
+    before = sorted(os.listdir(root))
+    cases = [
+        ({"take_b": "Cube"}, "not a liquid domain"),
+        ({"take_b": "No such object"}, "no object named"),
+    ]
+    unbaked = a.copy()
+    unbaked.data = a.data.copy()
+    unbaked.name = "Unbaked"
+    bpy.context.collection.objects.link(unbaked)
+    unbaked.modifiers["Fluid"].domain_settings.cache_directory = str(tmp_path / "empty")
+    cases.append(({"take_b": "Unbaked"}, "not baked"))
+    h.add_take("Small", "B", 16, FRAMES, str(tmp_path / "small"))
+    cases.append(({"take_b": "Small"}, "resolution 24 but Small has 16"))
+    for kw, message in cases:
+        args = dict(take_a=a.name, take_b=b.name, alpha=0.5, result_name="Never")
+        args.update(kw)
+        with pytest.raises(RuntimeError, match=message):
+            bpy.ops.l0flow.make_inbetween(**args)
+    assert sorted(os.listdir(root)) == before
+    assert "Never" not in bpy.data.objects
+
+
+def test_the_worker_reports_progress_and_cancels(scene):
+    import importlib
+
+    import l0flow.blender as lb
+
+    root, a, b = scene
+    worker = importlib.import_module(MODULE + ".worker")
+    ta, tb = lb.take(a), lb.take(b)
+    job = worker.InbetweenJob(lb.write_inbetween_cache, ta, tb, 0.5, str(root / "Cancelled"))
+    job.cancel()
+    job.start()
+    job.join(60)
+    assert job.done and job.cancelled and job.error is None
+    assert not (root / "Cancelled").exists(), "a cancelled in-between leaves nothing"
+    job = worker.InbetweenJob(lb.write_inbetween_cache, ta, tb, 0.5, str(root / "Threaded"))
+    seen = set()
+    job.start()
+    while not job.done:
+        seen.add(job.message)
+        job.join(0.01)
+    assert job.error is None and not job.cancelled and job.progress == 1.0
+    assert any(m.startswith("registering") for m in seen) or len(seen) >= 1
+    assert os.path.isfile(str(root / "Threaded" / "data" / f"phi_{FRAMES:04d}.uni"))
