@@ -50,6 +50,12 @@ fn ceiling() -> f32 { return P.d; }
 @group(0) @binding(25) var<storage, read> at_y: array<f32>;
 @group(0) @binding(26) var<storage, read> at_z: array<f32>;
 @group(0) @binding(27) var<storage, read> at_t: array<f32>;
+// The field a splat_carry pass carries against: a source carries u − car (the in-between
+// of many takes, kernels::splat::splat_carry).
+@group(0) @binding(28) var<storage, read> car_x: array<f32>;
+@group(0) @binding(29) var<storage, read> car_y: array<f32>;
+@group(0) @binding(30) var<storage, read> car_z: array<f32>;
+@group(0) @binding(31) var<storage, read> car_t: array<f32>;
 
 const NO_KEY: u32 = 0xffffffffu;
 const FIX: f32 = 16384.0;
@@ -261,4 +267,15 @@ fn fill_holes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     out_y[i] = v.y;
     out_z[i] = v.z;
     out_t[i] = v.w;
+}
+
+// The accumulation pass of one carried field (kernels::splat::splat_carry, which carries
+// all of them in one pass; here one pass a field, into that field's sums): source i lands
+// at p − shift·u(p) and carries gain·(u(p) − car(p)) (shift 1, gain 1).
+@compute @workgroup_size(256)
+fn splat_carry(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    let c = vec4<f32>(car_x[i], car_y[i], car_z[i], car_t[i]);
+    accumulate_source(landing(i), psi[i], flow(i) - c);
 }

@@ -47,3 +47,15 @@ fn axpy(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec
     bz[i] = bz[i] + alpha() * az[i];
     bt[i] = bt[i] + alpha() * at[i];
 }
+
+// b = b + alpha * a as a backend operation of its own (the drivers' linear combinations of
+// flows; CPU twin kernels::vecops::axpy).
+@compute @workgroup_size(256)
+fn axpy_vector(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let i = cell_id(wid, nwg, lid);
+    if (i >= P.n) { return; }
+    bx[i] = bx[i] + alpha() * ax[i];
+    by[i] = by[i] + alpha() * ay[i];
+    bz[i] = bz[i] + alpha() * az[i];
+    bt[i] = bt[i] + alpha() * at[i];
+}

@@ -1068,6 +1068,7 @@ macro_rules! backend_suite {
             t!(composition_law, |be| suite::composition_law(be));
             t!(far_drop_is_carried, |be| suite::far_drop_is_carried(be));
             t!(material_in_between, |be| suite::material_in_between(be));
+            t!(space_points, |be| suite::space_points(be));
             t!(stop_rule, |be| suite::stop_rule(be, $size));
             t!(real_pair_droplets, |be| suite::real_pair(
                 be, "droplets", $size
@@ -1276,4 +1277,76 @@ pub fn grid_path_agrees<A: Backend, B: Backend>(a_be: &A, b_be: &B) {
         (ea - eb).abs() <= 1e-3 * ea.max(1e-3),
         "W(A, u) vs B: {ea} % on one backend, {eb} % on the other"
     );
+}
+
+/// Takes of the bundled 2D droplets space (`data/droplets2d`) at `size`: `(0, 1)` as the
+/// third take of a small space.
+pub fn space_take(name: &str, size: usize) -> Field4 {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/droplets2d");
+    let mut f = load(&root.join(name));
+    while f.dims().nx > size {
+        let mut c = Field4::zeros(f.dims().halved());
+        l0flow::core::kernels::resample::restrict(&f, 0.5, &mut c);
+        f = c;
+    }
+    f
+}
+
+/// A parameter space over the backend (`l0flow::core::space`): three real takes at 16⁴
+/// (the droplets pair at (0, 0) and (1, 0), the 2D space's (0, 1)), a triangle. A point
+/// on the pair's edge is the pair's two-way in-between bit for bit, a take's point is the
+/// take, a point outside says so, and an interior point by every scheme lies between the
+/// takes (its liquid volume in their range) and nearer the simulated centre than the
+/// cross-fade.
+pub fn space_points<B: Backend>(be: &B) {
+    use l0flow::core::interpolate::{interpolate_with, Scheme as Pair};
+    use l0flow::core::space::{cross_fade, Point, Scheme, Space};
+    let (a, b) = real_fields("droplets", 16);
+    let c = space_take("s0_h1", 16);
+    let pts = vec![
+        Point(vec![0.0, 0.0]),
+        Point(vec![1.0, 0.0]),
+        Point(vec![0.0, 1.0]),
+    ];
+    let takes = vec![a.clone(), b.clone(), c.clone()];
+    let mut sp =
+        Space::build_in_memory(be, pts, takes, &Params::default(), Scheme::Nearest).unwrap();
+    assert_eq!(sp.store.flows.len(), 6, "every ordered pair registered");
+    let (u12, u21) = (&sp.store.flows[&(0, 1)], &sp.store.flows[&(1, 0)]);
+    let edge = sp.at(be, &Point(vec![0.3, 0.0])).unwrap();
+    let pair = interpolate_with(be, &a, &b, u12, Some(u21), 0.3, Pair::Material).unwrap();
+    let bits = |f: &Field4| f.data().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert!(
+        bits(&edge) == bits(&pair),
+        "an edge point is the pair's in-between"
+    );
+    assert!(bits(&sp.at(be, &Point(vec![1.0, 0.0])).unwrap()) == bits(&b));
+    assert!(bits(&sp.at(be, &Point(vec![0.0, 1.0])).unwrap()) == bits(&c));
+    let e = sp.at(be, &Point(vec![0.8, 0.8])).unwrap_err().to_string();
+    assert!(e.contains("(0.8, 0.8)") && e.contains("polygon"), "{e}");
+    let truth = space_take("s0.5_h0.5", 16);
+    let at = Point(vec![0.25, 0.25]);
+    let w = sp.weights(&at).unwrap();
+    let fade = cross_fade(&[&a, &b, &c], &w);
+    let liquid = |f: &Field4| f.data().iter().filter(|&&x| x < 0.0).count();
+    let vols = [liquid(&a), liquid(&b), liquid(&c)];
+    let (lo, hi) = (*vols.iter().min().unwrap(), *vols.iter().max().unwrap());
+    for scheme in [Scheme::Nearest, Scheme::Merged, Scheme::Shared] {
+        sp.scheme = scheme;
+        let f = sp.at(be, &at).unwrap();
+        assert!(f.first_non_finite().is_none(), "{scheme}: finite");
+        let v = liquid(&f);
+        assert!(
+            (v as f64) > 0.9 * lo as f64 && (v as f64) < 1.1 * hi as f64,
+            "{scheme}: volume {v} outside the takes' {vols:?}"
+        );
+        let (ef, ec) = (
+            l0flow::core::kernels::metric::error(&f, &truth),
+            l0flow::core::kernels::metric::error(&fade, &truth),
+        );
+        assert!(
+            ef < ec,
+            "{scheme}: error {ef} against the centre, cross-fade {ec}"
+        );
+    }
 }

@@ -326,6 +326,8 @@ pub trait LinearOps: Buffers {
     fn xpay_half(&self, z: &Self::HalfVector, beta: f32, d: &mut Self::HalfVector);
     /// `d = z + β d`.
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector);
+    /// `y += α x` ([`crate::kernels::vecops::axpy`]).
+    fn axpy_vector(&self, alpha: f32, x: &Self::Vector, y: &mut Self::Vector);
     /// `Σ a·b`.
     fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64;
     /// `out = (a + b) / 2` (the mean gradient).
@@ -423,6 +425,25 @@ pub trait LevelSetOps: Buffers {
         accept: f32,
         f: Frames,
     );
+    /// Cleared splat accumulators for `dims` with sums for `fields` carried displacement
+    /// fields ([`crate::kernels::splat::SplatBuffers::with_fields`]), sources at most
+    /// `ceiling` as in [`LevelSetOps::splat`].
+    fn splat_fields(&self, dims: Dims, ceiling: f32, fields: usize) -> Result<Self::Splat>;
+    /// The accumulation pass of a splat carrying several displacement fields at once, over
+    /// a whole animation ([`crate::kernels::splat::splat_carry`]): sources land at
+    /// `p − land(p)` and carry, in field `k`, `land(p) − carried[k](p)` (`land(p)` where
+    /// `carried[k]` is `None`).
+    fn splat_carry(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        land: &Self::Vector,
+        carried: &[Option<&Self::Vector>],
+        accept: f32,
+    );
+    /// Field `k` of a [`LevelSetOps::splat_carry`], NaN at holes
+    /// ([`crate::kernels::splat::splat_resolve_field`]).
+    fn splat_resolve_field(&self, s: &Self::Splat, k: usize, out: &mut Self::Vector);
     /// The carried flow, NaN at holes ([`crate::kernels::splat::splat_resolve`]).
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector);
     /// One hole-filling pass ([`crate::kernels::splat::fill_holes`]).

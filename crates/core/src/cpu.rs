@@ -261,6 +261,9 @@ impl LinearOps for CpuBackend {
     fn xpay(&self, z: &VecField4, beta: f32, d: &mut VecField4) {
         kernels::vecops::xpay(z, beta, d)
     }
+    fn axpy_vector(&self, alpha: f32, x: &VecField4, y: &mut VecField4) {
+        kernels::vecops::axpy(alpha, x, y)
+    }
     fn dot(&self, a: &VecField4, b: &VecField4) -> f64 {
         kernels::dot::dot(a, b)
     }
@@ -346,6 +349,22 @@ impl LevelSetOps for CpuBackend {
         f: Frames,
     ) {
         kernels::splat::splat_accumulate_list(s, psi, at, u, shift, gain, accept, f)
+    }
+    fn splat_fields(&self, dims: Dims, ceiling: f32, fields: usize) -> Result<SplatBuffers> {
+        Ok(SplatBuffers::with_fields(dims, ceiling, fields))
+    }
+    fn splat_carry(
+        &self,
+        s: &mut SplatBuffers,
+        psi: &Field4,
+        land: &VecField4,
+        carried: &[Option<&VecField4>],
+        accept: f32,
+    ) {
+        kernels::splat::splat_carry(s, psi, land, carried, accept)
+    }
+    fn splat_resolve_field(&self, s: &SplatBuffers, k: usize, out: &mut VecField4) {
+        kernels::splat::splat_resolve_field(s, k, out)
     }
     fn splat_resolve(&self, s: &SplatBuffers, out: &mut VecField4) {
         kernels::splat::splat_resolve(s, out)

@@ -70,6 +70,7 @@ pub mod profile;
 pub mod report;
 pub mod resolution;
 pub mod solve;
+pub mod space;
 
 pub use backend::Backend;
 pub use error::{Error, Result};

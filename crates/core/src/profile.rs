@@ -106,6 +106,10 @@ pub mod traffic {
     pub const SPLAT_KEY_LIST: u64 = SPLAT_KEY + 16;
     /// Splat accumulation over a list: [`SPLAT_ACCUMULATE`] and the source's cell (16).
     pub const SPLAT_ACCUMULATE_LIST: u64 = SPLAT_ACCUMULATE + 16;
+    /// Splat accumulation of carried fields: read ψ and the landing flow (20), the 16
+    /// keys and weights (128); each carried field adds its read (16) and 16 corners' four
+    /// sums (320).
+    pub const SPLAT_CARRY: u64 = 148;
     /// Splat resolve: read five sums (20), write u (16).
     pub const SPLAT_RESOLVE: u64 = 36;
     /// Hole fill: read u (16), write u (16) (neighbours only at holes).
@@ -406,6 +410,8 @@ forward!(LINEAR_OPS: LinearOps {
         => [bytes self.cells_h(z) * traffic::XPAY_HALF as f64];
     fn xpay(&self, z: &Self::Vector, beta: f32, d: &mut Self::Vector)
         => [bytes self.cells_v(z) * traffic::XPAY as f64];
+    fn axpy_vector(&self, alpha: f32, x: &Self::Vector, y: &mut Self::Vector)
+        => [bytes self.cells_v(x) * traffic::XPAY as f64];
     fn dot(&self, a: &Self::Vector, b: &Self::Vector) -> f64
         => [bytes self.cells_v(a) * traffic::DOT as f64];
     fn mean_vector(&self, a: &Self::Vector, b: &Self::Vector, out: &mut Self::Vector)
@@ -484,6 +490,17 @@ forward!(LEVEL_SET_OPS: LevelSetOps {
         accept: f32,
         f: Frames
     ) => [bytes self.cells_s(psi) * traffic::SPLAT_ACCUMULATE_LIST as f64];
+    fn splat_fields(&self, dims: Dims, ceiling: f32, fields: usize) -> Result<Self::Splat> => [untimed];
+    fn splat_carry(
+        &self,
+        s: &mut Self::Splat,
+        psi: &Self::Scalar,
+        land: &Self::Vector,
+        carried: &[Option<&Self::Vector>],
+        accept: f32
+    ) => [bytes self.cells_s(psi) * (traffic::SPLAT_CARRY + 336 * carried.len() as u64) as f64];
+    fn splat_resolve_field(&self, s: &Self::Splat, k: usize, out: &mut Self::Vector)
+        => [bytes self.cells_v(out) * traffic::SPLAT_RESOLVE as f64];
     fn splat_resolve(&self, s: &Self::Splat, out: &mut Self::Vector)
         => [bytes self.cells_v(out) * traffic::SPLAT_RESOLVE as f64];
     fn fill_holes(

@@ -94,6 +94,7 @@ const SPLAT: &str = "splat_kernels";
 const SPLAT_LIST: &str = "listed_sources_splat_as_their_frames";
 const CG: &str = "cg_batches_match_the_host_loop";
 const HALF: &str = "half_cg_kernels";
+const SPACE: &str = "space_kernels";
 
 /// Every kernel the GPU backend runs.
 pub const KERNELS: &[Kernel] = &[
@@ -213,10 +214,10 @@ pub const KERNELS: &[Kernel] = &[
         entry: "splat_clear",
         file: "splat.wgsl",
         cpu_twin: "kernels::splat::SplatBuffers::new",
-        ops: &["splat"],
+        ops: &["splat", "splat_fields"],
         scalars: &[],
         binds: "w wwww w",
-        twin_tests: &[SPLAT, BLOCKS],
+        twin_tests: &[SPLAT, BLOCKS, SPACE],
     },
     Kernel {
         entry: "splat_key",
@@ -258,10 +259,19 @@ pub const KERNELS: &[Kernel] = &[
         entry: "splat_resolve",
         file: "splat.wgsl",
         cpu_twin: "kernels::splat::splat_resolve",
-        ops: &["splat_resolve"],
+        ops: &["splat_resolve", "splat_resolve_field"],
         scalars: &[],
         binds: "wwww w wwww",
-        twin_tests: &[SPLAT, BLOCKS],
+        twin_tests: &[SPLAT, BLOCKS, SPACE],
+    },
+    Kernel {
+        entry: "splat_carry",
+        file: "splat.wgsl",
+        cpu_twin: "kernels::splat::splat_carry",
+        ops: &["splat_carry"],
+        scalars: &[("shift", A), ("gain", B), ("accept", C), ("ceiling", D)],
+        binds: "r rrrr w wwww w rrrr",
+        twin_tests: &[SPACE],
     },
     Kernel {
         entry: "fill_holes",
@@ -300,6 +310,15 @@ pub const KERNELS: &[Kernel] = &[
         scalars: &[("alpha", A)],
         binds: "rrrr wwww",
         twin_tests: &[USTEP_VSTEP],
+    },
+    Kernel {
+        entry: "axpy_vector",
+        file: "vecops.wgsl",
+        cpu_twin: "kernels::vecops::axpy",
+        ops: &["axpy_vector"],
+        scalars: &[("alpha", A)],
+        binds: "rrrr wwww",
+        twin_tests: &[SPACE],
     },
     // dot.wgsl
     Kernel {

@@ -975,3 +975,83 @@ fn splat_kernels() {
         close_s(&format!("material in-between α = {alpha}"), &c, &gg, 1e-3);
     }
 }
+
+/// The in-between of many takes (kernels::splat::splat_carry, splat_resolve_field and
+/// kernels::vecops::axpy against their WGSL twins): a splat keyed once carries several
+/// displacement fields (one pass on the CPU, one a field on the GPU), from two calls;
+/// then a whole point of a three-take space on the real pair (l0flow_core::space) on both
+/// backends.
+#[test]
+fn space_kernels() {
+    let Some(g) = gpu() else { return };
+    let cpu = CpuBackend;
+    for (a, b) in inputs() {
+        let d = a.dims();
+        let (v1, v2) = (rand_vector(d, 11, 2.0), rand_vector(d, 12, 2.0));
+        macro_rules! body {
+            ($be:expr) => {{
+                let be = $be;
+                let gb = be.upload_scalar(&b).unwrap();
+                let (g1, g2) = (
+                    be.upload_vector(&v1).unwrap(),
+                    be.upload_vector(&v2).unwrap(),
+                );
+                let mut land = be.vector(d).unwrap();
+                be.axpy_vector(0.3, &g1, &mut land);
+                be.axpy_vector(0.5, &g2, &mut land);
+                let mut s = be.splat_fields(d, b.max_value(), 3).unwrap();
+                be.splat_key(&mut s, &gb, &land, 1.0, Frames::whole(d.nt));
+                // Two calls add up (two bases' sources into one splat).
+                be.splat_carry(&mut s, &gb, &land, &[Some(&g1), None, Some(&g2)], 1.0);
+                be.splat_carry(&mut s, &gb, &g1, &[None, Some(&g2), Some(&g1)], 1.0);
+                let mut out = Vec::new();
+                for k in 0..3 {
+                    let mut r = be.vector(d).unwrap();
+                    be.splat_resolve_field(&s, k, &mut r);
+                    out.push(be.download_vector(&r).unwrap());
+                }
+                (be.download_vector(&land).unwrap(), out)
+            }};
+        }
+        let (lc, oc) = body!(&cpu);
+        let (lg, og) = body!(&g);
+        close_v("axpy_vector", &lc, &lg, EXACT);
+        for (k, (c, g)) in oc.iter().zip(&og).enumerate() {
+            close_carried(&format!("splat_carry field {k}"), c, g);
+        }
+    }
+    // A point of a three-take space: the pair, and the pair shifted along x.
+    let (a, b) = inputs().pop().unwrap();
+    let d = a.dims();
+    let c = Field4::from_fn(d, |[x, y, z, t]| a.get(x.saturating_sub(2), y, z, t));
+    let pts: Vec<l0flow_core::space::Point> = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+        .iter()
+        .map(|p| l0flow_core::space::Point(p.to_vec()))
+        .collect();
+    let mut flows = std::collections::BTreeMap::new();
+    for (i, j) in l0flow_core::space::registrations(3) {
+        let k = (i * 3 + j) as u64;
+        let u = VecField4::from_fn(d, |[_, _, z, _]| {
+            Vec4::new(0.5 * (k as f32 % 3.0) - 0.5, 0.1 * z as f32 / 8.0, 0.0, 0.0)
+        });
+        flows.insert((i, j), u);
+    }
+    let space = l0flow_core::space::Space::new(
+        pts,
+        l0flow_core::space::Scheme::Merged,
+        l0flow_core::space::Memory {
+            takes: vec![a.clone(), b.clone(), c],
+            flows,
+            reports: Default::default(),
+        },
+    )
+    .unwrap();
+    let at = l0flow_core::space::Point(vec![0.3, 0.4]);
+    let fc = space.at(&cpu, &at).unwrap();
+    let fg = space.at(&g, &at).unwrap();
+    let e = l0flow_core::kernels::metric::error(&fc, &fg);
+    assert!(
+        e < 0.05,
+        "a three-take point: CPU and GPU differ by {e} % of the domain"
+    );
+}

@@ -12,6 +12,7 @@ pub mod preview;
 pub mod register;
 pub mod resample;
 pub mod results;
+pub mod space;
 pub mod vdb_out;
 
 use std::path::{Path, PathBuf};
@@ -72,6 +73,9 @@ pub enum Command {
     Resample(resample::ResampleArgs),
     /// Write one closed surface mesh (OBJ or PLY) per frame.
     Mesh(mesh::MeshArgs),
+    /// Parameter spaces: register many takes (build), write the take at any point
+    /// between them (at), draw the grid of in-betweens (sheet).
+    Space(space::SpaceArgs),
     /// Reproduce the paper's evaluation (tables, convergence plot, contact sheets).
     Experiment(experiment::ExperimentArgs),
     /// Print the command-line reference as Markdown (docs/cli.md).
@@ -154,6 +158,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Resample(a) => resample::run(a, v),
         Command::Mesh(a) => mesh::run(a, v),
         Command::Experiment(a) => experiment::run(a, v),
+        Command::Space(a) => space::run(a, v),
         Command::HelpMarkdown => {
             print!("{}", crate::reference::markdown());
             Ok(())

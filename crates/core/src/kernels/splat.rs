@@ -114,6 +114,9 @@ pub struct SplatBuffers {
     dims: Dims,
     cells: Vec<Cell>,
     ceiling: f32,
+    /// The carried fields' sums ([`splat_carry`]): four a field a cell, cell-major.
+    extra: Vec<AtomicI32>,
+    fields: usize,
 }
 
 /// No ceiling: every source takes part in the key pass.
@@ -137,6 +140,12 @@ impl SplatBuffers {
     /// exceeds ([`NO_CEILING`] included). One below some sources is not a bound: they
     /// would write no key either, and the cells they reach could accept other sources.
     pub fn with_ceiling(dims: Dims, ceiling: f32) -> Self {
+        Self::with_fields(dims, ceiling, 0)
+    }
+
+    /// [`SplatBuffers::with_ceiling`] with sums for `fields` carried fields
+    /// ([`splat_carry`]).
+    pub fn with_fields(dims: Dims, ceiling: f32, fields: usize) -> Self {
         SplatBuffers {
             dims,
             cells: (0..dims.len())
@@ -144,7 +153,17 @@ impl SplatBuffers {
                 .map(|_| Cell::empty())
                 .collect(),
             ceiling,
+            extra: (0..dims.len() * 4 * fields)
+                .into_par_iter()
+                .map(|_| AtomicI32::new(0))
+                .collect(),
+            fields,
         }
+    }
+
+    /// The carried fields' count ([`splat_carry`]).
+    pub fn fields(&self) -> usize {
+        self.fields
     }
 
     /// The grid.
@@ -155,6 +174,9 @@ impl SplatBuffers {
     /// Back to no source.
     pub fn clear(&mut self) {
         self.cells.par_iter_mut().for_each(|c| *c = Cell::empty());
+        self.extra
+            .par_iter_mut()
+            .for_each(|x| *x = AtomicI32::new(0));
     }
 }
 
@@ -193,7 +215,7 @@ fn clamped_floor(p: f32, n: usize) -> (f32, i64) {
 /// that block of the whole, bit for bit.
 pub fn splat_key(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames) {
     let ceiling = s.ceiling;
-    splat_block(s, psi, u, shift, f, Op::Key { ceiling });
+    splat_block(s, psi, u, &[], shift, f, Op::Key { ceiling });
 }
 
 /// Accumulation pass: every source within `accept` cells of a cell's key adds
@@ -213,7 +235,61 @@ pub fn splat_accumulate(
         accept,
         ceiling,
     };
-    splat_block(s, psi, u, shift, f, op);
+    splat_block(s, psi, u, &[], shift, f, op);
+}
+
+/// The accumulation pass of a splat that carries several displacement fields at once
+/// (the in-between of many takes, [`crate::space`]), over a whole animation: a source `p`
+/// lands at `p − land(p)` and adds, to the corners whose key it is within `accept` of,
+/// `w` and, in field `k`, `w·(land(p) − carried[k](p))` (`w·land(p)` where `carried[k]`
+/// is `None`). Run after a key pass of the same sources landing there ([`splat_key`] with
+/// `land`, shift 1), into buffers made with one field per entry of `carried`
+/// ([`SplatBuffers::with_fields`]); several calls (several bases' sources) add up.
+pub fn splat_carry(
+    s: &SplatBuffers,
+    psi: &Field4,
+    land: &VecField4,
+    carried: &[Option<&VecField4>],
+    accept: f32,
+) {
+    assert_eq!(
+        carried.len(),
+        s.fields,
+        "splat_carry: {} carried fields into buffers of {}",
+        carried.len(),
+        s.fields
+    );
+    for c in carried.iter().flatten() {
+        assert_eq!(c.dims(), land.dims(), "splat_carry: carried field's dims");
+    }
+    let op = Op::Carry {
+        accept,
+        ceiling: s.ceiling,
+    };
+    let f = Frames::whole(psi.dims().nt);
+    splat_block(s, psi, land, carried, 1.0, f, op);
+}
+
+/// Field `k` of a [`splat_carry`]: each cell's weighted mean, NaN (in every component)
+/// where no source landed, as [`splat_resolve`].
+pub fn splat_resolve_field(s: &SplatBuffers, k: usize, out: &mut VecField4) {
+    assert_eq!(out.dims(), s.dims, "splat_resolve_field: dims");
+    assert!(
+        k < s.fields,
+        "splat_resolve_field: field {k} of {}",
+        s.fields
+    );
+    let nf = s.fields;
+    set_cells(out, |i| {
+        let w = s.cells[i].weight.load(Relaxed);
+        std::array::from_fn(|a| {
+            if w > 0 {
+                s.extra[(i * nf + k) * 4 + a].load(Relaxed) as f32 / w as f32
+            } else {
+                f32::NAN
+            }
+        })
+    });
 }
 
 /// What a pass does at the corners a source reaches.
@@ -229,6 +305,8 @@ enum Op {
         accept: f32,
         ceiling: f32,
     },
+    /// [`Op::Accumulate`] at gain 1 into the carried fields' sums ([`splat_carry`]).
+    Carry { accept: f32, ceiling: f32 },
 }
 
 /// `a += v`: a plain load and store where the caller has the cell to itself (no other
@@ -277,7 +355,15 @@ enum Reach {
 /// the 64⁴ in-between). The sums are integers, so the order changes nothing. Too few
 /// stripes (short animations): one parallel pass with atomics. Work is handed out by
 /// (t, z) planes of sources.
-fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Frames, op: Op) {
+fn splat_block(
+    s: &SplatBuffers,
+    psi: &Field4,
+    u: &VecField4,
+    carried: &[Option<&VecField4>],
+    shift: f32,
+    f: Frames,
+    op: Op,
+) {
     let (ds, d) = (psi.dims(), s.dims);
     assert!(
         u.dims() == ds && (ds.nx, ds.ny, ds.nz) == (d.nx, d.ny, d.nz) && f.fits(ds.nt, d.nt),
@@ -290,6 +376,7 @@ fn splat_block(s: &SplatBuffers, psi: &Field4, u: &VecField4, shift: f32, f: Fra
     let sources = Sources {
         psi,
         u,
+        carried,
         shift,
         src: f.src,
     };
@@ -374,6 +461,20 @@ fn splat_indices<'a>(
     let ds = src.psi.dims();
     for &i in list {
         let (pos, flow) = src.landing(ds.coords(i), i);
+        if let Op::Carry { .. } = op {
+            carry_source(
+                s,
+                block,
+                pos,
+                src.psi.data()[i],
+                flow,
+                src.carried,
+                i,
+                op,
+                true,
+            );
+            continue;
+        }
         splat_source(&s.cells, block, pos, src.psi.data()[i], flow, op, true);
     }
 }
@@ -383,6 +484,8 @@ fn splat_indices<'a>(
 struct Sources<'a> {
     psi: &'a Field4,
     u: &'a VecField4,
+    /// The fields a [`splat_carry`] pass carries against (empty otherwise).
+    carried: &'a [Option<&'a VecField4>],
     shift: f32,
     src: usize,
 }
@@ -437,6 +540,10 @@ fn splat_planes<'a>(
                     continue;
                 }
                 let (pos, flow) = src.landing([x, y, z, t], i);
+                if let Op::Carry { .. } = op {
+                    carry_source(s, block, pos, psi[i], flow, src.carried, i, op, exclusive);
+                    continue;
+                }
                 splat_source(&s.cells, block, pos, psi[i], flow, op, exclusive);
             }
         }
@@ -469,6 +576,8 @@ fn splat_source(
         prefetch(cells, idx[k] + PREFETCH_AHEAD);
     }
     match op {
+        // Carried fields take their own path (carry_source).
+        Op::Carry { .. } => {}
         Op::Key { .. } => {
             let key = ordered(v);
             for k in 0..16 {
@@ -509,6 +618,70 @@ fn splat_source(
                         }
                         add_i32(&cell.weight, q[4][k], exclusive);
                     }
+                }
+            }
+        }
+    }
+}
+
+/// One source of a [`splat_carry`] (block index `i`, landing at `pos`, flow `land`): the
+/// weight and every carried field's sums of the corners that accept it.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn carry_source(
+    s: &SplatBuffers,
+    block: &OutBlock,
+    pos: [f32; 4],
+    v: f32,
+    land: [f32; 4],
+    carried: &[Option<&VecField4>],
+    i: usize,
+    op: Op,
+    exclusive: bool,
+) {
+    let Op::Carry { accept, ceiling } = op else {
+        return;
+    };
+    let Some((idx, w)) = block.corners(pos) else {
+        return;
+    };
+    let nf = carried.len();
+    let mut qw = [0i32; 16];
+    for k in 0..16 {
+        qw[k] = fix(w[k]);
+    }
+    let mut accepted = [false; 16];
+    for k in 0..16 {
+        if w[k] > 0.0 {
+            let cell = &s.cells[idx[k]];
+            let key = cell.key.load(Relaxed);
+            let key = if key == NO_KEY {
+                ceiling
+            } else {
+                unordered(key)
+            };
+            if v <= key + accept {
+                accepted[k] = true;
+                add_i32(&cell.weight, qw[k], exclusive);
+            }
+        }
+    }
+    for (f, c) in carried.iter().enumerate() {
+        let val: [f32; 4] = match c {
+            None => land,
+            Some(c) => std::array::from_fn(|a| land[a] - c.comp(a)[i]),
+        };
+        let mut q = [[0i32; 16]; 4];
+        for a in 0..4 {
+            for k in 0..16 {
+                q[a][k] = fix(w[k] * val[a]);
+            }
+        }
+        for k in 0..16 {
+            if accepted[k] {
+                let base = (idx[k] * nf + f) * 4;
+                for a in 0..4 {
+                    add_i32(&s.extra[base + a], q[a][k], exclusive);
                 }
             }
         }

@@ -27,6 +27,17 @@ pub fn xpay(z: &VecField4, beta: f32, p: &mut VecField4) {
     }
 }
 
+/// `y += α x` (the drivers' linear combinations of flows, [`crate::space`]).
+pub fn axpy(alpha: f32, x: &VecField4, y: &mut VecField4) {
+    assert_eq!(x.dims(), y.dims(), "axpy: dims");
+    for c in 0..4 {
+        y.comp_mut(c)
+            .par_chunks_mut(1 << 14)
+            .zip(x.comp(c).par_chunks(1 << 14))
+            .for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x));
+    }
+}
+
 /// True when every value of `v` is finite.
 ///
 /// Chunk by chunk, each chunk tested without an early exit (a branch-free fold the

@@ -64,6 +64,8 @@ impl LevelSetOps for GpuBackend {
             weight: b("splat weight")?,
             dims,
             ceiling,
+            extra: Vec::new(),
+            scratch: None,
         };
         // New buffers are zeroed; the key starts at "no source", not 0.
         self.run("splat_clear", Params::grid(dims), &[], &s.all());
@@ -143,6 +145,72 @@ impl LevelSetOps for GpuBackend {
             ("ceiling", s.ceiling),
         ];
         self.run_cells("splat_accumulate_list", p, &scalars, &b, n);
+    }
+
+    fn splat_fields(&self, dims: Dims, ceiling: f32, fields: usize) -> Result<GpuSplat> {
+        let mut s = self.splat(dims, ceiling)?;
+        let bytes = 4 * dims.len() as u64;
+        let b = |label| self.alloc(label, bytes, None);
+        for _ in 0..fields {
+            // New buffers are zeroed: the sums start at 0.
+            s.extra.push([
+                b("splat field sum x")?,
+                b("splat field sum y")?,
+                b("splat field sum z")?,
+                b("splat field sum t")?,
+            ]);
+        }
+        if fields > 1 {
+            s.scratch = Some(b("splat field weight scratch")?);
+        }
+        Ok(s)
+    }
+
+    fn splat_carry(
+        &self,
+        s: &mut GpuSplat,
+        psi: &GpuScalar,
+        land: &GpuVector,
+        carried: &[Option<&GpuVector>],
+        accept: f32,
+    ) {
+        assert_eq!(carried.len(), s.extra.len(), "splat_carry: carried fields");
+        let f = Frames::whole(psi.dims.nt);
+        let p = Self::splat_params(s, psi, land, f);
+        // A field without a carried one carries `land` itself: `land − 0`.
+        let zero = carried.iter().any(Option::is_none).then(|| {
+            self.vector(land.dims)
+                .expect("a zero field for splat_carry")
+        });
+        let scalars = [
+            ("shift", 1.0),
+            ("gain", 1.0),
+            ("accept", accept),
+            ("ceiling", s.ceiling),
+        ];
+        // One pass a field (the shader binds one field's sums); the weights once, from the
+        // first pass: the others add the same ones into a scratch buffer.
+        for (k, c) in carried.iter().enumerate() {
+            let c = c.or(zero.as_ref()).unwrap();
+            let mut b = vec![&psi.buf];
+            b.extend(land.refs());
+            b.push(&s.key);
+            b.extend(s.extra[k].iter());
+            b.push(if k == 0 {
+                &s.weight
+            } else {
+                s.scratch.as_ref().unwrap()
+            });
+            b.extend(c.refs());
+            self.run("splat_carry", p, &scalars, &b);
+        }
+    }
+
+    fn splat_resolve_field(&self, s: &GpuSplat, k: usize, out: &mut GpuVector) {
+        let mut b: Vec<&wgpu::Buffer> = s.extra[k].iter().collect();
+        b.push(&s.weight);
+        b.extend(out.refs());
+        self.run("splat_resolve", Params::grid(s.dims), &[], &b);
     }
 
     fn splat_resolve(&self, s: &GpuSplat, out: &mut GpuVector) {

@@ -227,6 +227,15 @@ impl LinearOps for GpuBackend {
         );
     }
 
+    fn axpy_vector(&self, alpha: f32, x: &GpuVector, y: &mut GpuVector) {
+        self.run(
+            "axpy_vector",
+            Params::grid(x.dims),
+            &[("alpha", alpha)],
+            &vec_bufs(&[x, y]),
+        );
+    }
+
     fn dot(&self, a: &GpuVector, b: &GpuVector) -> f64 {
         self.run_reduce(
             "dot_partials",

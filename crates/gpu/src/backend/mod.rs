@@ -165,6 +165,11 @@ pub struct GpuSplat {
     weight: wgpu::Buffer,
     dims: Dims,
     ceiling: f32,
+    /// The carried fields' sums (`splat_fields`), four buffers a field.
+    extra: Vec<[wgpu::Buffer; 4]>,
+    /// Where the weights of the passes after a carried field's first go (they are the
+    /// first's again).
+    scratch: Option<wgpu::Buffer>,
 }
 
 impl GpuSplat {

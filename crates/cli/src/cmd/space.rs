@@ -1,0 +1,924 @@
+//! `l0flow space build|at|sheet`: parameter spaces, the take at any point between many
+//! takes (docs/spaces.md).
+//!
+//! `SPACE/space.json` records the takes, their points, the scheme, the registration
+//! parameters and grid, and every registration made (`SPACE/flows/I-J.npz`, the
+//! registration of take I onto take J, numbered from 1, with its report); it is written
+//! after each registration, so a killed build goes on at the registration it was doing.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use serde::{Deserialize, Serialize};
+
+use l0flow_core::io::{atomic, npy, preview};
+use l0flow_core::levelset::volume;
+use l0flow_core::pipeline::{Event, Registration};
+use l0flow_core::space::{self, manifest::Manifest, BuildEvent, Point, Scheme, Space, Store};
+use l0flow_core::{Backend, Dims, Field4, Params, VecField4};
+
+use super::register::{self, ParamArgs, SolveGrid};
+use super::results::{alpha_name, write_result, Format};
+use super::{ensure_dir, LoadArgs};
+use crate::backend::{with_backend, BackendChoice, Job};
+use crate::output::Verbosity;
+
+#[derive(Debug, Args)]
+pub struct SpaceArgs {
+    #[command(subcommand)]
+    pub command: SpaceCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SpaceCommand {
+    /// Register every take of a space onto every other: SPACE/space.json and its flows.
+    Build(BuildArgs),
+    /// Write the in-between at points of a built space: OUT/at_S_H/ per point.
+    At(AtArgs),
+    /// Draw the grid of in-betweens at one frame (PNG), the takes outlined.
+    Sheet(SheetArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BuildArgs {
+    /// A space.toml listing the takes (instead of --take).
+    pub manifest: Option<PathBuf>,
+    /// A take and its point: S=TAKE (one parameter) or S,H=TAKE (two); repeat per take.
+    #[arg(long = "take", value_name = "S[,H]=TAKE")]
+    pub takes: Vec<String>,
+    /// The space's folder.
+    #[arg(short, long, value_name = "SPACE")]
+    pub output: PathBuf,
+    /// How points between three or more takes are made: merged, shared, nearest or
+    /// tensor (docs/spaces.md).
+    #[arg(long)]
+    pub scheme: Option<Scheme>,
+    /// Compute backend.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendChoice>,
+    /// Register on this 4D grid, XxYxZxT (as `register --grid`).
+    #[arg(long, value_name = "XxYxZxT")]
+    pub grid: Option<String>,
+    #[command(flatten)]
+    pub params: ParamArgs,
+    #[command(flatten)]
+    pub load: LoadArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct AtArgs {
+    /// A built space's folder.
+    pub space: PathBuf,
+    /// A point, S or S,H; repeat for more.
+    #[arg(long = "at", value_name = "S[,H]", required = true)]
+    pub at: Vec<String>,
+    /// Output folder: OUT/at_0.30_0.70/ per point (one parameter: OUT/at_0.25/).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Uni)]
+    pub format: Format,
+    /// Compute backend (default: the one the space was built with).
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendChoice>,
+    /// The scheme for points between three or more takes (default: the space's).
+    #[arg(long)]
+    pub scheme: Option<Scheme>,
+    /// Shift each frame's level set so that its liquid volume matches the weighted
+    /// volume Σ w_i V_i (the default).
+    #[arg(long, overrides_with = "no_keep_volume")]
+    pub keep_volume: bool,
+    /// Leave each frame's volume as the scheme makes it.
+    #[arg(long)]
+    pub no_keep_volume: bool,
+    /// Write only these output frames (numbered like the takes'; inclusive), the same
+    /// bytes as those frames of a whole run. Per-frame formats only.
+    #[arg(long, value_name = "FIRST..LAST")]
+    pub output_frames: Option<l0flow_core::io::FrameRange>,
+    #[command(flatten)]
+    pub load: LoadArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct SheetArgs {
+    /// A built space's folder.
+    pub space: PathBuf,
+    /// The frame shown (numbered like the takes').
+    #[arg(long)]
+    pub frame: u32,
+    /// Points per axis, SxH (one parameter: S).
+    #[arg(long, default_value = "3x3")]
+    pub points: String,
+    /// The PNG to write.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Pixels per cell.
+    #[arg(long, default_value_t = 4)]
+    pub scale: usize,
+    /// Compute backend (default: the one the space was built with).
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendChoice>,
+    /// The scheme for points between three or more takes (default: the space's).
+    #[arg(long)]
+    pub scheme: Option<Scheme>,
+    #[command(flatten)]
+    pub load: LoadArgs,
+}
+
+/// One take in `space.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TakeEntry {
+    /// Its point.
+    pub at: Vec<f64>,
+    /// Its path, absolute.
+    pub path: PathBuf,
+    /// Its grid.
+    pub dims: String,
+}
+
+/// One registration in `space.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FlowEntry {
+    /// The source take (0-based).
+    pub from: usize,
+    /// The target take (0-based).
+    pub to: usize,
+    /// The flow file, relative to the space's folder.
+    pub file: String,
+    /// The registration's report.
+    pub report: serde_json::Value,
+}
+
+/// `space.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SpaceFile {
+    pub l0flow_version: String,
+    pub scheme: Scheme,
+    pub layout: String,
+    pub backend: String,
+    pub grid: Option<String>,
+    pub params: Params,
+    pub takes: Vec<TakeEntry>,
+    pub registrations: usize,
+    pub flows: Vec<FlowEntry>,
+    pub complete: bool,
+}
+
+impl SpaceFile {
+    fn points(&self) -> Vec<Point> {
+        self.takes.iter().map(|t| Point(t.at.clone())).collect()
+    }
+
+    /// Reads `SPACE/space.json`.
+    pub fn load(dir: &Path) -> anyhow::Result<SpaceFile> {
+        let p = dir.join("space.json");
+        let text = std::fs::read_to_string(&p).with_context(|| {
+            format!(
+                "{}: not a space (build one with `l0flow space build`)",
+                p.display()
+            )
+        })?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not a space.json", p.display()))
+    }
+
+    fn write(&self, dir: &Path) -> anyhow::Result<()> {
+        atomic::write_bytes(
+            &dir.join("space.json"),
+            serde_json::to_string_pretty(self)?.as_bytes(),
+        )?;
+        Ok(())
+    }
+}
+
+/// A grid as `XxYxZxT` (what `--grid` and `parse_grid` read).
+fn grid_str(d: Dims) -> String {
+    format!("{}x{}x{}x{}", d.nx, d.ny, d.nz, d.nt)
+}
+
+fn flow_name(from: usize, to: usize) -> String {
+    format!("flows/{}-{}.npz", from + 1, to + 1)
+}
+
+/// Takes loaded as needed, flows read from the space's folder.
+pub struct FileStore {
+    pub dir: PathBuf,
+    pub file: SpaceFile,
+    pub takes: Vec<Option<Field4>>,
+    pub load: LoadArgs,
+    pub solve: SolveGrid,
+    pub verbosity: Verbosity,
+}
+
+impl FileStore {
+    fn loaded(&self, i: usize) -> l0flow_core::Result<&Field4> {
+        self.takes[i]
+            .as_ref()
+            .ok_or_else(|| l0flow_core::Error::invalid(format!("take {} was not loaded", i + 1)))
+    }
+}
+
+impl Store for FileStore {
+    fn take(&self, i: usize) -> l0flow_core::Result<Cow<'_, Field4>> {
+        Ok(Cow::Borrowed(self.loaded(i)?))
+    }
+    fn flow(&self, from: usize, to: usize) -> l0flow_core::Result<Cow<'_, VecField4>> {
+        let p = self.dir.join(flow_name(from, to));
+        let f = npy::read_flow_file(&p)?;
+        if f.full != f.u.dims() {
+            return Err(l0flow_core::Error::file(
+                &p,
+                format!(
+                    "solved on {} for takes of {}: in-betweens of three or more takes of a --grid space are not made yet (build it without --grid)",
+                    f.u.dims(),
+                    f.full
+                ),
+            ));
+        }
+        Ok(Cow::Owned(f.u))
+    }
+    fn has_flow(&self, from: usize, to: usize) -> bool {
+        self.file.flows.iter().any(|f| f.from == from && f.to == to)
+            && self.dir.join(flow_name(from, to)).is_file()
+    }
+    fn solve_inputs(&self, from: usize, to: usize) -> l0flow_core::Result<(Field4, Field4)> {
+        if self.solve.grid.is_none() {
+            return Ok((self.loaded(from)?.clone(), self.loaded(to)?.clone()));
+        }
+        let (a, b) = (&self.file.takes[from].path, &self.file.takes[to].path);
+        let (s, t, _) = register::load_inputs(a, b, &self.load, self.solve, Verbosity::Quiet)
+            .map_err(|e| l0flow_core::Error::invalid(format!("{e:#}")))?;
+        Ok((s, t))
+    }
+    fn put_flow(
+        &mut self,
+        from: usize,
+        to: usize,
+        mut reg: Registration,
+    ) -> l0flow_core::Result<()> {
+        let err = |e: anyhow::Error| l0flow_core::Error::invalid(format!("{e:#}"));
+        let (a, b) = (&self.file.takes[from], &self.file.takes[to]);
+        let full =
+            l0flow_core::resolution::parse_grid(&a.dims).map_err(l0flow_core::Error::invalid)?;
+        register::describe_inputs(&mut reg, Some(&a.path), Some(&b.path), full);
+        let name = flow_name(from, to);
+        register::write_registration(&self.dir.join(&name), &reg, full).map_err(err)?;
+        self.file.flows.retain(|f| !(f.from == from && f.to == to));
+        self.file.flows.push(FlowEntry {
+            from,
+            to,
+            file: name,
+            report: serde_json::to_value(&reg.report).map_err(|e| err(e.into()))?,
+        });
+        self.file.write(&self.dir).map_err(err)
+    }
+}
+
+/// Parses `S[,H]=TAKE`.
+fn parse_take(s: &str) -> anyhow::Result<(Point, PathBuf)> {
+    let Some((at, path)) = s.split_once('=') else {
+        anyhow::bail!("--take {s:?}: write S=TAKE or S,H=TAKE");
+    };
+    Ok((Point::parse(at)?, PathBuf::from(path)))
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+fn parse_backend(s: &str) -> anyhow::Result<BackendChoice> {
+    <BackendChoice as clap::ValueEnum>::from_str(s, true)
+        .map_err(|_| anyhow::anyhow!("backend {s:?}: expected cpu, gpu or auto"))
+}
+
+pub fn run(a: SpaceArgs, v: Verbosity) -> anyhow::Result<()> {
+    match a.command {
+        SpaceCommand::Build(b) => build(b, v),
+        SpaceCommand::At(b) => at(b, v),
+        SpaceCommand::Sheet(b) => sheet(b, v),
+    }
+}
+
+fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
+    let manifest = a.manifest.as_deref().map(Manifest::load).transpose()?;
+    let mut takes: Vec<(Point, PathBuf)> = match &manifest {
+        Some(m) => {
+            anyhow::ensure!(
+                a.takes.is_empty(),
+                "give the takes in {} or as --take, not both",
+                a.manifest.as_ref().unwrap().display()
+            );
+            m.takes.clone()
+        }
+        None => a
+            .takes
+            .iter()
+            .map(|t| parse_take(t))
+            .collect::<anyhow::Result<_>>()?,
+    };
+    anyhow::ensure!(
+        !takes.is_empty(),
+        "no takes: give --take S[,H]=TAKE for each, or a space.toml"
+    );
+    for (p, path) in &mut takes {
+        anyhow::ensure!(
+            path.exists(),
+            "take at {p}: {} does not exist",
+            path.display()
+        );
+        *path = absolute(path);
+    }
+    // The manifest's [params] as a parameter file of their own, then any flags given.
+    let params = match manifest.as_ref().and_then(|m| m.params_toml.clone()) {
+        None => a.params.resolve()?,
+        Some(text) => {
+            anyhow::ensure!(
+                a.params.config.is_none(),
+                "give the parameters in the manifest's [params] or as --config, not both"
+            );
+            let tmp = std::env::temp_dir()
+                .join(format!("l0flow-space-params-{}.toml", std::process::id()));
+            std::fs::write(&tmp, text)?;
+            let mut pa = a.params.clone();
+            pa.config = Some(tmp.clone());
+            let p = pa.resolve();
+            let _ = std::fs::remove_file(&tmp);
+            p?
+        }
+    };
+    let scheme = a
+        .scheme
+        .or(manifest.as_ref().and_then(|m| m.scheme))
+        .unwrap_or_default();
+    let backend = match (a.backend, manifest.as_ref().and_then(|m| m.backend.clone())) {
+        (Some(b), _) => b,
+        (None, Some(s)) => parse_backend(&s)?,
+        (None, None) => BackendChoice::Cpu,
+    };
+    let grid = a
+        .grid
+        .clone()
+        .or(manifest.as_ref().and_then(|m| m.grid.clone()));
+    let grid_dims = grid
+        .as_deref()
+        .map(l0flow_core::resolution::parse_grid)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!(e))?;
+    let points: Vec<Point> = takes.iter().map(|t| t.0.clone()).collect();
+    let layout = space::Layout::of(&points)?;
+    // Every take read (and checked) before anything is written.
+    let mut loaded = Vec::new();
+    for (p, path) in &takes {
+        let anim = a.load.load(path).with_context(|| format!("take at {p}"))?;
+        loaded.push(anim.field);
+    }
+    let d = loaded[0].dims();
+    if grid_dims.is_none() {
+        if let Some(k) = loaded.iter().position(|f| f.dims() != d) {
+            anyhow::bail!(
+                "take at {} ({}) is {} but take at {} is {d}: a space's takes share one grid (or register on one with --grid)",
+                takes[k].0,
+                takes[k].1.display(),
+                loaded[k].dims(),
+                takes[0].0
+            );
+        }
+    }
+    let entries: Vec<TakeEntry> = takes
+        .iter()
+        .zip(&loaded)
+        .map(|((p, path), f)| TakeEntry {
+            at: p.0.clone(),
+            path: path.clone(),
+            dims: grid_str(f.dims()),
+        })
+        .collect();
+    let n = takes.len();
+    let mut file = SpaceFile {
+        l0flow_version: env!("CARGO_PKG_VERSION").to_string(),
+        scheme,
+        layout: layout.kind().to_string(),
+        backend: format!("{backend:?}").to_lowercase(),
+        grid: grid.clone(),
+        params: params.clone(),
+        takes: entries,
+        registrations: n * (n - 1),
+        flows: Vec::new(),
+        complete: false,
+    };
+    // A space folder already there: go on with the same space, refuse another.
+    if a.output.join("space.json").is_file() {
+        let old = SpaceFile::load(&a.output)?;
+        let same_params = serde_json::to_value(&old.params)? == serde_json::to_value(&params)?;
+        if old.takes != file.takes || !same_params || old.grid != file.grid {
+            anyhow::bail!(
+                "{} holds another space (other takes, parameters or grid): pick another -o, or remove it",
+                a.output.display()
+            );
+        }
+        file.flows = old.flows;
+        if v != Verbosity::Quiet && !file.flows.is_empty() {
+            eprintln!(
+                "resuming {}: {} of {} registrations made",
+                a.output.display(),
+                file.flows.len(),
+                file.registrations
+            );
+        }
+    }
+    ensure_dir(&a.output.join("flows"))?;
+    file.write(&a.output)?;
+    let store = FileStore {
+        dir: a.output.clone(),
+        file,
+        takes: loaded.into_iter().map(Some).collect(),
+        load: a.load,
+        solve: SolveGrid {
+            grid: grid_dims,
+            max_cells: None,
+        },
+        verbosity: v,
+    };
+    let mut sp = Space::new(points, scheme, store)?;
+    struct BuildJob<'x> {
+        sp: &'x mut Space<FileStore>,
+        params: &'x Params,
+        v: Verbosity,
+    }
+    impl Job for BuildJob<'_> {
+        type Output = ();
+        fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+            let bar = build_bar(self.sp.store.file.registrations as u64, self.v);
+            let t0 = Instant::now();
+            let v = self.v;
+            let mut current = String::new();
+            let mut on = |e: BuildEvent<'_>| match e {
+                BuildEvent::Registration {
+                    index,
+                    count,
+                    from,
+                    to,
+                    done,
+                } => {
+                    bar.set_position(index as u64);
+                    current = format!("take {} onto take {}", from + 1, to + 1);
+                    if done {
+                        bar.inc(1);
+                    }
+                    if v == Verbosity::Verbose || (v == Verbosity::Normal && bar.is_hidden()) {
+                        eprintln!(
+                            "registration {}/{count}: {current}{} ({:.0} s)",
+                            index + 1,
+                            if done { " (made before)" } else { "" },
+                            t0.elapsed().as_secs_f64()
+                        );
+                    }
+                    bar.set_message(current.clone());
+                }
+                BuildEvent::Solve(Event::Level {
+                    index,
+                    count,
+                    error,
+                    ..
+                }) => {
+                    bar.set_message(format!(
+                        "{current}: level {}/{count}, error {error:.4} %",
+                        index + 1
+                    ));
+                }
+                BuildEvent::Solve(Event::Iteration { level, report, .. }) => {
+                    bar.set_message(format!(
+                        "{current}: level {}, error {:.4} %",
+                        level + 1,
+                        report.error
+                    ));
+                }
+                BuildEvent::Solve(_) => {}
+            };
+            self.sp.build(be, self.params, &mut on)?;
+            bar.finish_and_clear();
+            Ok(())
+        }
+    }
+    let t0 = Instant::now();
+    with_backend(
+        backend,
+        BuildJob {
+            sp: &mut sp,
+            params: &params,
+            v,
+        },
+    )?;
+    sp.store.file.complete = true;
+    sp.store.file.write(&a.output)?;
+    if v != Verbosity::Quiet {
+        println!(
+            "built {} ({} takes, {}, {} registrations, {} scheme) in {:.1} s",
+            a.output.display(),
+            n,
+            sp.layout.kind(),
+            sp.store.file.registrations,
+            scheme,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+fn build_bar(len: u64, v: Verbosity) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if v != Verbosity::Normal || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "[{bar:30}] {pos}/{len} registrations  {elapsed} (eta {eta})  {msg}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    b.enable_steady_tick(std::time::Duration::from_millis(200));
+    b
+}
+
+/// A built space opened for in-betweens at `points`: the takes those points weigh loaded.
+fn open(
+    dir: &Path,
+    points: &[Point],
+    scheme: Option<Scheme>,
+    load: &LoadArgs,
+    v: Verbosity,
+) -> anyhow::Result<(Space<FileStore>, Vec<Vec<f32>>, u32)> {
+    let file = SpaceFile::load(dir)?;
+    anyhow::ensure!(
+        file.complete,
+        "{}: the space's build did not finish ({} of {} registrations): run `l0flow space build` again to go on",
+        dir.display(),
+        file.flows.len(),
+        file.registrations
+    );
+    let n = file.takes.len();
+    let scheme = scheme.unwrap_or(file.scheme);
+    let store = FileStore {
+        dir: dir.to_path_buf(),
+        takes: vec![None; n],
+        file,
+        load: *load,
+        solve: SolveGrid::default(),
+        verbosity: v,
+    };
+    let pts = store.file.points();
+    let mut sp = Space::new(pts, scheme, store)?;
+    let weights: Vec<Vec<f32>> = points
+        .iter()
+        .map(|p| sp.weights(p))
+        .collect::<l0flow_core::Result<_>>()?;
+    // The takes any point weighs (the tensor scheme: the whole cell).
+    let mut need = vec![false; n];
+    for w in &weights {
+        let live = w.iter().filter(|&&x| x > 0.0).count();
+        for i in 0..n {
+            need[i] |= w[i] > 0.0 || (scheme == Scheme::Tensor && live > 2);
+        }
+    }
+    let mut first = 1;
+    for i in 0..n {
+        if need[i] {
+            let t = &sp.store.file.takes[i];
+            let anim = load.load(&t.path).with_context(|| {
+                format!("take {} of {} ({})", i + 1, dir.display(), t.path.display())
+            })?;
+            if anim.source.folder.is_some() {
+                first = anim.source.first_frame;
+            }
+            sp.store.takes[i] = Some(anim.field);
+        }
+    }
+    Ok((sp, weights, first))
+}
+
+struct AtJob<'x> {
+    sp: &'x Space<FileStore>,
+    points: &'x [Point],
+    on_made: &'x mut dyn FnMut(usize, Field4, f64) -> anyhow::Result<()>,
+}
+
+impl Job for AtJob<'_> {
+    type Output = ();
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+        for (k, p) in self.points.iter().enumerate() {
+            let t0 = Instant::now();
+            let f = self.sp.at_with(be, p, &self.sp.store.file.params)?;
+            (self.on_made)(k, f, t0.elapsed().as_secs_f64())?;
+        }
+        Ok(())
+    }
+}
+
+fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
+    let points: Vec<Point> =
+        a.at.iter()
+            .map(|s| Point::parse(s))
+            .collect::<l0flow_core::Result<_>>()?;
+    if a.format == Format::Npy && a.output_frames.is_some() {
+        anyhow::bail!("--output-frames writes frames one file each: use --format uni, vdb, obj or ply, not npy");
+    }
+    // Every point checked (and the takes read) before anything is written.
+    let (sp, weights, first) = open(&a.space, &points, a.scheme, &a.load, v)?;
+    let backend = match a.backend {
+        Some(b) => b,
+        None => parse_backend(&sp.store.file.backend)?,
+    };
+    let n = sp.points.len();
+    let d = (0..n)
+        .find_map(|i| sp.store.takes[i].as_ref().map(|t| t.dims()))
+        .expect("a point weighs a take");
+    let same = sp.store.file.takes.iter().all(|t| t.dims == grid_str(d));
+    anyhow::ensure!(
+        !(a.keep_volume && !same),
+        "--keep-volume needs takes of one size: their volumes are counted in cells"
+    );
+    let keep = !a.no_keep_volume && same;
+    let only = match a.output_frames {
+        None => 0..d.nt,
+        Some(r) => {
+            let last = first as usize + d.nt - 1;
+            if (r.first as usize) < first as usize || r.last as usize > last {
+                anyhow::bail!(
+                    "--output-frames {}..{}: the in-between's frames are {first}..{last} (numbered like the takes')",
+                    r.first,
+                    r.last
+                );
+            }
+            (r.first - first) as usize..(r.last - first) as usize + 1
+        }
+    };
+    ensure_dir(&a.output)?;
+    let volumes: Vec<Option<Vec<f64>>> = sp
+        .store
+        .takes
+        .iter()
+        .map(|t| t.as_ref().map(volume::frame_volumes))
+        .collect();
+    let mut report = Vec::new();
+    let mut on_made = |k: usize, mut field: Field4, seconds: f64| -> anyhow::Result<()> {
+        let p = &points[k];
+        let w = &weights[k];
+        let live: Vec<usize> = (0..n).filter(|&i| w[i] > 0.0).collect();
+        let before = volume::frame_volumes(&field);
+        let vols: Vec<Vec<f64>> = volumes
+            .iter()
+            .map(|v| v.clone().unwrap_or_else(|| vec![0.0; d.nt]))
+            .collect();
+        let want = space::weighted_volumes(&vols, w);
+        let offsets = (keep && live.len() > 1)
+            .then(|| volume::keep_volume(&mut field, &want, volume::MAX_SHIFT));
+        let written = write_point(&a.output, a.format, p, &field, first, only.clone())?;
+        let made = match live.len() {
+            1 => "take".to_string(),
+            2 => "pair".to_string(),
+            _ => sp.scheme.to_string(),
+        };
+        if v != Verbosity::Quiet {
+            let (mean, worst) = volume::deviation(&volume::frame_volumes(&field), &want);
+            println!(
+                "{p}: {} ({made}, {seconds:.2} s)  volume vs Σ w·V: mean {:+.1} %, worst frame {:.1} %{}",
+                written.display(),
+                100.0 * mean,
+                100.0 * worst,
+                if offsets.is_some() { " (volume kept)" } else { "" }
+            );
+        }
+        report.push(serde_json::json!({
+            "at": p.0,
+            "weights": w,
+            "made_as": made,
+            "seconds": seconds,
+            "written": written,
+            "frames": only.clone().map(|t| first as usize + t).collect::<Vec<_>>(),
+            "volume_cells": volume::frame_volumes(&field),
+            "volume_before_keep": before,
+            "volume_target": want,
+            "level_set_offsets": offsets,
+        }));
+        Ok(())
+    };
+    with_backend(
+        backend,
+        AtJob {
+            sp: &sp,
+            points: &points,
+            on_made: &mut on_made,
+        },
+    )?;
+    let name = match a.output_frames {
+        None => "space_at.json".to_string(),
+        Some(r) => format!("space_at_{:04}-{:04}.json", r.first, r.last),
+    };
+    let json = serde_json::json!({
+        "l0flow_version": env!("CARGO_PKG_VERSION"),
+        "space": absolute(&a.space),
+        "scheme": sp.scheme.to_string(),
+        "keep_volume": keep,
+        "points": report,
+    });
+    atomic::write_bytes(
+        &a.output.join(name),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// Writes one point's in-between (frames `only`) as `out/at_…` in `format`, through the
+/// writers `interpolate` uses (written under a scratch name, then moved).
+fn write_point(
+    out: &Path,
+    format: Format,
+    p: &Point,
+    field: &Field4,
+    first: u32,
+    only: std::ops::Range<usize>,
+) -> anyhow::Result<PathBuf> {
+    let name = p.folder_name();
+    let scratch = out.join(format!(".{name}.partial"));
+    let _ = std::fs::remove_dir_all(&scratch);
+    ensure_dir(&scratch)?;
+    let d = field.dims();
+    let part;
+    let (f, first) = if only.len() == d.nt {
+        (field, first)
+    } else {
+        let n = d.frame_len();
+        part = Field4::from_vec(
+            Dims {
+                nt: only.len(),
+                ..d
+            },
+            field.data()[only.start * n..only.end * n].to_vec(),
+        )?;
+        (&part, first + only.start as u32)
+    };
+    let written = write_result(&scratch, format, 0.0, f, first)?;
+    let rel = written
+        .strip_prefix(&scratch)
+        .unwrap_or(&written)
+        .to_path_buf();
+    let made = scratch.join(alpha_name(0.0));
+    let (from, to) = if format == Format::Npy {
+        (
+            scratch.join(format!("{}.npy", alpha_name(0.0))),
+            out.join(format!("{name}.npy")),
+        )
+    } else {
+        (made, out.join(&name))
+    };
+    if to.exists() {
+        if to.is_dir() {
+            std::fs::remove_dir_all(&to)?;
+        } else {
+            std::fs::remove_file(&to)?;
+        }
+    }
+    std::fs::rename(&from, &to).with_context(|| format!("{}: cannot write", to.display()))?;
+    let _ = std::fs::remove_dir_all(&scratch);
+    let tail: PathBuf = rel.components().skip(1).collect();
+    Ok(if format == Format::Npy {
+        to
+    } else {
+        to.join(tail)
+    })
+}
+
+fn sheet(a: SheetArgs, v: Verbosity) -> anyhow::Result<()> {
+    let file = SpaceFile::load(&a.space)?;
+    let pts = file.points();
+    let dim = pts[0].dim();
+    let counts: Vec<usize> = a
+        .points
+        .split(['x', 'X'])
+        .map(|s| s.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "--points {:?}: write SxH (e.g. 3x3), or S for one parameter",
+                a.points
+            )
+        })?;
+    anyhow::ensure!(
+        counts.len() == dim && counts.iter().all(|&c| c >= 1),
+        "--points {:?}: this space has {dim} parameter(s): write {}",
+        a.points,
+        if dim == 1 {
+            "S (e.g. 5)"
+        } else {
+            "SxH (e.g. 3x3)"
+        }
+    );
+    let range = |k: usize| {
+        let lo = pts.iter().map(|p| p.0[k]).fold(f64::INFINITY, f64::min);
+        let hi = pts.iter().map(|p| p.0[k]).fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let at = |k: usize, i: usize| {
+        let (lo, hi) = range(k);
+        if counts[k] == 1 {
+            0.5 * (lo + hi)
+        } else {
+            lo + (hi - lo) * i as f64 / (counts[k] - 1) as f64
+        }
+    };
+    let (ns, nh) = (counts[0], if dim == 2 { counts[1] } else { 1 });
+    // Rows from the top: the largest h first.
+    let mut grid_points = Vec::new();
+    for r in 0..nh {
+        for c in 0..ns {
+            let mut p = vec![at(0, c)];
+            if dim == 2 {
+                p.push(at(1, nh - 1 - r));
+            }
+            grid_points.push(Point(p));
+        }
+    }
+    let (sp, _, first) = open(&a.space, &grid_points, a.scheme, &a.load, v)?;
+    let backend = match a.backend {
+        Some(b) => b,
+        None => parse_backend(&sp.store.file.backend)?,
+    };
+    let d = sp
+        .store
+        .takes
+        .iter()
+        .find_map(|t| t.as_ref().map(|t| t.dims()))
+        .expect("a point weighs a take");
+    let last = first as usize + d.nt - 1;
+    anyhow::ensure!(
+        (first as usize..=last).contains(&(a.frame as usize)),
+        "--frame {}: the takes' frames are {first}..{last}",
+        a.frame
+    );
+    let t = a.frame as usize - first as usize;
+    let n3 = d.frame_len();
+    let d1 = Dims { nt: ns, ..d };
+    let mut rows: Vec<Field4> = (0..nh).map(|_| Field4::zeros(d1)).collect();
+    let mut on_made = |k: usize, f: Field4, seconds: f64| -> anyhow::Result<()> {
+        let (r, c) = (k / ns, k % ns);
+        rows[r].data_mut()[c * n3..(c + 1) * n3].copy_from_slice(f.frame(t));
+        if v == Verbosity::Verbose {
+            eprintln!("{}: {seconds:.2} s", grid_points[k]);
+        }
+        Ok(())
+    };
+    with_backend(
+        backend,
+        AtJob {
+            sp: &sp,
+            points: &grid_points,
+            on_made: &mut on_made,
+        },
+    )?;
+    let named: Vec<(String, &Field4)> = rows
+        .iter()
+        .enumerate()
+        .map(|(r, f)| (format!("row {r}"), f))
+        .collect();
+    let refs: Vec<(&str, &Field4)> = named.iter().map(|(n, f)| (n.as_str(), *f)).collect();
+    let opt = preview::SheetOptions {
+        columns: ns,
+        scale: a.scale,
+        view: preview::View::Silhouette,
+    };
+    let (w, h, mut img) = preview::render_sheet(&refs, &opt)?;
+    // The takes' own points outlined in red.
+    let (s, gap) = (a.scale.max(1), 2);
+    let (tw, th) = (d.nx * s, d.nz * s);
+    for (k, p) in grid_points.iter().enumerate() {
+        if !pts.iter().any(|q| q == p) {
+            continue;
+        }
+        let (r, c) = (k / ns, k % ns);
+        let (ox, oy) = (gap + c * (tw + gap), gap + r * (th + gap));
+        for yy in oy.saturating_sub(2)..(oy + th + 2).min(h) {
+            for xx in ox.saturating_sub(2)..(ox + tw + 2).min(w) {
+                let inside = xx >= ox && xx < ox + tw && yy >= oy && yy < oy + th;
+                if !inside {
+                    img[3 * (yy * w + xx)..3 * (yy * w + xx) + 3].copy_from_slice(&[220, 30, 30]);
+                }
+            }
+        }
+    }
+    preview::write_png(&a.output, w, h, &img)?;
+    if v != Verbosity::Quiet {
+        println!(
+            "wrote {} ({}x{} points at frame {}, {} scheme; the takes outlined in red)",
+            a.output.display(),
+            ns,
+            nh,
+            a.frame,
+            sp.scheme
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,445 @@
+//! `l0flow space build|at|sheet` as a user runs them, on the bundled 2D droplets space
+//! (`data/droplets` A and B at (0, 0) and (1, 0), `data/droplets2d` for (0, 1), (1, 1) and
+//! the simulated centre), and the bad inputs: a clear one-line error and nothing written.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use l0flow_core::io;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn l0flow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_l0flow"))
+        .args(args)
+        // .uni headers hold a write time: fixed, so that runs compare byte for byte.
+        .env("SOURCE_DATE_EPOCH", "1700000000")
+        .output()
+        .expect("run l0flow")
+}
+
+fn ok(o: &Output) -> String {
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "l0flow failed: {e}");
+    String::from_utf8_lossy(&o.stdout).into_owned() + &e
+}
+
+/// Exit ≠ 0, an `l0flow: error:` line mentioning `what`, no panic.
+fn fails(o: &Output, what: &str) {
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "expected a failure: {e}");
+    assert!(!e.contains("panicked"), "panic: {e}");
+    let line = e
+        .lines()
+        .find(|l| l.starts_with("l0flow: error:"))
+        .unwrap_or_else(|| panic!("no error line in {e:?}"));
+    assert!(line.contains(what), "{line:?} should mention {what:?}");
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("l0flow-space-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    std::fs::create_dir_all(&p).unwrap();
+    p
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn takes() -> Vec<(String, PathBuf)> {
+    let r = repo().join("data");
+    vec![
+        ("0,0".into(), r.join("droplets/A")),
+        ("1,0".into(), r.join("droplets/B")),
+        ("0,1".into(), r.join("droplets2d/s0_h1")),
+        ("1,1".into(), r.join("droplets2d/s1_h1")),
+    ]
+}
+
+fn take_args(t: &[(String, PathBuf)]) -> Vec<String> {
+    t.iter()
+        .flat_map(|(at, p)| ["--take".to_string(), format!("{at}={}", p.display())])
+        .collect()
+}
+
+fn load(p: &Path) -> l0flow_core::Field4 {
+    io::load(p, Default::default()).unwrap().field
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// The whole user path at 32³ × 32: a four-take grid built (12 registrations, resumed
+/// after a lost one), the simulated centre made within the bar, an edge point the same
+/// bytes as `interpolate` with both flows, a take's point the take, a run of frames the
+/// bytes of the whole run, a sheet, and points outside the square refused.
+#[test]
+fn a_built_space_makes_the_centre_an_edge_and_a_take() {
+    let dir = scratch("grid");
+    let sp = dir.join("space");
+    let t = takes();
+    let mut args = vec!["space", "build", "-o", s(&sp)];
+    let ta = take_args(&t);
+    args.extend(ta.iter().map(String::as_str));
+    ok(&l0flow(&args));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sp.join("space.json")).unwrap()).unwrap();
+    assert_eq!(json["complete"], true);
+    assert_eq!(json["layout"], "grid");
+    assert_eq!(json["flows"].as_array().unwrap().len(), 12);
+    assert!(json["flows"][0]["report"]["final_error"].is_number());
+
+    // A build killed during its last registration goes on there, and only there.
+    let mut j = json.clone();
+    j["flows"].as_array_mut().unwrap().pop();
+    j["complete"] = false.into();
+    std::fs::write(sp.join("space.json"), serde_json::to_string(&j).unwrap()).unwrap();
+    let out = ok(&l0flow(&[&["-v"], &args[..]].concat()));
+    assert_eq!(out.matches("(made before)").count(), 11, "{out}");
+
+    let out_dir = dir.join("out");
+    let o = ok(&l0flow(&[
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.5,0.5",
+        "--at",
+        "0.3,0",
+        "--at",
+        "1,0",
+        "-o",
+        s(&out_dir),
+    ]));
+    assert!(
+        o.contains("nearest") && o.contains("pair") && o.contains("take"),
+        "{o}"
+    );
+
+    // The centre against the simulated take: under 0.3× the cross-fade's error.
+    let truth = load(&repo().join("data/droplets2d/s0.5_h0.5"));
+    let made = load(&out_dir.join("at_0.50_0.50/data"));
+    let fields: Vec<_> = t.iter().map(|(_, p)| load(p)).collect();
+    let refs: Vec<_> = fields.iter().collect();
+    let fade = l0flow_core::space::cross_fade(&refs, &[0.25; 4]);
+    let (e, ef) = (
+        l0flow_core::kernels::metric::error(&made, &truth),
+        l0flow_core::kernels::metric::error(&fade, &truth),
+    );
+    assert!(
+        e <= 0.3 * ef,
+        "centre: error {e} % against the cross-fade's {ef} %"
+    );
+    // Its drop is there: the simulated take's separate pieces mostly covered.
+    let o = l0flow(&[
+        "error",
+        s(&out_dir.join("at_0.50_0.50/data")),
+        s(&repo().join("data/droplets2d/s0.5_h0.5")),
+        "--json",
+    ]);
+    ok(&o);
+    let ej: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&o.stdout)).unwrap();
+    let recall = ej["initial_pieces"]["classes"][0]["recall"]
+        .as_f64()
+        .unwrap();
+    let half = ej["initial_pieces"]["classes"][1]["half_covered"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        recall > 0.75 && half == 1.0,
+        "centre pieces: recall {recall}, half covered {half}"
+    );
+
+    // An edge point: `interpolate` with both flows, byte for byte.
+    let ib = dir.join("interp");
+    ok(&l0flow(&[
+        "interpolate",
+        s(&t[0].1),
+        s(&t[1].1),
+        "--flow-ab",
+        s(&sp.join("flows/1-2.npz")),
+        "--flow-ba",
+        s(&sp.join("flows/2-1.npz")),
+        "--alpha",
+        "0.3",
+        "-o",
+        s(&ib),
+    ]));
+    let (a, b) = (
+        files(&ib.join("alpha_0.30/data")),
+        files(&out_dir.join("at_0.30_0.00/data")),
+    );
+    assert_eq!(a.len(), 32);
+    assert!(a == b, "the edge point differs from interpolate's bytes");
+    // A take's point: the take.
+    assert!(load(&out_dir.join("at_1.00_0.00/data")).data() == load(&t[1].1).data());
+
+    // A run of frames: those frames of the whole run, byte for byte.
+    let part = dir.join("part");
+    ok(&l0flow(&[
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.5,0.5",
+        "--output-frames",
+        "5..9",
+        "-o",
+        s(&part),
+    ]));
+    let (whole, some) = (
+        files(&out_dir.join("at_0.50_0.50/data")),
+        files(&part.join("at_0.50_0.50/data")),
+    );
+    assert_eq!(some.len(), 5);
+    assert!(
+        some.iter().all(|f| whole.contains(f)),
+        "a run of frames differs from the whole run"
+    );
+
+    // The sheet.
+    let png = dir.join("sheet.png");
+    ok(&l0flow(&[
+        "space",
+        "sheet",
+        s(&sp),
+        "--frame",
+        "6",
+        "--points",
+        "3x3",
+        "-o",
+        s(&png),
+    ]));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+
+    // Points outside the square: an error naming the point and the hull, nothing written.
+    let bad = dir.join("bad");
+    for (p, what) in [
+        ("1.5,0.5", "(1.5, 0.5)"),
+        ("0.5", "parameter"),
+        ("0.5,x", "0.5,x"),
+    ] {
+        fails(
+            &l0flow(&[
+                "space",
+                "at",
+                s(&sp),
+                "--at",
+                "0.2,0.2",
+                "--at",
+                p,
+                "-o",
+                s(&bad),
+            ]),
+            what,
+        );
+        assert!(!bad.exists(), "a refused point wrote {}", bad.display());
+    }
+    let o = l0flow(&["space", "at", s(&sp), "--at", "1.5,0.5", "-o", s(&bad)]);
+    fails(&o, "s in [0, 1], h in [0, 1]");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Bad takes, manifests and spaces: a clear error before anything is written.
+#[test]
+fn bad_spaces_fail_cleanly_and_write_nothing() {
+    let dir = scratch("bad");
+    let out = dir.join("space");
+    let t = takes();
+    let a = format!("0,0={}", t[0].1.display());
+    let b = format!("1,0={}", t[1].1.display());
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--take".into(), a.clone()], "at least two takes"),
+        (
+            vec![
+                "--take".into(),
+                a.clone(),
+                "--take".into(),
+                a.replace("0,0", "0,0"),
+            ],
+            "both at (0, 0)",
+        ),
+        (
+            vec![
+                "--take".into(),
+                a.clone(),
+                "--take".into(),
+                format!("1={}", t[1].1.display()),
+            ],
+            "same parameters",
+        ),
+        (
+            vec![
+                "--take".into(),
+                a.clone(),
+                "--take".into(),
+                "1,0=/no/such/take".into(),
+            ],
+            "/no/such/take",
+        ),
+        (
+            vec![
+                "--take".into(),
+                a.clone(),
+                "--take".into(),
+                b.replace("1,0=", ""),
+            ],
+            "S,H=TAKE",
+        ),
+        (
+            vec![
+                "--take".into(),
+                a.clone(),
+                "--take".into(),
+                b.clone(),
+                "--take".into(),
+                format!("2,0={}", t[2].1.display()),
+            ],
+            "on a line",
+        ),
+    ];
+    for (takes, what) in cases {
+        let mut args = vec![
+            "space".to_string(),
+            "build".into(),
+            "-o".into(),
+            s(&out).into(),
+        ];
+        args.extend(takes);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        fails(&l0flow(&args), what);
+        assert!(!out.exists(), "a refused build wrote {}", out.display());
+    }
+    // Takes of different sizes.
+    let small = dir.join("small");
+    ok(&l0flow(&[
+        "resample",
+        s(&t[1].1),
+        "--grid",
+        "16x16x16x32",
+        "-o",
+        s(&small),
+    ]));
+    let o = l0flow(&[
+        "space",
+        "build",
+        "-o",
+        s(&out),
+        "--take",
+        &format!("0={}", t[0].1.display()),
+        "--take",
+        &format!("1={}", small.display()),
+    ]);
+    fails(&o, "share one grid");
+    assert!(!out.exists());
+    // Bad manifests.
+    for (text, what) in [
+        (
+            "[[take]]\nat = [0, 0]\npath = \"a\"\ncolour = 1\n",
+            "colour",
+        ),
+        (
+            "scheme = \"best\"\n[[take]]\nat = 0\npath = \"a\"\n",
+            "scheme",
+        ),
+        ("", "no takes"),
+        ("[[take]]\nat = [0, 0, 0]\npath = \"a\"\n", "one or two"),
+    ] {
+        let m = dir.join("space.toml");
+        std::fs::write(&m, text).unwrap();
+        fails(&l0flow(&["space", "build", s(&m), "-o", s(&out)]), what);
+        assert!(!out.exists());
+    }
+    // Not a space, and a space whose build did not finish.
+    fails(
+        &l0flow(&["space", "at", s(&dir), "--at", "0.5", "-o", s(&out)]),
+        "not a space",
+    );
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A one-parameter space from a manifest: the line's weights, `at_0.25/`, and the pair's
+/// bytes at its point.
+#[test]
+fn a_manifest_space_on_a_line() {
+    let dir = scratch("line");
+    let t = takes();
+    let m = dir.join("space.toml");
+    std::fs::write(
+        &m,
+        format!(
+            "[[take]]\nat = 0.0\npath = \"{}\"\n[[take]]\nat = 1.0\npath = \"{}\"\n[params]\nmax_residual_iters = 2\n",
+            t[0].1.display(),
+            t[1].1.display()
+        ),
+    )
+    .unwrap();
+    let sp = dir.join("line");
+    ok(&l0flow(&["space", "build", s(&m), "-o", s(&sp)]));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sp.join("space.json")).unwrap()).unwrap();
+    assert_eq!(json["layout"], "line");
+    assert_eq!(json["params"]["max_residual_iters"], 2);
+    let out = dir.join("out");
+    ok(&l0flow(&[
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.25",
+        "-o",
+        s(&out),
+        "--format",
+        "npy",
+    ]));
+    assert!(out.join("at_0.25.npy").is_file());
+    let ib = dir.join("interp");
+    ok(&l0flow(&[
+        "interpolate",
+        s(&t[0].1),
+        s(&t[1].1),
+        "--flow-ab",
+        s(&sp.join("flows/1-2.npz")),
+        "--flow-ba",
+        s(&sp.join("flows/2-1.npz")),
+        "--alpha",
+        "0.25",
+        "-o",
+        s(&ib),
+        "--format",
+        "npy",
+    ]));
+    assert!(
+        std::fs::read(ib.join("alpha_0.25.npy")).unwrap()
+            == std::fs::read(out.join("at_0.25.npy")).unwrap()
+    );
+    fails(
+        &l0flow(&[
+            "space",
+            "at",
+            s(&sp),
+            "--at",
+            "1.25",
+            "-o",
+            s(&dir.join("x")),
+        ]),
+        "s in [0, 1]",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

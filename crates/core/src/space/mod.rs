@@ -1,0 +1,562 @@
+//! Parameter spaces: the take at any point between many takes of one scene (a wedge of
+//! takes along one parameter, or over two), without re-simulating. The method is the
+//! material-following in-between of [`crate::interpolate`] (docs/method.md §7) for N takes
+//! (docs/spaces.md states it and compares the schemes: why [`Scheme::Nearest`]
+//! ships).
+//!
+//! A point has weights `w` over the takes ([`weights::Layout`]: linear on a line,
+//! bilinear on a grid, barycentric in a triangulation). Pick a base take `b`. Every other
+//! take `i` is registered onto it: `v_bi` (the registration of take `i` onto take `b`,
+//! on `b`'s grid, `W(ψ_i, v_bi) ≈ ψ_b`) says that the material of ψ_b at `x` came from
+//! `x − v_bi(x)` in take `i`. At weights `w` that material sits at `q = x − L_b(x)`,
+//! `L_b = Σ_i w_i v_bi` (`v_bb = 0`), and its displacement from there towards take `i`
+//! is `e_i = L_b − v_bi`. The base's cells are splatted forward to `q` (the key pass of
+//! [`crate::kernels::splat`]: collisions resolved by the material, liquid first), each
+//! `e_i` carried in turn by [`crate::backend::LevelSetOps::splat_carry`] with the keys
+//! kept (one field per pass: `N` displacement fields in `N` passes over one set of keys),
+//! holes filled, and every take sampled along its own carried displacement:
+//!
+//! ```text
+//! ψ_w^b(q) = Σ_i w_i · ψ_i(q + ẽ_i(q))
+//! ```
+//!
+//! Two takes at weights `(1 − α, α)` are exactly [`crate::interpolate::interpolate_with`]'s
+//! two-way material in-between, which a space calls for any point that weighs two takes
+//! only (a grid's edge): the same bytes. A point that weighs one take (a take's own
+//! point) gives that take as stored.
+//!
+//! The schemes ([`Scheme`]): the nearest base only (the default: measured as close to
+//! the simulated takes as the others, at a quarter of the merged scheme's time), every
+//! take a base and the bases' results merged by their weights, every base splatted into
+//! one shared splat (the N-take form of the two-way in-between's one flow for both ends),
+//! and a tensor product of pair in-betweens (two along s, one registration between them,
+//! one along h: two registrations per point, the quality reference).
+
+pub mod manifest;
+pub mod weights;
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::backend::Backend;
+use crate::error::{Error, Result};
+use crate::field::{Dims, Field4, Frames, VecField4};
+use crate::interpolate::{self, ACCEPT, FILL_PASSES};
+use crate::params::Params;
+use crate::pipeline::{self, Event, Registration};
+
+pub use weights::{Layout, Point};
+
+/// How a space makes the in-between at a point of three or more takes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scheme {
+    /// Every take with weight a base, its in-between made from its own registrations, the
+    /// bases' results merged by their weights.
+    Merged,
+    /// Every take with weight a base, all bases' material in one splat (one carried field
+    /// per take for all bases), as the two-way in-between carries both directions in one.
+    Shared,
+    /// The take of the largest weight the only base (the first such take on a tie).
+    #[default]
+    Nearest,
+    /// Grid spaces: pair in-betweens along s on the cell's two h edges, one registration
+    /// between them, a pair in-between along h.
+    Tensor,
+}
+
+impl std::str::FromStr for Scheme {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "merged" => Ok(Scheme::Merged),
+            "shared" => Ok(Scheme::Shared),
+            "nearest" => Ok(Scheme::Nearest),
+            "tensor" => Ok(Scheme::Tensor),
+            _ => Err(format!(
+                "unknown space scheme {s:?} (expected merged, shared, nearest or tensor)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Scheme::Merged => "merged",
+            Scheme::Shared => "shared",
+            Scheme::Nearest => "nearest",
+            Scheme::Tensor => "tensor",
+        })
+    }
+}
+
+/// Where a space's takes and flows live: in memory ([`Memory`]) or, for the command
+/// line, in files read when needed.
+pub trait Store {
+    /// Take `i` (the grid the in-betweens are made on).
+    fn take(&self, i: usize) -> Result<Cow<'_, Field4>>;
+    /// `v`, the registration of take `from` onto take `to` (on `to`'s grid:
+    /// `W(ψ_from, v) ≈ ψ_to`).
+    fn flow(&self, from: usize, to: usize) -> Result<Cow<'_, VecField4>>;
+    /// Whether the registration of `from` onto `to` is made (a resumed build skips it).
+    fn has_flow(&self, from: usize, to: usize) -> bool;
+    /// Source and target of the registration of `from` onto `to`, on the grid it is
+    /// solved on.
+    fn solve_inputs(&self, from: usize, to: usize) -> Result<(Field4, Field4)>;
+    /// Keeps a finished registration.
+    fn put_flow(&mut self, from: usize, to: usize, reg: Registration) -> Result<()>;
+}
+
+/// Takes and flows held in memory.
+#[derive(Clone, Debug, Default)]
+pub struct Memory {
+    /// The takes.
+    pub takes: Vec<Field4>,
+    /// The registrations' flows, by (from, to).
+    pub flows: BTreeMap<(usize, usize), VecField4>,
+    /// Their reports, for the registrations this store made.
+    pub reports: BTreeMap<(usize, usize), crate::report::Report>,
+}
+
+impl Store for Memory {
+    fn take(&self, i: usize) -> Result<Cow<'_, Field4>> {
+        Ok(Cow::Borrowed(&self.takes[i]))
+    }
+    fn flow(&self, from: usize, to: usize) -> Result<Cow<'_, VecField4>> {
+        self.flows
+            .get(&(from, to))
+            .map(Cow::Borrowed)
+            .ok_or_else(|| {
+                Error::invalid(format!(
+                    "the space has no registration of take {} onto take {}: build it first",
+                    from + 1,
+                    to + 1
+                ))
+            })
+    }
+    fn has_flow(&self, from: usize, to: usize) -> bool {
+        self.flows.contains_key(&(from, to))
+    }
+    fn solve_inputs(&self, from: usize, to: usize) -> Result<(Field4, Field4)> {
+        Ok((self.takes[from].clone(), self.takes[to].clone()))
+    }
+    fn put_flow(&mut self, from: usize, to: usize, reg: Registration) -> Result<()> {
+        self.flows.insert((from, to), reg.u);
+        self.reports.insert((from, to), reg.report);
+        Ok(())
+    }
+}
+
+/// What a build reports as it goes.
+pub enum BuildEvent<'a> {
+    /// A registration starts (`index` of `count`, 0-based), or is skipped when already
+    /// made (`done`).
+    Registration {
+        /// Its place in the build.
+        index: usize,
+        /// Registrations in all.
+        count: usize,
+        /// The source take.
+        from: usize,
+        /// The target take.
+        to: usize,
+        /// Made before (a resumed build).
+        done: bool,
+    },
+    /// The running registration's own progress.
+    Solve(Event<'a>),
+}
+
+/// The registrations a space of `n` takes needs, (from, to): every ordered pair, the two
+/// directions of a pair one after the other.
+pub fn registrations(n: usize) -> Vec<(usize, usize)> {
+    let mut v = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            v.push((i, j));
+            v.push((j, i));
+        }
+    }
+    v
+}
+
+/// A parameter space: its takes' points, their layout, the scheme, and where its takes
+/// and flows are.
+pub struct Space<S> {
+    /// Each take's point.
+    pub points: Vec<Point>,
+    /// The layout the weights come from.
+    pub layout: Layout,
+    /// How interior points are made.
+    pub scheme: Scheme,
+    /// The takes and flows.
+    pub store: S,
+}
+
+impl Space<Memory> {
+    /// A space of `takes` at `points`, registered on `be` with `params`: every ordered
+    /// pair (`n·(n − 1)` registrations).
+    pub fn build_in_memory<B: Backend>(
+        be: &B,
+        points: Vec<Point>,
+        takes: Vec<Field4>,
+        params: &Params,
+        scheme: Scheme,
+    ) -> Result<Space<Memory>> {
+        let mut s = Space::new(
+            points,
+            scheme,
+            Memory {
+                takes,
+                ..Default::default()
+            },
+        )?;
+        s.build(be, params, &mut |_| {})?;
+        Ok(s)
+    }
+}
+
+impl<S: Store> Space<S> {
+    /// A space (not yet built) of takes at `points` in `store`; refuses layouts no
+    /// weights can come from ([`Layout::of`]).
+    pub fn new(points: Vec<Point>, scheme: Scheme, store: S) -> Result<Self> {
+        let layout = Layout::of(&points)?;
+        if scheme == Scheme::Tensor && !matches!(layout, Layout::Grid { .. }) {
+            return Err(Error::invalid(format!(
+                "the tensor scheme needs takes on a full grid of two parameters; these are a {}",
+                layout.kind()
+            )));
+        }
+        Ok(Space {
+            points,
+            layout,
+            scheme,
+            store,
+        })
+    }
+
+    /// Runs the registrations the space needs that the store does not hold yet (a
+    /// resumed build goes on at the first missing one), reporting each one's start and
+    /// its progress to `on_event`.
+    pub fn build<B: Backend>(
+        &mut self,
+        be: &B,
+        params: &Params,
+        on_event: &mut dyn FnMut(BuildEvent<'_>),
+    ) -> Result<()> {
+        let pairs = registrations(self.points.len());
+        let count = pairs.len();
+        for (index, &(from, to)) in pairs.iter().enumerate() {
+            let done = self.store.has_flow(from, to);
+            on_event(BuildEvent::Registration {
+                index,
+                count,
+                from,
+                to,
+                done,
+            });
+            if done {
+                continue;
+            }
+            let (src, tgt) = self.store.solve_inputs(from, to)?;
+            let reg = pipeline::register_owned(be, src, tgt, params, &mut |e| {
+                on_event(BuildEvent::Solve(e))
+            })?;
+            self.store.put_flow(from, to, reg)?;
+        }
+        Ok(())
+    }
+
+    /// The weights of `at` over the takes (an error naming the point and the hull when
+    /// it lies outside).
+    pub fn weights(&self, at: &Point) -> Result<Vec<f32>> {
+        self.layout.weights(&self.points, at)
+    }
+
+    /// The in-between at `at` by the space's scheme ([`Scheme::Tensor`] registers at
+    /// the point with `Params::default()`; [`Space::at_with`] takes others).
+    pub fn at<B: Backend>(&self, be: &B, at: &Point) -> Result<Field4> {
+        self.at_with(be, at, &Params::default())
+    }
+
+    /// [`Space::at`], with the parameters of the tensor scheme's registration.
+    pub fn at_with<B: Backend>(&self, be: &B, at: &Point, params: &Params) -> Result<Field4> {
+        let w = self.weights(at)?;
+        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+        match live.len() {
+            0 => Err(Error::invalid(format!("point {at}: no take has weight"))),
+            1 => Ok(self.store.take(live[0])?.into_owned()),
+            2 => self.pair(be, live[0], live[1], w[live[1]] / (w[live[0]] + w[live[1]])),
+            _ if self.scheme == Scheme::Tensor => self.tensor(be, at, params),
+            _ => self.at_weights(be, &w),
+        }
+    }
+
+    /// The two-way material in-between of takes `i` and `j` at weight `alpha` of `j`:
+    /// `interpolate` with A the earlier take of the space, B the later.
+    pub fn pair<B: Backend>(&self, be: &B, i: usize, j: usize, alpha: f32) -> Result<Field4> {
+        let (i, j, alpha) = if i < j {
+            (i, j, alpha)
+        } else {
+            (j, i, 1.0 - alpha)
+        };
+        let (a, b) = (self.store.take(i)?, self.store.take(j)?);
+        let (u12, u21) = (self.store.flow(i, j)?, self.store.flow(j, i)?);
+        interpolate::interpolate_with(
+            be,
+            &a,
+            &b,
+            &u12,
+            Some(&u21),
+            alpha,
+            interpolate::Scheme::Material,
+        )
+    }
+
+    /// The material in-between at weights `w` (three or more of them non-zero) by
+    /// [`Scheme::Merged`], [`Scheme::Shared`] or [`Scheme::Nearest`].
+    pub fn at_weights<B: Backend>(&self, be: &B, w: &[f32]) -> Result<Field4> {
+        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+        let takes: Vec<Cow<'_, Field4>> = live
+            .iter()
+            .map(|&i| self.store.take(i))
+            .collect::<Result<_>>()?;
+        let d = takes[0].dims();
+        if let Some(k) = takes.iter().position(|t| t.dims() != d) {
+            return Err(Error::invalid(format!(
+                "take {} is {} but take {} is {}: a space's takes share one grid",
+                live[k] + 1,
+                takes[k].dims(),
+                live[0] + 1,
+                d
+            )));
+        }
+        let lent: Vec<_> = takes
+            .iter()
+            .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
+            .collect::<Result<_>>()?;
+        let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
+        let wl: Vec<f32> = live.iter().map(|&i| w[i]).collect();
+        let heaviest = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
+        let out = match self.scheme {
+            Scheme::Nearest => self.base_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
+            Scheme::Shared => self.shared_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
+            Scheme::Merged | Scheme::Tensor => {
+                let mut acc = None;
+                for b in 0..live.len() {
+                    let r = self.base_result(be, &live, &wl, &psi, &takes, b, d)?;
+                    acc = Some(blend_in(be, acc, r, wl[b], d)?);
+                }
+                acc.unwrap().0
+            }
+        };
+        be.download_scalar_owned(out)
+    }
+
+    /// `L_b = Σ_i w_i v_bi` on the backend, and the base's flows (None for itself).
+    #[allow(clippy::type_complexity)]
+    fn base_flows<'s, B: Backend>(
+        &'s self,
+        be: &B,
+        live: &[usize],
+        wl: &[f32],
+        b: usize,
+        d: Dims,
+    ) -> Result<(B::Vector, Vec<Option<B::Vector>>)> {
+        let mut land = be.vector(d)?;
+        let mut flows = Vec::with_capacity(live.len());
+        for (k, &i) in live.iter().enumerate() {
+            if k == b {
+                flows.push(None);
+                continue;
+            }
+            let host = self.store.flow(i, live[b])?;
+            if host.dims() != d {
+                return Err(Error::invalid(format!(
+                    "the registration of take {} onto take {} is {} but the takes are {d}",
+                    i + 1,
+                    live[b] + 1,
+                    host.dims()
+                )));
+            }
+            let v = be.upload_vector_owned(host.into_owned())?;
+            be.axpy_vector(wl[k], &v, &mut land);
+            flows.push(Some(v));
+        }
+        Ok((land, flows))
+    }
+
+    /// Take `k`'s carried displacement `ẽ_k` from the splat (holes filled, the rest
+    /// `land − flow` of the fallback base at the cell), and the take sampled along it.
+    #[allow(clippy::too_many_arguments)]
+    fn sample_take<B: Backend>(
+        be: &B,
+        splat: &B::Splat,
+        k: usize,
+        psi: &B::Scalar,
+        land: &B::Vector,
+        flow: Option<&B::Vector>,
+        d: Dims,
+    ) -> Result<B::Scalar> {
+        let mut e = be.vector(d)?;
+        be.splat_resolve_field(splat, k, &mut e);
+        let mut fb = be.vector(d)?;
+        be.copy_vector(land, &mut fb);
+        if let Some(v) = flow {
+            be.axpy_vector(-1.0, v, &mut fb);
+        }
+        be.fill_holes_passes(&mut e, FILL_PASSES, &fb)?;
+        drop(fb);
+        let mut warped = be.scalar(d)?;
+        // ψ_k(q + ẽ_k(q)).
+        be.warp(psi, &e, -1.0, &mut warped);
+        Ok(warped)
+    }
+
+    /// One base's in-between `ψ_w^b` (`b` indexes `live`): its cells splatted to where
+    /// their material is at `w` once, carrying the displacement towards every take.
+    #[allow(clippy::too_many_arguments)]
+    fn base_result<B: Backend>(
+        &self,
+        be: &B,
+        live: &[usize],
+        wl: &[f32],
+        psi: &[&B::Scalar],
+        host: &[Cow<'_, Field4>],
+        b: usize,
+        d: Dims,
+    ) -> Result<B::Scalar> {
+        let (land, flows) = self.base_flows(be, live, wl, b, d)?;
+        let mut splat = be.splat_fields(d, host[b].max_value(), live.len())?;
+        be.splat_key(&mut splat, psi[b], &land, 1.0, Frames::whole(d.nt));
+        let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
+        be.splat_carry(&mut splat, psi[b], &land, &carried, ACCEPT);
+        let mut acc = None;
+        for k in 0..live.len() {
+            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], d)?;
+            acc = Some(blend_in(be, acc, warped, wl[k], d)?);
+        }
+        Ok(acc.unwrap().0)
+    }
+
+    /// Every base's material in one splat: the keys of all bases' sources, then every
+    /// base's carried displacements towards every take in the same sums.
+    #[allow(clippy::too_many_arguments)]
+    fn shared_result<B: Backend>(
+        &self,
+        be: &B,
+        live: &[usize],
+        wl: &[f32],
+        psi: &[&B::Scalar],
+        host: &[Cow<'_, Field4>],
+        heaviest: usize,
+        d: Dims,
+    ) -> Result<B::Scalar> {
+        let bases: Vec<(B::Vector, Vec<Option<B::Vector>>)> = (0..live.len())
+            .map(|b| self.base_flows(be, live, wl, b, d))
+            .collect::<Result<_>>()?;
+        let ceiling = host.iter().map(|h| h.max_value()).fold(f32::MIN, f32::max);
+        let mut splat = be.splat_fields(d, ceiling, live.len())?;
+        for (b, (land, _)) in bases.iter().enumerate() {
+            be.splat_key(&mut splat, psi[b], land, 1.0, Frames::whole(d.nt));
+        }
+        for (b, (land, flows)) in bases.iter().enumerate() {
+            let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
+            be.splat_carry(&mut splat, psi[b], land, &carried, ACCEPT);
+        }
+        let mut acc = None;
+        let (land, flows) = &bases[heaviest];
+        for k in 0..live.len() {
+            let warped = Self::sample_take(be, &splat, k, psi[k], land, flows[k].as_ref(), d)?;
+            acc = Some(blend_in(be, acc, warped, wl[k], d)?);
+        }
+        Ok(acc.unwrap().0)
+    }
+
+    /// The tensor-product in-between of a grid space: pair in-betweens along s on the
+    /// cell's lower and upper h edges, both registered onto each other with `params`, and
+    /// their pair in-between along h.
+    fn tensor<B: Backend>(&self, be: &B, at: &Point, params: &Params) -> Result<Field4> {
+        let Layout::Grid { s, h, index } = &self.layout else {
+            return Err(Error::invalid(
+                "the tensor scheme needs a grid space".to_string(),
+            ));
+        };
+        let cell = |vals: &[f64], x: f64| {
+            let k = (0..vals.len() - 1)
+                .find(|&k| x <= vals[k + 1])
+                .unwrap_or(vals.len() - 2);
+            (
+                k,
+                (((x - vals[k]) / (vals[k + 1] - vals[k])).clamp(0.0, 1.0)) as f32,
+            )
+        };
+        let ((i, ts), (j, th)) = (cell(s, at.0[0]), cell(h, at.0[1]));
+        let lower = self.pair(be, index[j][i], index[j][i + 1], ts)?;
+        let upper = self.pair(be, index[j + 1][i], index[j + 1][i + 1], ts)?;
+        let up = pipeline::register(be, &lower, &upper, params, &mut |_| {})?;
+        let down = pipeline::register(be, &upper, &lower, params, &mut |_| {})?;
+        interpolate::interpolate_with(
+            be,
+            &lower,
+            &upper,
+            &up.u,
+            Some(&down.u),
+            th,
+            interpolate::Scheme::Material,
+        )
+    }
+}
+
+/// The running weighted mean: `acc` (with its weight sum) and `x` of weight `w`.
+fn blend_in<B: Backend>(
+    be: &B,
+    acc: Option<(B::Scalar, f32)>,
+    x: B::Scalar,
+    w: f32,
+    d: Dims,
+) -> Result<(B::Scalar, f32)> {
+    match acc {
+        None => Ok((x, w)),
+        Some((a, sum)) => {
+            let total = sum + w;
+            let mut out = be.scalar(d)?;
+            be.blend(&a, &x, w / total, &mut out);
+            Ok((out, total))
+        }
+    }
+}
+
+/// The cross-fade at weights `w`: `Σ_i w_i ψ_i`, the baseline in-betweens are measured
+/// against.
+pub fn cross_fade(takes: &[&Field4], w: &[f32]) -> Field4 {
+    let d = takes[0].dims();
+    let mut out = Field4::zeros(d);
+    for (t, &wi) in takes.iter().zip(w) {
+        if wi > 0.0 {
+            out.data_mut()
+                .iter_mut()
+                .zip(t.data())
+                .for_each(|(o, x)| *o += wi * x);
+        }
+    }
+    out
+}
+
+/// The volume the in-between at weights `w` aims at, per frame: `Σ_i w_i V_i` (two
+/// takes: [`crate::levelset::volume::blended_volumes`], the pair in-between's).
+pub fn weighted_volumes(volumes: &[Vec<f64>], w: &[f32]) -> Vec<f64> {
+    let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+    if live.len() == 2 {
+        let (i, j) = (live[0], live[1]);
+        let alpha = w[j] / (w[i] + w[j]);
+        return crate::levelset::volume::blended_volumes(&volumes[i], &volumes[j], alpha);
+    }
+    let nt = volumes[0].len();
+    (0..nt)
+        .map(|t| live.iter().map(|&i| w[i] as f64 * volumes[i][t]).sum())
+        .collect()
+}
