@@ -123,8 +123,6 @@ pub fn write_whole_cache<B: Backend>(
             ua.dims()
         )));
     }
-    let data = out.join("data");
-    std::fs::create_dir_all(&data).map_err(|e| Error::io(&data, e))?;
     let dims3 = [d.nx, d.ny, d.nz];
     let a_num = |t: usize| takes.a_first + t as u32;
     let b_num = |t: usize| takes.b_first + t as u32;
@@ -139,27 +137,78 @@ pub fn write_whole_cache<B: Backend>(
         ..Default::default()
     };
 
-    frames.clone().into_par_iter().try_for_each(|t| {
-        uni::write(
-            &data.join(format!("phi_{:04}.uni", out_num(t))),
-            dims3,
-            psi.frame(t),
-        )
-    })?;
-    report.files.push("phi".into());
-
+    // Everything is read and made before the first file is written, so that a take's
+    // bad file stops the in-between before any of it is on disk.
     // Velocities, carried and blended like ψ.
     let side_b = two_way && alpha > 0.0;
     let has_vel = takes.a.file("vel", a_num(0)).is_file()
         && (!side_b || takes.b.file("vel", b_num(0)).is_file());
-    if has_vel {
+    let vel = if has_vel {
         let (va, gt) = read_vec3_frames(takes.a, "vel", d, &a_num)?;
         let vb = if side_b {
             read_vec3_frames(takes.b, "vel", d, &b_num)?.0
         } else {
             va.clone()
         };
-        let vel = carry_vectors(be, &va, &vb, ua, side_b, alpha)?;
+        Some((carry_vectors(be, &va, &vb, ua, side_b, alpha)?, gt))
+    } else {
+        None
+    };
+    // Particles: each take's, carried to the in-between along u_α, in proportion.
+    let carried = carry_takes_particles(takes, ua, two_way, alpha, d, &a_num, &b_num)?;
+    let has_pvel = carried.iter().any(|f| f.vel.is_some());
+    // Flags: the nearer take's cells, fluid and empty from the in-between's ψ.
+    let flags: Option<Vec<RawGrid>> = if near.file("flags", near_num(frames.start)).is_file() {
+        Some(
+            frames
+                .clone()
+                .into_par_iter()
+                .map(|t| {
+                    let src = near.file("flags", near_num(t));
+                    let mut g = mantaflow::read_grid(&src)?;
+                    check_grid_dims(&src, g.dims, dims3)?;
+                    let GridValues::Int(f) = &mut g.values else {
+                        return Err(Error::file(&src, "flags are not an int grid"));
+                    };
+                    for (c, &v) in f.iter_mut().zip(psi.frame(t)) {
+                        if *c & flag::OBSTACLE == 0 {
+                            *c = (*c & !(flag::FLUID | flag::EMPTY))
+                                | if v < 0.0 { flag::FLUID } else { flag::EMPTY };
+                        }
+                    }
+                    Ok(g)
+                })
+                .collect::<Result<_>>()?,
+        )
+    } else {
+        None
+    };
+    // The scene's fixed parts, from the nearer take, as its files are.
+    let fixed: Vec<&str> = ["phiObs", "phiIn", "phiOut"]
+        .into_iter()
+        .filter(|stem| near.file(stem, near_num(frames.start)).is_file())
+        .collect();
+    for stem in &fixed {
+        for t in frames.clone() {
+            let src = near.file(stem, near_num(t));
+            if !src.is_file() {
+                return Err(Error::file(
+                    &src,
+                    "missing: the take's other frames have it",
+                ));
+            }
+        }
+    }
+
+    let data = out.join("data");
+    std::fs::create_dir_all(&data).map_err(|e| Error::io(&data, e))?;
+    let file = |stem: &str, t: usize| data.join(format!("{stem}_{:04}.uni", out_num(t)));
+    frames
+        .clone()
+        .into_par_iter()
+        .try_for_each(|t| uni::write(&file("phi", t), dims3, psi.frame(t)))?;
+    report.files.push("phi".into());
+    if let Some((vel, gt)) = &vel {
         frames.clone().into_par_iter().try_for_each(|t| {
             let n = d.frame_len();
             let values = (t * n..(t + 1) * n)
@@ -167,17 +216,13 @@ pub fn write_whole_cache<B: Backend>(
                 .collect();
             let g = RawGrid {
                 dims: dims3,
-                grid_type: gt,
+                grid_type: *gt,
                 values: GridValues::Vec3(values),
             };
-            mantaflow::write_grid(&data.join(format!("vel_{:04}.uni", out_num(t))), &g)
+            mantaflow::write_grid(&file("vel", t), &g)
         })?;
         report.files.push("vel".into());
     }
-
-    // Particles: each take's, carried to the in-between along u_α, in proportion.
-    let carried = carry_takes_particles(takes, ua, two_way, alpha, d, &a_num, &b_num)?;
-    let has_pvel = carried.iter().any(|f| f.vel.is_some());
     report.particles = frames.clone().map(|t| carried[t].pos.len()).collect();
     frames.clone().into_par_iter().try_for_each(|t| {
         let c = &carried[t];
@@ -186,15 +231,11 @@ pub fn write_whole_cache<B: Backend>(
             pos: c.pos.clone(),
             flag: c.flag.clone(),
         };
-        mantaflow::write_particles(&data.join(format!("pp_{:04}.uni", out_num(t))), &p)?;
+        mantaflow::write_particles(&file("pp", t), &p)?;
         if has_pvel {
             let zero = vec![[0.0; 3]; c.pos.len()];
             let v = c.vel.as_deref().unwrap_or(&zero);
-            mantaflow::write_particle_vectors(
-                &data.join(format!("pVel_{:04}.uni", out_num(t))),
-                dims3,
-                v,
-            )?;
+            mantaflow::write_particle_vectors(&file("pVel", t), dims3, v)?;
         }
         Ok::<(), Error>(())
     })?;
@@ -202,47 +243,29 @@ pub fn write_whole_cache<B: Backend>(
     if has_pvel {
         report.files.push("pVel".into());
     }
-
-    // Flags: the nearer take's cells, fluid and empty from the in-between's ψ.
-    if near.file("flags", near_num(0)).is_file() {
-        frames.clone().into_par_iter().try_for_each(|t| {
-            let src = near.file("flags", near_num(t));
-            let mut g = mantaflow::read_grid(&src)?;
-            check_grid_dims(&src, g.dims, dims3)?;
-            let GridValues::Int(f) = &mut g.values else {
-                return Err(Error::file(&src, "flags are not an int grid"));
-            };
-            for (c, &v) in f.iter_mut().zip(psi.frame(t)) {
-                if *c & flag::OBSTACLE == 0 {
-                    *c = (*c & !(flag::FLUID | flag::EMPTY))
-                        | if v < 0.0 { flag::FLUID } else { flag::EMPTY };
-                }
-            }
-            mantaflow::write_grid(&data.join(format!("flags_{:04}.uni", out_num(t))), &g)
-        })?;
+    if let Some(flags) = &flags {
+        frames
+            .clone()
+            .into_par_iter()
+            .zip(flags.par_iter())
+            .try_for_each(|(t, g)| mantaflow::write_grid(&file("flags", t), g))?;
         report.files.push("flags".into());
     }
-
-    // The scene's fixed parts and Blender's frame record, from the nearer take.
-    for stem in ["phiObs", "phiIn", "phiOut"] {
-        if !near.file(stem, near_num(frames.start)).is_file() {
-            continue;
-        }
-        frames.clone().into_par_iter().try_for_each(|t| {
-            copy(
-                &near.file(stem, near_num(t)),
-                &data.join(format!("{stem}_{:04}.uni", out_num(t))),
-            )
-        })?;
+    for stem in fixed {
+        frames
+            .clone()
+            .into_par_iter()
+            .try_for_each(|t| copy(&near.file(stem, near_num(t)), &file(stem, t)))?;
         report.files.push(stem.into());
     }
+    // Blender's frame record, from the nearer take.
     if let Some(cfg) = &near.config {
         let dir = out.join("config");
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let mut copied = false;
         for t in frames.clone() {
             let src = cfg.join(format!("config_{:04}.uni", near_num(t)));
             if src.is_file() {
+                std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
                 copy(&src, &dir.join(format!("config_{:04}.uni", out_num(t))))?;
                 copied = true;
             }
@@ -617,6 +640,58 @@ mod tests {
         let late = flow(d, [0.0, 0.0, 0.0, 2.0]);
         let l = carry_particles(&parts, None, 1, &late, Side::AOnly, 0.5);
         assert!(l.len() == 100 && l.iter().all(|c| c.frame == 2));
+    }
+
+    #[test]
+    fn a_bad_file_of_a_take_writes_nothing() {
+        let root = std::env::temp_dir().join(format!("l0flow-whole-{}", std::process::id()));
+        let d = Dims::new(8, 8, 8, 3);
+        let psi = Field4::from_fn(d, |[_, _, z, _]| z as f32 - 3.5);
+        for take in ["A", "B"] {
+            let data = root.join(take).join("data");
+            std::fs::create_dir_all(&data).unwrap();
+            for t in 0..3 {
+                uni::write(
+                    &data.join(format!("phi_{:04}.uni", t + 1)),
+                    [8; 3],
+                    psi.frame(t),
+                )
+                .unwrap();
+                let p = Particles {
+                    dims: [8; 3],
+                    pos: vec![[4.0, 4.0, 1.0], [2.0, 6.0, 2.5]],
+                    flag: vec![0, 0],
+                };
+                mantaflow::write_particles(&data.join(format!("pp_{:04}.uni", t + 1)), &p).unwrap();
+            }
+        }
+        let (a, b) = (
+            UniCache::find(&root.join("A")).unwrap(),
+            UniCache::find(&root.join("B")).unwrap(),
+        );
+        assert_eq!(a.data, root.join("A/data"));
+        assert!(UniCache::find(&root).is_none());
+        let takes = Takes {
+            a: &a,
+            b: &b,
+            a_first: 1,
+            b_first: 1,
+        };
+        let ua = flow(d, [0.0; 4]);
+        let be = crate::cpu::CpuBackend;
+        let out = root.join("out");
+        let r = write_whole_cache(&be, &out, &takes, &psi, &ua, true, 0.5, 0..3).unwrap();
+        assert_eq!(r.files, ["phi", "pp"]);
+        assert_eq!(r.particles, [2, 2, 2]); // half of A's two, half of B's
+        let back = mantaflow::read_particles(&out.join("data/pp_0002.uni")).unwrap();
+        assert_eq!(back.pos.len(), 2);
+        // B's frame 2 cut short: an error naming it, and no file of the in-between.
+        std::fs::write(root.join("B/data/pp_0002.uni"), b"PB02").unwrap();
+        let bad = root.join("bad");
+        let e = write_whole_cache(&be, &bad, &takes, &psi, &ua, true, 0.5, 0..3).unwrap_err();
+        assert!(e.to_string().contains("pp_0002.uni"), "{e}");
+        assert!(!bad.exists());
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]
