@@ -389,8 +389,9 @@ impl<S: Store> Space<S> {
         Ok((land, flows))
     }
 
-    /// Take `k`'s carried displacement `ẽ_k` from the splat (holes filled, the rest
-    /// `land − flow` of the fallback base at the cell), and the take sampled along it.
+    /// Take `k`'s carried displacement `ẽ_k` from the splat into `e` (holes filled, the
+    /// rest `land − flow` of the fallback base at the cell, made in `fb`), and the take
+    /// sampled along it. `e` and `fb` are scratch, reused from take to take.
     #[allow(clippy::too_many_arguments)]
     fn sample_take<B: Backend>(
         be: &B,
@@ -399,20 +400,18 @@ impl<S: Store> Space<S> {
         psi: &B::Scalar,
         land: &B::Vector,
         flow: Option<&B::Vector>,
+        (e, fb): (&mut B::Vector, &mut B::Vector),
         d: Dims,
     ) -> Result<B::Scalar> {
-        let mut e = be.vector(d)?;
-        be.splat_resolve_field(splat, k, &mut e);
-        let mut fb = be.vector(d)?;
-        be.copy_vector(land, &mut fb);
+        be.splat_resolve_field(splat, k, e);
+        be.copy_vector(land, fb);
         if let Some(v) = flow {
-            be.axpy_vector(-1.0, v, &mut fb);
+            be.axpy_vector(-1.0, v, fb);
         }
-        be.fill_holes_passes(&mut e, FILL_PASSES, &fb)?;
-        drop(fb);
+        be.fill_holes_passes(e, FILL_PASSES, fb)?;
         let mut warped = be.scalar(d)?;
         // ψ_k(q + ẽ_k(q)).
-        be.warp(psi, &e, -1.0, &mut warped);
+        be.warp(psi, e, -1.0, &mut warped);
         Ok(warped)
     }
 
@@ -435,8 +434,11 @@ impl<S: Store> Space<S> {
         let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
         be.splat_carry(&mut splat, psi[b], &land, &carried, ACCEPT);
         let mut acc = None;
+        let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
         for k in 0..live.len() {
-            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], d)?;
+            let scratch = (&mut e, &mut fb);
+            let warped =
+                Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
             acc = Some(blend_in(be, acc, warped, wl[k], d)?);
         }
         Ok(acc.unwrap().0)
@@ -469,8 +471,11 @@ impl<S: Store> Space<S> {
         }
         let mut acc = None;
         let (land, flows) = &bases[heaviest];
+        let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
         for k in 0..live.len() {
-            let warped = Self::sample_take(be, &splat, k, psi[k], land, flows[k].as_ref(), d)?;
+            let scratch = (&mut e, &mut fb);
+            let warped =
+                Self::sample_take(be, &splat, k, psi[k], land, flows[k].as_ref(), scratch, d)?;
             acc = Some(blend_in(be, acc, warped, wl[k], d)?);
         }
         Ok(acc.unwrap().0)
