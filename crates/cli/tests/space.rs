@@ -443,3 +443,62 @@ fn a_manifest_space_on_a_line() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A space registered on a coarser grid (`--grid`): a point between two takes is
+/// `interpolate`'s frame-by-frame in-between with the pair's flows, byte for byte; a
+/// point between three takes is refused, nothing written.
+#[test]
+fn a_space_registered_on_a_coarser_grid() {
+    let dir = scratch("coarse");
+    let t = takes();
+    let sp = dir.join("space");
+    ok(&l0flow(&[
+        "space",
+        "build",
+        "--grid",
+        "16x16x16x16",
+        "-o",
+        s(&sp),
+        "--take",
+        &format!("0,0={}", t[0].1.display()),
+        "--take",
+        &format!("1,0={}", t[1].1.display()),
+        "--take",
+        &format!("0,1={}", t[2].1.display()),
+    ]));
+    let out = dir.join("out");
+    ok(&l0flow(&[
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.3,0",
+        "--at",
+        "0,1",
+        "-o",
+        s(&out),
+    ]));
+    let ib = dir.join("interp");
+    ok(&l0flow(&[
+        "interpolate",
+        s(&t[0].1),
+        s(&t[1].1),
+        "--flow-ab",
+        s(&sp.join("flows/1-2.npz")),
+        "--flow-ba",
+        s(&sp.join("flows/2-1.npz")),
+        "--alpha",
+        "0.3",
+        "-o",
+        s(&ib),
+    ]));
+    assert!(files(&ib.join("alpha_0.30/data")) == files(&out.join("at_0.30_0.00/data")));
+    assert!(load(&out.join("at_0.00_1.00/data")).data() == load(&t[2].1).data());
+    let bad = dir.join("bad");
+    fails(
+        &l0flow(&["space", "at", s(&sp), "--at", "0.2,0.2", "-o", s(&bad)]),
+        "between 3 takes",
+    );
+    assert!(!bad.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

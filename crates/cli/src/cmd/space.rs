@@ -632,6 +632,9 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         Some(b) => b,
         None => parse_backend(&sp.store.file.backend)?,
     };
+    if let Some(grid) = sp.store.file.grid.clone() {
+        return at_solved_on_a_grid(&a, v, &sp, &weights, &points, &grid, backend);
+    }
     let n = sp.points.len();
     let d = (0..n)
         .find_map(|i| sp.store.takes[i].as_ref().map(|t| t.dims()))
@@ -729,6 +732,106 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         &a.output.join(name),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
+    Ok(())
+}
+
+/// `space at` for a space registered on a coarser grid (`--grid`): a take's point is the
+/// take, a point between two takes is `interpolate`'s frame-by-frame in-between with the
+/// pair's flows (run as `interpolate` runs it: the same bytes); points between three or
+/// more takes are refused before anything is written.
+fn at_solved_on_a_grid(
+    a: &AtArgs,
+    v: Verbosity,
+    sp: &Space<FileStore>,
+    weights: &[Vec<f32>],
+    points: &[Point],
+    grid: &str,
+    backend: BackendChoice,
+) -> anyhow::Result<()> {
+    for (p, w) in points.iter().zip(weights) {
+        let live = w.iter().filter(|&&x| x > 0.0).count();
+        anyhow::ensure!(
+            live <= 2,
+            "point {p} lies between {live} takes of a space registered on the grid {grid} (--grid): such a space makes the takes' points and points between two takes only, for now; build it without --grid for the rest"
+        );
+    }
+    ensure_dir(&a.output)?;
+    let file = &sp.store.file;
+    for (p, w) in points.iter().zip(weights) {
+        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+        let name = p.folder_name();
+        if let [i] = live[..] {
+            let f = sp.store.take(i)?;
+            let d = f.dims();
+            let written = write_point(&a.output, a.format, p, &f, 1, 0..d.nt)?;
+            if v != Verbosity::Quiet {
+                println!("{p}: {} (take)", written.display());
+            }
+            continue;
+        }
+        let (i, j) = (live[0], live[1]);
+        let alpha = w[j] / (w[i] + w[j]);
+        let scratch = a.output.join(format!(".{name}.partial"));
+        let _ = std::fs::remove_dir_all(&scratch);
+        let s = |p: &Path| p.to_string_lossy().into_owned();
+        let mut args: Vec<String> = vec![
+            "l0flow".into(),
+            "interpolate".into(),
+            s(&file.takes[i].path),
+            s(&file.takes[j].path),
+            "--flow-ab".into(),
+            s(&sp.store.dir.join(flow_name(i, j))),
+            "--flow-ba".into(),
+            s(&sp.store.dir.join(flow_name(j, i))),
+            "--alpha".into(),
+            alpha.to_string(),
+            "-o".into(),
+            s(&scratch),
+            "--format".into(),
+            format!("{:?}", a.format).to_lowercase(),
+            "--backend".into(),
+            format!("{backend:?}").to_lowercase(),
+        ];
+        if a.no_keep_volume {
+            args.push("--no-keep-volume".into());
+        }
+        if let Some(r) = a.output_frames {
+            args.extend(["--output-frames".into(), format!("{}..{}", r.first, r.last)]);
+        }
+        if let Some(r) = a.load.frames {
+            args.extend(["--frames".into(), format!("{}..{}", r.first, r.last)]);
+        }
+        if a.load.sanitize {
+            args.push("--sanitize".into());
+        }
+        if v == Verbosity::Quiet {
+            args.push("-q".into());
+        }
+        let cli = <super::Cli as clap::Parser>::try_parse_from(&args)?;
+        super::run(cli)?;
+        let made = alpha_name(alpha);
+        let (from, to) = if a.format == Format::Npy {
+            (
+                scratch.join(format!("{made}.npy")),
+                a.output.join(format!("{name}.npy")),
+            )
+        } else {
+            (scratch.join(&made), a.output.join(&name))
+        };
+        if to.is_dir() {
+            std::fs::remove_dir_all(&to)?;
+        } else if to.exists() {
+            std::fs::remove_file(&to)?;
+        }
+        std::fs::rename(&from, &to).with_context(|| format!("{}: cannot write", to.display()))?;
+        for e in std::fs::read_dir(&scratch)?.flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.starts_with("interpolate") && n.ends_with(".json") {
+                std::fs::rename(e.path(), a.output.join(format!("{name}_{n}")))?;
+            }
+        }
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
     Ok(())
 }
 
