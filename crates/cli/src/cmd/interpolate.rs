@@ -24,7 +24,7 @@ pub struct InterpolateArgs {
     /// Deformation registering A onto B (from `l0flow register A B`).
     #[arg(long, value_name = "a2b.npz")]
     pub flow_ab: PathBuf,
-    /// Deformation registering B onto A: gives the two-way blend of SPEC §7.
+    /// Deformation registering B onto A: gives the two-way in-between (docs/method.md §7).
     #[arg(long, value_name = "b2a.npz")]
     pub flow_ba: Option<PathBuf>,
     /// Weights, comma-separated, each in [0, 1].

@@ -1,6 +1,6 @@
 //! mantaflow `.uni` grid files: bytes ⇄ one 3D frame.
 //!
-//! Layout (see `shared/datagen/UNI_FORMAT.md`): a gzip stream holding a 4-byte magic
+//! Layout (mantaflow's own): a gzip stream holding a 4-byte magic
 //! (`MNT3`, or the older `MNT2`), a 288-byte header — dimX, dimY, dimZ, gridType,
 //! elementType, bytesPerElement (int32 each), a 252-byte info string (256 for `MNT2`),
 //! dimT (int32, `MNT3` only) and a uint64 timestamp — then dimX·dimY·dimZ little-endian

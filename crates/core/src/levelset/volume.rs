@@ -61,7 +61,7 @@ pub fn deviation(got: &[f64], want: &[f64]) -> (f64, f64) {
 }
 
 /// The largest level-set offset [`keep_blended_volume`] applies, in cells: enough for the
-/// 1–7 % a frame the in-betweens lose or gain (EXPERIMENTS.md), too little to grow liquid
+/// 1–7 % a frame the in-betweens lose or gain (docs/defaults.md §11), too little to grow liquid
 /// where a frame has none nearby.
 pub const MAX_SHIFT: f32 = 2.0;
 
