@@ -437,8 +437,7 @@ impl<S: Store> Space<S> {
         let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
         for k in 0..live.len() {
             let scratch = (&mut e, &mut fb);
-            let warped =
-                Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
+            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
             acc = Some(blend_in(be, acc, warped, wl[k], d)?);
         }
         Ok(acc.unwrap().0)
