@@ -194,6 +194,18 @@ fn load_args(frames: Option<&Bound<'_, PyAny>>, sanitize: bool) -> PyResult<Load
     Ok(LoadArgs { frames, sanitize })
 }
 
+/// `frames=` and `sanitize=` as the CLI's flags, for a command line parsed by the CLI.
+fn load_flags(load: &LoadArgs) -> Vec<std::ffi::OsString> {
+    let mut flags = Vec::new();
+    if let Some(r) = load.frames {
+        flags.push(format!("--frames={}..{}", r.first, r.last).into());
+    }
+    if load.sanitize {
+        flags.push("--sanitize".into());
+    }
+    flags
+}
+
 /// An animation as a field: an array as given, a path loaded as the CLI loads it.
 fn load_anim(a: Anim, load: &LoadArgs) -> anyhow::Result<Field4> {
     match a {
@@ -908,12 +920,7 @@ fn interpolate<'py>(
             };
             argv.push(format!("--output-frames={}..{}", r.first, r.last).into());
         }
-        if let Some(r) = load.frames {
-            argv.push(format!("--frames={}..{}", r.first, r.last).into());
-        }
-        if load.sanitize {
-            argv.push("--sanitize".into());
-        }
+        argv.extend(load_flags(&load));
         let Command::Interpolate(args) = parse_command(argv)? else {
             unreachable!("parsed as interpolate")
         };
@@ -1037,12 +1044,7 @@ fn error<'py>(
             argv.push("--flow".into());
             argv.push(p.clone().into());
         }
-        if let Some(r) = load.frames {
-            argv.push(format!("--frames={}..{}", r.first, r.last).into());
-        }
-        if load.sanitize {
-            argv.push("--sanitize".into());
-        }
+        argv.extend(load_flags(&load));
         let Command::Error(args) = parse_command(argv)? else {
             unreachable!("parsed as error")
         };
