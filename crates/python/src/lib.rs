@@ -597,15 +597,7 @@ fn params_from_keywords(
     for (flag, n) in counts {
         argv.push(format!("--{}={n}", flag.replace('_', "-")));
     }
-    let line = ParamLine::try_parse_from(argv).map_err(|e| {
-        let text = e.to_string();
-        let first = text
-            .lines()
-            .next()
-            .unwrap_or("")
-            .trim_start_matches("error: ");
-        value_err(first.to_string())
-    })?;
+    let line = ParamLine::try_parse_from(argv).map_err(clap_err)?;
     line.params.resolve().map_err(to_pyerr)
 }
 
@@ -774,15 +766,17 @@ fn _default_params<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
 /// Parses a command line for the CLI's argument structs, so that a call here takes the
 /// CLI's defaults and checks.
 fn parse_command(argv: Vec<std::ffi::OsString>) -> PyResult<Command> {
-    Cli::try_parse_from(argv).map(|c| c.command).map_err(|e| {
-        let text = e.to_string();
-        let first = text
-            .lines()
-            .next()
-            .unwrap_or("")
-            .trim_start_matches("error: ");
-        value_err(first.to_string())
-    })
+    Cli::try_parse_from(argv)
+        .map(|c| c.command)
+        .map_err(clap_err)
+}
+
+/// A command-line parse error as a `ValueError`: clap's first line, without its
+/// `error: ` prefix (the rest is usage for a terminal).
+fn clap_err(e: clap::Error) -> PyErr {
+    let text = e.to_string();
+    let first = text.lines().next().unwrap_or("");
+    value_err(first.trim_start_matches("error: ").to_string())
 }
 
 /// `alpha=`: one weight (an array comes back) or a list of them (a list comes back).

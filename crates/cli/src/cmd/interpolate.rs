@@ -197,15 +197,7 @@ fn stream_on<B: Backend>(
                     "--output-frames writes frames one file each: use --format uni, vdb, obj or ply, not npy"
                 );
             }
-            let last = first as usize + out.nt - 1;
-            if (r.first as usize) < first as usize || r.last as usize > last {
-                anyhow::bail!(
-                    "--output-frames {}..{}: the in-between's frames are {first}..{last} (numbered like A's)",
-                    r.first,
-                    r.last
-                );
-            }
-            (r.first - first) as usize..(r.last - first) as usize + 1
+            output_frame_range(r, first, out.nt, "A's")?
         }
     };
     // Per-frame liquid volumes of A and B for --keep-volume: one pass over the output
@@ -452,6 +444,25 @@ fn whole_caches(a: &InterpolateArgs) -> Option<(blender::UniCache, blender::UniC
         blender::UniCache::find(&a.a)?,
         blender::UniCache::find(&a.b)?,
     ))
+}
+
+/// `--output-frames FIRST..LAST` as 0-based output frames, for an in-between of `nt` frames
+/// numbered from `first` like `numbered_like`'s; an error names the frames there are.
+pub fn output_frame_range(
+    r: anim::FrameRange,
+    first: u32,
+    nt: usize,
+    numbered_like: &str,
+) -> anyhow::Result<std::ops::Range<usize>> {
+    let last = first as usize + nt - 1;
+    if (r.first as usize) < first as usize || r.last as usize > last {
+        anyhow::bail!(
+            "--output-frames {}..{}: the in-between's frames are {first}..{last} (numbered like {numbered_like})",
+            r.first,
+            r.last
+        );
+    }
+    Ok((r.first - first) as usize..(r.last - first) as usize + 1)
 }
 
 /// `run` with the flow files already read (the Python package hands over flows it holds).

@@ -647,17 +647,7 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
     let keep = !a.no_keep_volume && same;
     let only = match a.output_frames {
         None => 0..d.nt,
-        Some(r) => {
-            let last = first as usize + d.nt - 1;
-            if (r.first as usize) < first as usize || r.last as usize > last {
-                anyhow::bail!(
-                    "--output-frames {}..{}: the in-between's frames are {first}..{last} (numbered like the takes')",
-                    r.first,
-                    r.last
-                );
-            }
-            (r.first - first) as usize..(r.last - first) as usize + 1
-        }
+        Some(r) => super::interpolate::output_frame_range(r, first, d.nt, "the takes'")?,
     };
     ensure_dir(&a.output)?;
     let volumes: Vec<Option<Vec<f64>>> = sp
