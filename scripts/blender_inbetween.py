@@ -6,8 +6,8 @@
 
 Needs the l0flow Python package in Blender's Python (``<blender python> -m pip install
 ./crates/python``, or the l0flow Blender extension, which bundles it). The takes are liquid
-domains baked with Cache Type Modular (or All), Format Uni Cache and Is Resumable, of one
-resolution and frame range. The new domain copies take A's object and settings; its cache
+domains baked with Cache Type Modular (or All) and Is Resumable, in one format (Uni Cache
+or OpenVDB), of one resolution and frame range. The new domain copies take A's object and settings; its cache
 folder (``--cache``, or a folder named after it beside A's cache) holds the whole
 in-between cache, and ``--bake-mesh`` has Blender mesh it. ``--save`` saves the .blend with
 the new domain in it. This is the code the extension runs (``l0flow.blender``).

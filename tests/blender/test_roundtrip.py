@@ -35,20 +35,19 @@ def between(x, lo, hi, slack):
     return lo - slack <= x <= hi + slack
 
 
-def test_the_inbetween_domain_meshes_between_the_takes(scene):
-    root, a, b = scene
-    new = lb.make_inbetween(a, b, alpha=0.5, result_name="In-between", bake_mesh_too=True)
-    cache = bpy.path.abspath(lb.fluid_modifier(new).domain_settings.cache_directory)
-    assert new.name == "In-between" and tuple(new.location) == tuple(a.location)
-    # The whole cache, every frame, and Blender's mesh of every frame.
-    for f in range(1, FRAMES + 1):
-        for stem in ("phi", "pp", "pVel", "vel", "flags"):
-            assert os.path.isfile(os.path.join(cache, "data", f"{stem}_{f:04d}.uni")), (stem, f)
-        assert os.path.isfile(mesh_file(cache, f)), f
-    # The takes' own bakes are untouched.
-    for t in (root / "A", root / "B"):
-        assert len(os.listdir(t / "data")) > FRAMES and os.path.isfile(mesh_file(str(t), FRAMES))
+@pytest.fixture(scope="module")
+def vdb_scene(scene, tmp_path_factory):
+    """The same two takes baked in OpenVDB (Blender's default 16-bit depth, blosc)."""
+    root = tmp_path_factory.mktemp("blender_vdb")
+    a = h.add_take("VDB A", "A", RES, FRAMES, str(root / "A"), fmt="OPENVDB")
+    b = h.add_take("VDB B", "B", RES, FRAMES, str(root / "B"), fmt="OPENVDB")
+    return root, a, b
 
+
+def check_meshed_between(root, cache):
+    """Blender's mesh of the in-between at the middle frame lies between the takes': the
+    total volume within 2 %, one pool and one drop, each between the takes' in volume and
+    place, the drop away from both takes' drops."""
     pa, pb, pm = (h.pieces(mesh_file(c, MIDDLE)) for c in (str(root / "A"), str(root / "B"), cache))
     print("pieces (volume, centroid) A", pa, "in-between", pm, "B", pb)
     va, vb, vm = (sum(p[0] for p in ps) for ps in (pa, pb, pm))
@@ -64,6 +63,44 @@ def test_the_inbetween_domain_meshes_between_the_takes(scene):
     assert gap > 3 * CELL
     for d in (drop_a, drop_b):
         assert np.linalg.norm(np.subtract(drop_m, d)) > gap / 4, "a drop sits where a take's is"
+
+
+def test_the_inbetween_domain_meshes_between_the_takes(scene):
+    root, a, b = scene
+    new = lb.make_inbetween(a, b, alpha=0.5, result_name="In-between", bake_mesh_too=True)
+    cache = bpy.path.abspath(lb.fluid_modifier(new).domain_settings.cache_directory)
+    assert new.name == "In-between" and tuple(new.location) == tuple(a.location)
+    # The whole cache, every frame, and Blender's mesh of every frame.
+    for f in range(1, FRAMES + 1):
+        for stem in ("phi", "pp", "pVel", "vel", "flags"):
+            assert os.path.isfile(os.path.join(cache, "data", f"{stem}_{f:04d}.uni")), (stem, f)
+        assert os.path.isfile(mesh_file(cache, f)), f
+    # The takes' own bakes are untouched.
+    for t in (root / "A", root / "B"):
+        assert len(os.listdir(t / "data")) > FRAMES and os.path.isfile(mesh_file(str(t), FRAMES))
+    check_meshed_between(root, cache)
+
+
+def test_the_openvdb_inbetween_meshes_between_the_takes(vdb_scene, tmp_path):
+    root, a, b = vdb_scene
+    new = lb.make_inbetween(a, b, alpha=0.5, result_name="VDB In-between", bake_mesh_too=True)
+    ds = lb.fluid_modifier(new).domain_settings
+    assert ds.cache_data_format == "OPENVDB"
+    cache = bpy.path.abspath(ds.cache_directory)
+    for f in range(1, FRAMES + 1):
+        assert os.path.isfile(os.path.join(cache, "data", f"fluid_data_{f:04d}.vdb")), f
+        assert os.path.isfile(mesh_file(cache, f)), f
+    check_meshed_between(root, cache)
+    # Its level set is `l0flow interpolate --format vdb`'s.
+    flows = os.path.join(cache, "l0flow")
+    exe = os.environ.get("L0FLOW_BIN", "l0flow")
+    subprocess.run([exe, "-q", "interpolate", str(root / "A"), str(root / "B"),
+                    "--flow-ab", os.path.join(flows, "a2b.npz"),
+                    "--flow-ba", os.path.join(flows, "b2a.npz"), "--format", "vdb",
+                    "--alpha", "0.5", "--frames", f"1..{FRAMES}", "-o", str(tmp_path)], check=True)
+    ours = l0flow.load(os.path.join(cache, "data"), frames=(1, FRAMES))
+    cli = l0flow.load(tmp_path / "alpha_0.50" / "data")
+    assert np.array_equal(ours, cli)
 
 
 def test_its_level_set_is_l0flow_interpolate(scene, tmp_path):
@@ -108,7 +145,7 @@ def test_bad_takes_are_reported_and_nothing_is_written(scene, tmp_path):
     with pytest.raises(lb.BlenderError, match="Is Resumable"):
         lb.make_inbetween(a, flat, cache_directory=str(out))
     vdb = h.add_take("OpenVDB", "B", RES, FRAMES, str(tmp_path / "vdb"), fmt="OPENVDB")
-    with pytest.raises(lb.BlenderError, match="Uni Cache"):
+    with pytest.raises(lb.BlenderError, match="one Data File Format"):
         lb.make_inbetween(a, vdb, cache_directory=str(out))
     with pytest.raises(lb.BlenderError, match="cannot write"):
         lb.make_inbetween(a, b, cache_directory="/proc/l0flow-cannot-be-here")
@@ -122,13 +159,19 @@ def test_bad_takes_are_reported_and_nothing_is_written(scene, tmp_path):
     assert not out.exists()
 
 
-def test_renders(scene):
-    """Cycles (CPU) renders of A, the in-between and B at the middle frame, into
-    $L0FLOW_RENDER_DIR (small and quick unless $L0FLOW_RENDER_SIZE says otherwise)."""
+def test_renders(scene, vdb_scene):
+    """Cycles (CPU) renders of A, the in-between and B at the middle frame, from the UNI and
+    the OpenVDB caches, into $L0FLOW_RENDER_DIR (small and quick unless $L0FLOW_RENDER_SIZE
+    says otherwise)."""
     root, a, b = scene
     m = bpy.data.objects.get("In-between")
     if m is None:
         m = lb.make_inbetween(a, b, alpha=0.5, bake_mesh_too=True)
+    _, va, vb = vdb_scene
+    vm = bpy.data.objects.get("VDB In-between")
+    if vm is None:
+        vm = lb.make_inbetween(va, vb, alpha=0.5, result_name="VDB In-between",
+                               bake_mesh_too=True)
     out = os.environ.get("L0FLOW_RENDER_DIR") or str(root / "renders")
     size = int(os.environ.get("L0FLOW_RENDER_SIZE", "160"))
     sc = bpy.context.scene
@@ -159,7 +202,8 @@ def test_renders(scene):
     dg = bpy.context.evaluated_depsgraph_get()
     water = bpy.data.materials.get("Water")
     shots = []
-    for label, ob in (("A", a), ("inbetween", m), ("B", b)):
+    for label, ob in (("A", a), ("inbetween", m), ("B", b),
+                      ("vdb_A", va), ("vdb_inbetween", vm), ("vdb_B", vb)):
         me = bpy.data.meshes.new_from_object(ob.evaluated_get(dg))
         me.materials.clear()
         me.materials.append(water)

@@ -1,12 +1,15 @@
-//! Blender's liquid cache in the UNI format (Cache Type *Modular* or *All*, *Is
-//! Resumable*): a take's files frame by frame, and an in-between written as a whole cache,
-//! so that Blender meshes it as it meshes its own takes.
+//! Blender's liquid cache (Cache Type *Modular* or *All*, *Is Resumable*; UNI or OpenVDB):
+//! a take's files frame by frame, and an in-between written as a whole cache, so that
+//! Blender meshes it as it meshes its own takes.
 //!
 //! Blender's mesher does not mesh ψ alone: it rebuilds a level set from the FLIP particles
 //! (`pp_####.uni`) and joins it with ψ (`min(ψ + 1, ψ_particles)`). An in-between that
 //! replaces only `phi_####.uni` is meshed with the other take's particles — a ghost of it
 //! fused to the in-between — and one without particle files is not meshed at all (Blender
-//! takes a frame without `pp_` for a frame without data). So the in-between's frame holds:
+//! takes a frame without `pp_` for a frame without data). So the in-between's frame holds
+//! (UNI file names; an OpenVDB frame holds the same as grids of one
+//! `fluid_data_####.vdb`: `phi`, `particles`, `velocity`, `flags`, `phi_obstacle`,
+//! `phi_inflow`, `phi_out`, see [`vdb_fluid`]):
 //!
 //! | file | how |
 //! |---|---|
@@ -29,58 +32,164 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::field::{Dims, Field4, Frames, VecField4};
 use crate::io::mantaflow::{self, flag, GridValues, Particles, RawGrid};
-use crate::io::{atomic, uni};
+use crate::io::{atomic, uni, vdb_fluid};
 
-/// A take's Blender UNI cache: its `data/` folder (and `config/` beside it).
+/// The file format of a Blender liquid cache (the domain's *Data File Format*).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum CacheFormat {
+    /// One file per grid and frame, `data/{grid}_####.uni`.
+    Uni,
+    /// One file per frame with every grid, `data/fluid_data_####.vdb`.
+    OpenVdb,
+}
+
+/// A take's Blender liquid cache: its `data/` folder (and `config/` beside it).
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct UniCache {
+pub struct BlenderCache {
     /// The folder of the per-frame files.
     pub data: PathBuf,
     /// Blender's `config/` folder beside it, when there is one.
     pub config: Option<PathBuf>,
+    /// UNI or OpenVDB.
+    pub format: CacheFormat,
 }
 
-impl UniCache {
+impl BlenderCache {
     /// The cache at `path` (Blender's cache folder, or its `data/` folder) when it holds
-    /// FLIP particles beside ψ (`pp_####.uni` and `phi_####.uni`), as a resumable Blender
-    /// liquid bake does; None for a folder of level sets alone.
-    pub fn find(path: &Path) -> Option<UniCache> {
+    /// FLIP particles beside ψ, as a resumable Blender liquid bake does: `pp_####.uni`
+    /// and `phi_####.uni` (UNI), or `fluid_data_####.vdb` files with a `particles` grid
+    /// (OpenVDB). None for a folder of level sets alone.
+    pub fn find(path: &Path) -> Option<BlenderCache> {
         let data = if path.join("data").is_dir() {
             path.join("data")
         } else {
             path.to_path_buf()
         };
-        let has = |prefix: &str| {
-            std::fs::read_dir(&data).ok().is_some_and(|rd| {
-                rd.flatten().any(|e| {
-                    let n = e.file_name();
-                    let n = n.to_string_lossy();
-                    n.starts_with(prefix) && n.ends_with(".uni")
-                })
-            })
+        let names: Vec<String> = std::fs::read_dir(&data)
+            .ok()?
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        let has = |prefix: &str, ext: &str| {
+            names
+                .iter()
+                .any(|n| n.starts_with(prefix) && n.ends_with(ext))
         };
-        if !(has("pp_") && has("phi_")) {
-            return None;
-        }
+        let format = if has("pp_", ".uni") && has("phi_", ".uni") {
+            CacheFormat::Uni
+        } else {
+            let mut vdbs: Vec<&String> = names
+                .iter()
+                .filter(|n| n.starts_with("fluid_data_") && n.ends_with(".vdb"))
+                .collect();
+            vdbs.sort();
+            let first = data.join(vdbs.first()?);
+            if !vdb_fluid::grid_names(&first)
+                .ok()?
+                .iter()
+                .any(|g| g == vdb_fluid::PARTICLES)
+            {
+                return None;
+            }
+            CacheFormat::OpenVdb
+        };
         let config = data
             .parent()
             .map(|p| p.join("config"))
             .filter(|c| c.is_dir());
-        Some(UniCache { data, config })
+        Some(BlenderCache {
+            data,
+            config,
+            format,
+        })
     }
 
     /// `data/{stem}_{number:04}.uni`.
     pub fn file(&self, stem: &str, number: u32) -> PathBuf {
         self.data.join(format!("{stem}_{number:04}.uni"))
     }
+
+    /// `data/fluid_data_{number:04}.vdb`.
+    pub fn vdb_frame(&self, number: u32) -> PathBuf {
+        self.data.join(format!("fluid_data_{number:04}.vdb"))
+    }
+
+    /// The particles of frame `number` (positions in cells, flags) and their velocities
+    /// when the cache has them; `dims` is the in-between's grid, which they must match.
+    pub fn particles(
+        &self,
+        number: u32,
+        dims: [usize; 3],
+    ) -> Result<(Particles, Option<Vec<[f32; 3]>>)> {
+        match self.format {
+            CacheFormat::Uni => {
+                let pp = self.file("pp", number);
+                let parts = mantaflow::read_particles(&pp)?;
+                check_particle_dims(&pp, parts.dims, dims)?;
+                let pv = self.file("pVel", number);
+                let vel = if pv.is_file() {
+                    let v = mantaflow::read_particle_vectors(&pv)?;
+                    if v.len() != parts.pos.len() {
+                        return Err(Error::file(
+                            &pv,
+                            format!(
+                                "{} particle velocities for {} particles ({})",
+                                v.len(),
+                                parts.pos.len(),
+                                pp.display()
+                            ),
+                        ));
+                    }
+                    Some(v)
+                } else {
+                    None
+                };
+                Ok((parts, vel))
+            }
+            CacheFormat::OpenVdb => {
+                let path = self.vdb_frame(number);
+                let f = vdb_fluid::read_only(&path, Some(&[vdb_fluid::PARTICLES]))?;
+                check_particle_dims(&path, f.dims, dims)?;
+                let p = f.particles.ok_or_else(|| {
+                    Error::file(&path, "no particles grid: the take's other frames have one")
+                })?;
+                let vel = p
+                    .vectors
+                    .into_iter()
+                    .find(|(n, _)| n == vdb_fluid::PARTICLE_VELOCITY)
+                    .map(|(_, v)| v);
+                Ok((
+                    Particles {
+                        dims,
+                        pos: p.pos,
+                        flag: p.flag,
+                    },
+                    vel,
+                ))
+            }
+        }
+    }
+}
+
+fn check_particle_dims(path: &Path, got: [usize; 3], want: [usize; 3]) -> Result<()> {
+    if got != want {
+        return Err(Error::file(
+            path,
+            format!(
+                "particles are in a {}x{}x{} grid but the in-between is {}x{}x{}",
+                got[0], got[1], got[2], want[0], want[1], want[2]
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The takes an in-between's whole cache is made from, and how their frames are numbered.
 pub struct Takes<'a> {
     /// Take A's cache (α = 0).
-    pub a: &'a UniCache,
+    pub a: &'a BlenderCache,
     /// Take B's cache (α = 1).
-    pub b: &'a UniCache,
+    pub b: &'a BlenderCache,
     /// The frame number of A's first frame in the animation (the in-between's frames are
     /// numbered like A's).
     pub a_first: u32,
@@ -123,11 +232,20 @@ pub fn write_whole_cache<B: Backend>(
             ua.dims()
         )));
     }
+    if takes.a.format != takes.b.format {
+        return Err(Error::invalid(format!(
+            "take A's cache is {:?} and take B's {:?}: bake both in one Data File Format",
+            takes.a.format, takes.b.format
+        )));
+    }
+    if takes.a.format == CacheFormat::OpenVdb {
+        return write_whole_vdb_cache(be, out, takes, psi, ua, two_way, alpha, frames);
+    }
     let dims3 = [d.nx, d.ny, d.nz];
     let a_num = |t: usize| takes.a_first + t as u32;
     let b_num = |t: usize| takes.b_first + t as u32;
     let out_num = a_num;
-    let (near, near_num): (&UniCache, &(dyn Fn(usize) -> u32 + Sync)) = if alpha <= 0.5 {
+    let (near, near_num): (&BlenderCache, &(dyn Fn(usize) -> u32 + Sync)) = if alpha <= 0.5 {
         (takes.a, &a_num)
     } else {
         (takes.b, &b_num)
@@ -170,12 +288,7 @@ pub fn write_whole_cache<B: Backend>(
                     let GridValues::Int(f) = &mut g.values else {
                         return Err(Error::file(&src, "flags are not an int grid"));
                     };
-                    for (c, &v) in f.iter_mut().zip(psi.frame(t)) {
-                        if *c & flag::OBSTACLE == 0 {
-                            *c = (*c & !(flag::FLUID | flag::EMPTY))
-                                | if v < 0.0 { flag::FLUID } else { flag::EMPTY };
-                        }
-                    }
+                    derive_flags(f, psi.frame(t));
                     Ok(g)
                 })
                 .collect::<Result<_>>()?,
@@ -259,10 +372,76 @@ pub fn write_whole_cache<B: Backend>(
         report.files.push(stem.into());
     }
     // Blender's frame record, from the nearer take.
+    if copy_config(near, near_num, out, &out_num, frames)? {
+        report.files.push("config".into());
+    }
+    Ok(report)
+}
+
+/// One frame `t` (0-based, numbered like A's) of the whole cache, for the frame-by-frame
+/// path: `psi` is the frame's in-between and `ua` its carried flow's x, y, z components
+/// (on the in-between's grid `dims`). The frame's particles and velocities are carried
+/// within the frame: the flow's motion in time, which [`write_whole_cache`] applies, is
+/// not (a particle carried from frame t stays in frame t).
+#[allow(clippy::too_many_arguments)]
+pub fn write_whole_frame<B: Backend>(
+    be: &B,
+    out: &Path,
+    takes: &Takes<'_>,
+    t: usize,
+    psi: &[f32],
+    ua: [&[f32]; 3],
+    dims: [usize; 3],
+    two_way: bool,
+    alpha: f32,
+) -> Result<CacheReport> {
+    let d = Dims::new(dims[0], dims[1], dims[2], 1);
+    let n = d.frame_len();
+    if psi.len() != n || ua.iter().any(|c| c.len() != n) {
+        return Err(Error::invalid(format!(
+            "frame {t}: {} level-set values and flow components of {:?} for a {d} frame",
+            psi.len(),
+            ua.map(<[f32]>::len)
+        )));
+    }
+    let psi = Field4::from_vec(d, psi.to_vec())?;
+    let ua = VecField4::from_components(
+        d,
+        [ua[0].to_vec(), ua[1].to_vec(), ua[2].to_vec(), vec![0.0; n]],
+    )?;
+    let at = Takes {
+        a: takes.a,
+        b: takes.b,
+        a_first: takes.a_first + t as u32,
+        b_first: takes.b_first + t as u32,
+    };
+    write_whole_cache(be, out, &at, &psi, &ua, two_way, alpha, 0..1)
+}
+
+/// The nearer take's flags with fluid and empty cells from the in-between's ψ (obstacle
+/// cells kept as they are).
+fn derive_flags(flags: &mut [i32], psi: &[f32]) {
+    for (c, &v) in flags.iter_mut().zip(psi) {
+        if *c & flag::OBSTACLE == 0 {
+            *c = (*c & !(flag::FLUID | flag::EMPTY))
+                | if v < 0.0 { flag::FLUID } else { flag::EMPTY };
+        }
+    }
+}
+
+/// Copies the nearer take's `config/config_####.uni` (Blender's frame record) for the
+/// in-between's frames; whether there was any.
+fn copy_config(
+    near: &BlenderCache,
+    near_num: &(dyn Fn(usize) -> u32 + Sync),
+    out: &Path,
+    out_num: &dyn Fn(usize) -> u32,
+    frames: Range<usize>,
+) -> Result<bool> {
+    let mut copied = false;
     if let Some(cfg) = &near.config {
         let dir = out.join("config");
-        let mut copied = false;
-        for t in frames.clone() {
+        for t in frames {
             let src = cfg.join(format!("config_{:04}.uni", near_num(t)));
             if src.is_file() {
                 std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
@@ -270,9 +449,171 @@ pub fn write_whole_cache<B: Backend>(
                 copied = true;
             }
         }
-        if copied {
-            report.files.push("config".into());
+    }
+    Ok(copied)
+}
+
+/// The grids of Blender's OpenVDB frame that are copied from the nearer take.
+const VDB_FIXED: [&str; 3] = ["phi_obstacle", "phi_inflow", "phi_out"];
+
+/// [`write_whole_cache`] for OpenVDB caches: one `data/fluid_data_####.vdb` a frame with
+/// `phi`, `particles` (carried, `P`/`U`/`particles_velocity`), `velocity` (carried and
+/// blended), `flags` (derived) and the nearer take's `phi_obstacle`/`phi_inflow`/`phi_out`.
+#[allow(clippy::too_many_arguments)]
+fn write_whole_vdb_cache<B: Backend>(
+    be: &B,
+    out: &Path,
+    takes: &Takes<'_>,
+    psi: &Field4,
+    ua: &VecField4,
+    two_way: bool,
+    alpha: f32,
+    frames: Range<usize>,
+) -> Result<CacheReport> {
+    let d = psi.dims();
+    let dims3 = [d.nx, d.ny, d.nz];
+    let a_num = |t: usize| takes.a_first + t as u32;
+    let b_num = |t: usize| takes.b_first + t as u32;
+    let out_num = a_num;
+    let (near, near_num): (&BlenderCache, &(dyn Fn(usize) -> u32 + Sync)) = if alpha <= 0.5 {
+        (takes.a, &a_num)
+    } else {
+        (takes.b, &b_num)
+    };
+    let mut report = CacheReport {
+        nearer_take: if alpha <= 0.5 { "A" } else { "B" }.into(),
+        ..Default::default()
+    };
+    let check = |path: &Path, f: &vdb_fluid::FluidFrame| check_grid_dims(path, f.dims, dims3);
+    // Velocities of every frame, carried and blended like ψ.
+    let read_velocity = |cache: &BlenderCache,
+                         num: &(dyn Fn(usize) -> u32 + Sync)|
+     -> Result<Option<[Field4; 3]>> {
+        let frames: Vec<Option<Vec<[f32; 3]>>> = (0..d.nt)
+            .into_par_iter()
+            .map(|t| {
+                let path = cache.vdb_frame(num(t));
+                let f = vdb_fluid::read_only(&path, Some(&["velocity"]))?;
+                check(&path, &f)?;
+                Ok(f.grid("velocity").and_then(|g| match &g.values {
+                    GridValues::Vec3(v) => Some(v.clone()),
+                    _ => None,
+                }))
+            })
+            .collect::<Result<_>>()?;
+        if frames.iter().any(Option::is_none) {
+            return Ok(None);
         }
+        let comp = |k: usize| {
+            let data = frames
+                .iter()
+                .flat_map(|v| v.as_ref().expect("checked").iter().map(move |x| x[k]))
+                .collect();
+            Field4::from_vec(d, data)
+        };
+        Ok(Some([comp(0)?, comp(1)?, comp(2)?]))
+    };
+    let side_b = two_way && alpha > 0.0;
+    let va = read_velocity(takes.a, &a_num)?;
+    let vb = if side_b {
+        read_velocity(takes.b, &b_num)?
+    } else {
+        va.clone()
+    };
+    let vel = match (&va, &vb) {
+        (Some(va), Some(vb)) => Some(carry_vectors(be, va, vb, ua, side_b, alpha)?),
+        _ => None,
+    };
+    // Particles: each take's, carried to the in-between along u_α, in proportion.
+    let carried = carry_takes_particles(takes, ua, two_way, alpha, d, &a_num, &b_num)?;
+    // The nearer take's frames: its voxel size (Blender checks it), flags and fixed grids.
+    let mut wanted = vec!["flags"];
+    wanted.extend(VDB_FIXED);
+    let near_frames: Vec<vdb_fluid::FluidFrame> = frames
+        .clone()
+        .into_par_iter()
+        .map(|t| {
+            let path = near.vdb_frame(near_num(t));
+            let f = vdb_fluid::read_only(&path, Some(&wanted))?;
+            check(&path, &f)?;
+            Ok(f)
+        })
+        .collect::<Result<_>>()?;
+
+    let data = out.join("data");
+    std::fs::create_dir_all(&data).map_err(|e| Error::io(&data, e))?;
+    let n = d.frame_len();
+    frames
+        .clone()
+        .into_par_iter()
+        .zip(near_frames.par_iter())
+        .try_for_each(|(t, nf)| {
+            let mut grids = vec![vdb_fluid::DenseGrid {
+                name: "phi".into(),
+                class: "level set".into(),
+                values: GridValues::Float(psi.frame(t).to_vec()),
+            }];
+            if let Some(g) = nf.grid("flags") {
+                if let GridValues::Int(f) = &g.values {
+                    let mut f = f.clone();
+                    derive_flags(&mut f, psi.frame(t));
+                    grids.push(vdb_fluid::DenseGrid {
+                        values: GridValues::Int(f),
+                        ..g.clone()
+                    });
+                }
+            }
+            if let Some(vel) = &vel {
+                let values = (t * n..(t + 1) * n)
+                    .map(|i| [vel[0].data()[i], vel[1].data()[i], vel[2].data()[i]])
+                    .collect();
+                grids.push(vdb_fluid::DenseGrid {
+                    name: "velocity".into(),
+                    class: "staggered".into(),
+                    values: GridValues::Vec3(values),
+                });
+            }
+            for name in VDB_FIXED {
+                if let Some(g) = nf.grid(name) {
+                    grids.push(g.clone());
+                }
+            }
+            let c = &carried[t];
+            // Blender's reader needs the velocity attribute on every particle grid (a
+            // grid without it meshes as empty): zero when the takes had none.
+            let pvel = c.vel.clone().unwrap_or_else(|| vec![[0.0; 3]; c.pos.len()]);
+            let frame = vdb_fluid::FluidFrame {
+                dims: dims3,
+                voxel_size: nf.voxel_size,
+                file_voxel_size: nf.file_voxel_size,
+                grids,
+                particles: Some(vdb_fluid::PointSet {
+                    pos: c.pos.clone(),
+                    flag: c.flag.clone(),
+                    vectors: vec![(vdb_fluid::PARTICLE_VELOCITY.into(), pvel)],
+                }),
+            };
+            vdb_fluid::write(
+                &data.join(format!("fluid_data_{:04}.vdb", out_num(t))),
+                &frame,
+            )
+        })?;
+    report.files.push("phi".into());
+    report.files.push(vdb_fluid::PARTICLES.into());
+    if near_frames.iter().any(|f| f.grid("flags").is_some()) {
+        report.files.push("flags".into());
+    }
+    if vel.is_some() {
+        report.files.push("velocity".into());
+    }
+    for name in VDB_FIXED {
+        if near_frames.iter().any(|f| f.grid(name).is_some()) {
+            report.files.push(name.into());
+        }
+    }
+    report.particles = frames.clone().map(|t| carried[t].pos.len()).collect();
+    if copy_config(near, near_num, out, &out_num, frames)? {
+        report.files.push("config".into());
     }
     Ok(report)
 }
@@ -298,7 +639,7 @@ fn check_grid_dims(path: &Path, got: [usize; 3], want: [usize; 3]) -> Result<()>
 /// A take's vec3 grids `stem_####.uni` over the animation's frames, one field per
 /// component, and the files' gridType.
 fn read_vec3_frames(
-    cache: &UniCache,
+    cache: &BlenderCache,
     stem: &str,
     d: Dims,
     num: &(dyn Fn(usize) -> u32 + Sync),
@@ -373,7 +714,7 @@ fn carry_takes_particles(
 ) -> Result<Vec<FrameParticles>> {
     let mut out = vec![FrameParticles::default(); d.nt];
     // One-way, the in-between is A's material alone: A's particles, all of them.
-    let sides: Vec<(&UniCache, &(dyn Fn(usize) -> u32 + Sync), Side)> = if two_way {
+    let sides: Vec<(&BlenderCache, &(dyn Fn(usize) -> u32 + Sync), Side)> = if two_way {
         vec![(takes.a, a_num, Side::A), (takes.b, b_num, Side::B)]
     } else {
         vec![(takes.a, a_num, Side::AOnly)]
@@ -383,35 +724,7 @@ fn carry_takes_particles(
             continue;
         }
         for t in 0..d.nt {
-            let pp = cache.file("pp", num(t));
-            let parts = mantaflow::read_particles(&pp)?;
-            if parts.dims != [d.nx, d.ny, d.nz] {
-                return Err(Error::file(
-                    &pp,
-                    format!(
-                        "particles are in a {}x{}x{} grid but the in-between is {}x{}x{}",
-                        parts.dims[0], parts.dims[1], parts.dims[2], d.nx, d.ny, d.nz
-                    ),
-                ));
-            }
-            let pv = cache.file("pVel", num(t));
-            let vel = if pv.is_file() {
-                let v = mantaflow::read_particle_vectors(&pv)?;
-                if v.len() != parts.pos.len() {
-                    return Err(Error::file(
-                        &pv,
-                        format!(
-                            "{} particle velocities for {} particles ({})",
-                            v.len(),
-                            parts.pos.len(),
-                            pp.display()
-                        ),
-                    ));
-                }
-                Some(v)
-            } else {
-                None
-            };
+            let (parts, vel) = cache.particles(num(t), [d.nx, d.ny, d.nz])?;
             for m in carry_particles(&parts, vel.as_deref(), t, ua, side, alpha) {
                 let o = &mut out[m.frame];
                 o.pos.push(m.pos);
@@ -558,7 +871,12 @@ pub fn sample4(u: &VecField4, p: [f32; 4]) -> [f32; 4] {
         let mut weight = 1f32;
         let mut stride = 1usize;
         for k in 0..4 {
-            let up = (corner >> k) & 1 == 1 && n[k] > 1;
+            let up = (corner >> k) & 1 == 1;
+            if up && n[k] == 1 {
+                // An axis of one cell has no upper corner (it would count the lower twice).
+                weight = 0.0;
+                break;
+            }
             let i = lo[k] + up as usize;
             weight *= if up { w[k] } else { 1.0 - w[k] };
             idx += i * stride;
@@ -596,6 +914,133 @@ mod tests {
         assert!((s[2] - 0.5).abs() < 1e-5 && (s[3] - 1.0).abs() < 1e-5);
         let c = sample4(&u, [-3.0, 9.0, 9.0, 7.0]);
         assert_eq!(c, [4.0, 4.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn sample4_on_an_axis_of_one_cell_counts_it_once() {
+        // One frame (the frame-by-frame path's flows), and one cell along y.
+        let d = Dims::new(4, 1, 3, 1);
+        let u = VecField4::from_fn(d, |[x, _, z, _]| {
+            glam::Vec4::new(x as f32, z as f32, 2.0, 0.0)
+        });
+        let s = sample4(&u, [1.5, 0.0, 0.25, 0.0]);
+        assert!(
+            (s[0] - 1.5).abs() < 1e-6 && (s[1] - 0.25).abs() < 1e-6,
+            "{s:?}"
+        );
+        assert_eq!(s[2], 2.0);
+    }
+
+    /// Two small takes in `format` (A's particles at x ≈ 3, B's at x ≈ 11, in 16 × 8 × 8
+    /// cells, 2 frames) under `root`.
+    fn two_takes(root: &Path, format: CacheFormat) -> (BlenderCache, BlenderCache) {
+        let dims = [16, 8, 8];
+        for (take, x) in [("A", 3.0f32), ("B", 11.0)] {
+            let data = root.join(take).join("data");
+            std::fs::create_dir_all(&data).unwrap();
+            let psi: Vec<f32> = (0..16 * 8 * 8)
+                .map(|i| ((i % 16) as f32 + 0.5 - x).abs() - 1.5)
+                .collect();
+            let pos: Vec<[f32; 3]> = (0..40)
+                .map(|i| [x - 0.4 + 0.02 * i as f32, 4.0, 4.0])
+                .collect();
+            for t in 1..=2u32 {
+                match format {
+                    CacheFormat::Uni => {
+                        uni::write(&data.join(format!("phi_{t:04}.uni")), dims, &psi).unwrap();
+                        let p = Particles {
+                            dims,
+                            pos: pos.clone(),
+                            flag: vec![0; 40],
+                        };
+                        mantaflow::write_particles(&data.join(format!("pp_{t:04}.uni")), &p)
+                            .unwrap();
+                    }
+                    CacheFormat::OpenVdb => {
+                        let f = vdb_fluid::FluidFrame {
+                            dims,
+                            voxel_size: 0.125,
+                            file_voxel_size: 0.125,
+                            grids: vec![vdb_fluid::DenseGrid {
+                                name: "phi".into(),
+                                class: "level set".into(),
+                                values: GridValues::Float(psi.clone()),
+                            }],
+                            particles: Some(vdb_fluid::PointSet {
+                                pos: pos.clone(),
+                                flag: vec![0; 40],
+                                vectors: vec![(
+                                    vdb_fluid::PARTICLE_VELOCITY.into(),
+                                    vec![[0.0; 3]; 40],
+                                )],
+                            }),
+                        };
+                        vdb_fluid::write(&data.join(format!("fluid_data_{t:04}.vdb")), &f).unwrap();
+                    }
+                }
+            }
+        }
+        let a = BlenderCache::find(&root.join("A")).unwrap();
+        let b = BlenderCache::find(&root.join("B")).unwrap();
+        assert_eq!((a.format, b.format), (format, format));
+        (a, b)
+    }
+
+    #[test]
+    fn a_frame_of_the_whole_cache_carries_both_takes_particles_half_way() {
+        for format in [CacheFormat::Uni, CacheFormat::OpenVdb] {
+            let root = std::env::temp_dir()
+                .join(format!("l0flow-frame-{}-{format:?}", std::process::id()));
+            let (a, b) = two_takes(&root, format);
+            let takes = Takes {
+                a: &a,
+                b: &b,
+                a_first: 1,
+                b_first: 1,
+            };
+            // The in-between at α = 0.5 is at x ≈ 7; u_α = +8 cells (A → B).
+            let n = 16 * 8 * 8;
+            let psi: Vec<f32> = (0..n)
+                .map(|i| ((i % 16) as f32 + 0.5 - 7.0).abs() - 1.5)
+                .collect();
+            let (ux, zero) = (vec![8.0f32; n], vec![0.0f32; n]);
+            let out = root.join("out");
+            let be = crate::cpu::CpuBackend;
+            let r = write_whole_frame(
+                &be,
+                &out,
+                &takes,
+                1,
+                &psi,
+                [&ux, &zero, &zero],
+                [16, 8, 8],
+                true,
+                0.5,
+            )
+            .unwrap();
+            assert_eq!(r.particles, [40], "{format:?}"); // half of each take's 40
+            let pos = match format {
+                CacheFormat::Uni => {
+                    mantaflow::read_particles(&out.join("data/pp_0002.uni"))
+                        .unwrap()
+                        .pos
+                }
+                CacheFormat::OpenVdb => {
+                    vdb_fluid::read(&out.join("data/fluid_data_0002.vdb"))
+                        .unwrap()
+                        .particles
+                        .unwrap()
+                        .pos
+                }
+            };
+            assert_eq!(pos.len(), 40);
+            // Every particle in the in-between's liquid, none left at A's or B's place.
+            assert!(
+                pos.iter().all(|p| (p[0] - 7.0).abs() < 0.5),
+                "{format:?}: {pos:?}"
+            );
+            std::fs::remove_dir_all(&root).ok();
+        }
     }
 
     #[test]
@@ -666,11 +1111,11 @@ mod tests {
             }
         }
         let (a, b) = (
-            UniCache::find(&root.join("A")).unwrap(),
-            UniCache::find(&root.join("B")).unwrap(),
+            BlenderCache::find(&root.join("A")).unwrap(),
+            BlenderCache::find(&root.join("B")).unwrap(),
         );
         assert_eq!(a.data, root.join("A/data"));
-        assert!(UniCache::find(&root).is_none());
+        assert!(BlenderCache::find(&root).is_none());
         let takes = Takes {
             a: &a,
             b: &b,

@@ -69,9 +69,10 @@ pub struct InterpolateArgs {
     /// formats only. (`--frames` selects input frames.)
     #[arg(long, value_name = "FIRST..LAST")]
     pub output_frames: Option<anim::FrameRange>,
-    /// With --format uni, write only phi_####.uni, even when A and B are whole Blender
-    /// caches (by default their particles, velocities and flags are carried too, so that
-    /// Blender meshes the in-between as it meshes its own takes).
+    /// Write the level set alone (phi_####.uni, or fluid_data_####.vdb holding only phi),
+    /// even when A and B are whole Blender caches (by default, with --format uni for UNI
+    /// caches and --format vdb for OpenVDB ones, their particles, velocities and flags are
+    /// carried too, so that Blender meshes the in-between as it meshes its own takes).
     #[arg(long)]
     pub phi_only: bool,
     #[command(flatten)]
@@ -176,15 +177,23 @@ fn stream_on<B: Backend>(
     };
     let material = a.scheme == Scheme::Material;
     let keep_volume = a.keeps_volume(out, rb.dims())?;
-    if whole_caches(a).is_some() && v != Verbosity::Quiet {
+    // A whole Blender cache, frame by frame, when the flows map the takes' own grids (the
+    // particles are carried at the takes' resolution) and the scheme carries a flow.
+    let caches = whole_caches(a).filter(|_| material && rb.dims() == out);
+    if caches.is_none() && whole_caches(a).is_some() && v != Verbosity::Quiet {
         eprintln!(
-            "l0flow: note: the frame-by-frame path writes phi_####.uni alone: Blender meshes it \
-             without particles (a whole cache needs flows solved on the takes' own grid)"
+            "l0flow: note: writing the level set alone: Blender meshes it without particles \
+             (a whole cache needs the material scheme and takes of one size)"
         );
     }
     ensure_dir(&a.output)?;
     let first = if ra.source.folder.is_some() {
         ra.source.first_frame
+    } else {
+        1
+    };
+    let b_first = if rb.source.folder.is_some() {
+        rb.source.first_frame
     } else {
         1
     };
@@ -246,7 +255,13 @@ fn stream_on<B: Backend>(
         // Per frame made: (index, liquid cells before and after keeping, offset).
         let mut made: Vec<(usize, f64, f64, f32)> = Vec::with_capacity(only.len());
         let liquid = volume::volume_of;
-        let emit = |t: usize, mut f: Vec<f32>| -> l0flow_core::Result<()> {
+        let cache_dir = a.output.join(alpha_name(al));
+        let mut cache_report: Option<blender::CacheReport> = None;
+        let two_way = fba.is_some();
+        let emit = |t: usize,
+                    mut f: Vec<f32>,
+                    ua: Option<[&[f32]; 4]>|
+         -> l0flow_core::Result<()> {
             bar.inc(1);
             let before = liquid(&f);
             let mut offset = 0.0;
@@ -262,13 +277,39 @@ fn stream_on<B: Backend>(
                 field.data_mut()[t * n..(t + 1) * n].copy_from_slice(&f);
                 return Ok(());
             }
+            if let (Some((ca, cb)), Some(u)) = (&caches, ua) {
+                let takes = blender::Takes {
+                    a: ca,
+                    b: cb,
+                    a_first: first,
+                    b_first,
+                };
+                let r = blender::write_whole_frame(
+                    be,
+                    &cache_dir,
+                    &takes,
+                    t,
+                    &f,
+                    [u[0], u[1], u[2]],
+                    dims3,
+                    two_way,
+                    al,
+                )?;
+                let c = cache_report.get_or_insert_with(|| blender::CacheReport {
+                    files: r.files.clone(),
+                    nearer_take: r.nearer_take.clone(),
+                    ..Default::default()
+                });
+                c.particles.extend(r.particles);
+                return Ok(());
+            }
             match (a.format.mesh_ext(), &vdb_opts) {
                 (Some(ext), _) => write_mesh_frame(&dir, ext, number, dims3, &f, None).map(|_| ()),
                 (None, Some(o)) => vdb_out::write_frame(&dir, o, number, dims3, &f).map(|_| ()),
                 (None, None) => uni::write(&dir.join(format!("phi_{number:04}.uni")), dims3, &f),
             }
         };
-        resolution::interpolate_stream_frames(
+        resolution::interpolate_stream_frames_with_flow(
             be,
             &mut ra,
             &mut rb,
@@ -318,6 +359,7 @@ fn stream_on<B: Backend>(
             "volume_before_keep": made.iter().map(|m| m.1).collect::<Vec<_>>(),
             "volume_target": want_made,
             "level_set_offsets": keep_volume.then(|| made.iter().map(|m| m.3).collect::<Vec<_>>()),
+            "blender_cache": cache_report,
         }));
     }
     // One report a run; a run of --output-frames names its frames, so that the jobs of one
@@ -434,16 +476,23 @@ pub fn make_inbetweens(
         .collect())
 }
 
-/// A and B as whole Blender UNI caches, when the in-between is to be written as one
-/// (`--format uni`, the material scheme, no `--phi-only`, and both takes hold particles).
-fn whole_caches(a: &InterpolateArgs) -> Option<(blender::UniCache, blender::UniCache)> {
-    if a.format != Format::Uni || a.phi_only || a.scheme != Scheme::Material {
+/// A and B as whole Blender caches, when the in-between is to be written as one (`--format
+/// uni` for UNI caches or `--format vdb` for OpenVDB ones, the material scheme, no
+/// `--phi-only`, and both takes hold particles).
+fn whole_caches(a: &InterpolateArgs) -> Option<(blender::BlenderCache, blender::BlenderCache)> {
+    if a.phi_only || a.scheme != Scheme::Material {
         return None;
     }
-    Some((
-        blender::UniCache::find(&a.a)?,
-        blender::UniCache::find(&a.b)?,
-    ))
+    let want = match a.format {
+        Format::Uni => blender::CacheFormat::Uni,
+        Format::Vdb if a.vdb.vdb_layout == vdb_out::Layout::Dense => blender::CacheFormat::OpenVdb,
+        _ => return None,
+    };
+    let (ca, cb) = (
+        blender::BlenderCache::find(&a.a)?,
+        blender::BlenderCache::find(&a.b)?,
+    );
+    (ca.format == want && cb.format == want).then_some((ca, cb))
 }
 
 /// `--output-frames FIRST..LAST` as 0-based output frames, for an in-between of `nt` frames
@@ -529,10 +578,7 @@ pub fn run_with_flows(
         let al = m.alpha;
         let mut cache_report = None;
         let p = match (&vdb_opts, &caches, &m.carried_flow) {
-            (Some(o), _, _) => {
-                write_vdb_sequence(&a.output.join(alpha_name(al)), &m.field, first, o)?
-            }
-            (None, Some((ca, cb)), Some(ua)) => {
+            (_, Some((ca, cb)), Some(ua)) => {
                 let dir = a.output.join(alpha_name(al));
                 let takes = blender::Takes {
                     a: ca,
@@ -554,6 +600,9 @@ pub fn run_with_flows(
                 spin.finish_and_clear();
                 cache_report = Some(r?);
                 dir.join("data")
+            }
+            (Some(o), _, _) => {
+                write_vdb_sequence(&a.output.join(alpha_name(al)), &m.field, first, o)?
             }
             _ => write_result(&a.output, a.format, al, &m.field, first)?,
         };

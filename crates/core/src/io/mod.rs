@@ -10,6 +10,7 @@ pub mod npy;
 pub mod preview;
 pub mod uni;
 pub mod vdb;
+pub mod vdb_fluid;
 
 pub use anim::{load, AnimSource, Animation, FrameRange, LoadOptions, VdbSpace};
 pub use frames::FrameReader;

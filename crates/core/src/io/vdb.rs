@@ -682,6 +682,15 @@ impl Out {
     }
 }
 
+/// zlib at its fastest level, for the large arrays of a whole cache frame.
+pub(crate) fn zlib_fast(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write as _;
+    let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+    // Writing into a Vec cannot fail.
+    e.write_all(bytes).expect("zlib into memory");
+    e.finish().expect("zlib into memory")
+}
+
 fn zlib(bytes: &[u8]) -> Vec<u8> {
     use std::io::Write as _;
     let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
@@ -695,7 +704,7 @@ fn zlib(bytes: &[u8]) -> Vec<u8> {
 /// because blosc's C library is reachable only through `unsafe` calls. Chunks under
 /// blosc's 128-byte minimum, or that do not shrink, are stored raw ("memcpyed"), as blosc
 /// itself does.
-fn blosc_lz4(src: &[u8], typesize: usize) -> Vec<u8> {
+pub(crate) fn blosc_lz4(src: &[u8], typesize: usize) -> Vec<u8> {
     const MIN_BUFFERSIZE: usize = 128;
     const HEADER: usize = 16;
     const LZ4: u8 = 1 << 5;
@@ -757,7 +766,7 @@ fn blosc_lz4(src: &[u8], typesize: usize) -> Vec<u8> {
 /// one per file (its readers only tell files apart by it); one from the contents tells
 /// different files apart as well and makes the same frame the same bytes, whichever job
 /// wrote it (`interpolate --output-frames`).
-fn uuid(contents: &[u8]) -> String {
+pub(crate) fn content_uuid(contents: &[u8]) -> String {
     use std::hash::Hasher;
     let mut hex = String::new();
     for i in 0..2u64 {
@@ -927,7 +936,7 @@ pub fn encode(dims: [usize; 3], data: &[f32], opts: &VdbWriteOptions) -> Result<
         out.buf[offsets_at + 8 * i..offsets_at + 8 * i + 8]
             .copy_from_slice(&(v as i64).to_le_bytes());
     }
-    let id = uuid(&out.buf[uuid_at + 36..]);
+    let id = content_uuid(&out.buf[uuid_at + 36..]);
     out.buf[uuid_at..uuid_at + 36].copy_from_slice(id.as_bytes());
     Ok(out.buf)
 }

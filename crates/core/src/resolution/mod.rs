@@ -33,8 +33,9 @@ pub use grid::{
 };
 pub use resample::{downsample, frame_on, resample_frames};
 pub use stream::{
-    error_stream, interpolate_stream, interpolate_stream_frames, measure_stream, measure_warped,
-    Apply, Blocks, Measures, Refine,
+    error_stream, interpolate_stream, interpolate_stream_frames,
+    interpolate_stream_frames_with_flow, measure_stream, measure_warped, Apply, Blocks, Measures,
+    Refine,
 };
 
 #[cfg(test)]

@@ -780,6 +780,38 @@ pub fn interpolate_stream_frames<B: Backend>(
     only: std::ops::Range<usize>,
     mut emit: impl FnMut(usize, Vec<f32>) -> Result<()>,
 ) -> Result<()> {
+    interpolate_stream_frames_with_flow(
+        be,
+        a,
+        b,
+        ab,
+        ba,
+        alpha,
+        scheme,
+        out,
+        blocks,
+        only,
+        |t, f, _| emit(t, f),
+    )
+}
+
+/// [`interpolate_stream_frames`], handing each frame's carried flow u_α too (its x, y, z
+/// and t components, on the output grid) with the material scheme (None with the scaled
+/// one): what the frame-by-frame whole Blender cache carries the takes' particles along.
+#[allow(clippy::too_many_arguments)]
+pub fn interpolate_stream_frames_with_flow<B: Backend>(
+    be: &B,
+    a: &mut FrameReader,
+    b: &mut FrameReader,
+    ab: Apply<'_>,
+    ba: Option<Apply<'_>>,
+    alpha: f32,
+    scheme: Scheme,
+    out: Dims,
+    blocks: Blocks,
+    only: std::ops::Range<usize>,
+    mut emit: impl FnMut(usize, Vec<f32>, Option<[&[f32]; 4]>) -> Result<()>,
+) -> Result<()> {
     check_alpha(alpha)?;
     if only.start >= only.end || only.end > out.nt {
         return Err(Error::invalid(format!(
@@ -830,8 +862,9 @@ pub fn interpolate_stream_frames<B: Backend>(
         sa.drop_before(keep(&from_a));
         sb.drop_before(keep(&from_b));
         let dims = Dims { nt: t1 - t0, ..out };
+        let mut carried = None;
         let made = if material {
-            material_block(
+            let (made, ua) = material_block(
                 be,
                 &mut sa,
                 &mut sb,
@@ -840,7 +873,9 @@ pub fn interpolate_stream_frames<B: Backend>(
                 alpha,
                 t0..t1,
                 s0..s1,
-            )?
+            )?;
+            carried = Some(ua);
+            made
         } else {
             // The scaled scheme warps along the flows of the output frames.
             let f = Frames {
@@ -862,8 +897,12 @@ pub fn interpolate_stream_frames<B: Backend>(
             interpolate_block(be, &ga, &gb, BlockFlows::Scaled(flows), alpha, f, dims)?
         };
         let made = be.download_scalar_owned(made)?;
-        for (k, frame) in made.data().chunks(out.frame_len()).enumerate() {
-            emit(t0 + k, frame.to_vec())?;
+        let n = out.frame_len();
+        for (k, frame) in made.data().chunks(n).enumerate() {
+            let flow = carried
+                .as_ref()
+                .map(|u: &VecField4| [0, 1, 2, 3].map(|c| &u.comp(c)[k * n..(k + 1) * n]));
+            emit(t0 + k, frame.to_vec(), flow)?;
         }
     }
     Ok(())
@@ -888,7 +927,7 @@ fn material_block<B: Backend>(
     alpha: f32,
     block: std::ops::Range<usize>,
     reach: std::ops::Range<usize>,
-) -> Result<B::Scalar> {
+) -> Result<(B::Scalar, VecField4)> {
     let out = sa.out;
     let two_way = f21.is_some();
     let (t0, t1) = (block.start, block.end);
@@ -978,7 +1017,8 @@ fn material_block<B: Backend>(
     let (ga, a0) = sa.lend(be, look.clone())?;
     let (gb, b0) = sb.lend(be, look)?;
     let (fa, fb) = (Frames { src: a0, ..f }, Frames { src: b0, ..f });
-    sample_along(be, &ga, &gb, &ua, two_way, alpha, fa, fb, dims)
+    let made = sample_along(be, &ga, &gb, &ua, two_way, alpha, fa, fb, dims)?;
+    Ok((made, ut))
 }
 
 /// The error (docs/method.md §6) of `W(A, u)` against `B`, at `B`'s resolution, block by block.

@@ -7,9 +7,9 @@ Run inside Blender (``bpy``)::
     a, b = bpy.data.objects["Take A"], bpy.data.objects["Take B"]
     half = lb.make_inbetween(a, b, alpha=0.5, result_name="In-between", bake_mesh=True)
 
-The takes are liquid domains baked with *Cache Type: Modular* (or *All*), *Format: Uni
-Cache* and *Is Resumable* (without it Blender writes no ``phi``), of one resolution and
-frame range. The new domain is a copy of take A's object and settings, at A's place, with
+The takes are liquid domains baked with *Cache Type: Modular* (or *All*) and *Is
+Resumable* (without it Blender writes no ``phi``), in one *Data File Format* (Uni Cache or
+OpenVDB), of one resolution and frame range. The new domain is a copy of take A's object and settings, at A's place, with
 its own cache folder: ``data/`` holds the whole in-between cache l0flow writes (the level
 set, the FLIP particles and velocities carried along the material flow, flags, the
 scene's obstacles), so Blender's *Bake Mesh* meshes it as it meshes its own takes. The two
@@ -67,8 +67,17 @@ def fluid_modifier(obj):
     return None
 
 
+def _frame_files(data_format: str, frame: int) -> tuple[str, str]:
+    """The file that says a frame has data, and the one holding its level set."""
+    if data_format == "OPENVDB":
+        f = f"fluid_data_{frame:04d}.vdb"
+        return f, f
+    return f"pp_{frame:04d}.uni", f"phi_{frame:04d}.uni"
+
+
 def take(obj) -> Take:
-    """Checks that ``obj`` is a liquid domain with a complete, resumable UNI bake."""
+    """Checks that ``obj`` is a liquid domain with a complete, resumable bake (Uni Cache or
+    OpenVDB)."""
     bpy = _bpy()
     md = fluid_modifier(obj)
     name = getattr(obj, "name", str(obj))
@@ -78,29 +87,35 @@ def take(obj) -> Take:
     cache = os.path.abspath(bpy.path.abspath(ds.cache_directory))
     data = os.path.join(cache, "data")
     start, end = ds.cache_frame_start, ds.cache_frame_end
-    if ds.cache_data_format != "UNI":
+    fmt = ds.cache_data_format
+    if fmt not in ("UNI", "OPENVDB"):
         raise BlenderError(
-            f"{name}: its cache format is {ds.cache_data_format}; l0flow carries Blender's "
-            "particles only in Uni Cache bakes (Cache > Format: Uni Cache), so bake the takes "
-            "in that format"
+            f"{name}: its cache format is {fmt}; l0flow reads Uni Cache and OpenVDB bakes "
+            "(Cache > Format)"
         )
     if not os.path.isdir(data):
         raise BlenderError(f"{name} is not baked: {data} does not exist (Bake Data first)")
     missing = [f for f in range(start, end + 1)
-               if not os.path.isfile(os.path.join(data, f"pp_{f:04d}.uni"))]
+               if not os.path.isfile(os.path.join(data, _frame_files(fmt, f)[0]))]
     if missing:
         raise BlenderError(
             f"{name} is not baked over its frame range {start}..{end}: no data for frame "
             f"{missing[0]} in {data} (Bake Data first)"
         )
+    if not ds.cache_resumable:
+        # Without it Blender keeps no level set (UNI: no phi files; OpenVDB: no phi grid).
+        raise BlenderError(
+            f"{name}: its bake has no level set (phi): bake it with Cache > Is Resumable "
+            "on, or Blender writes no phi"
+        )
     no_phi = [f for f in range(start, end + 1)
-              if not os.path.isfile(os.path.join(data, f"phi_{f:04d}.uni"))]
+              if not os.path.isfile(os.path.join(data, _frame_files(fmt, f)[1]))]
     if no_phi:
         raise BlenderError(
             f"{name}: its bake has no level set (phi) for frame {no_phi[0]}: bake it with "
             "Cache > Is Resumable on, or Blender writes no phi"
         )
-    return Take(name, cache, data, start, end, ds.resolution_max, ds.cache_data_format)
+    return Take(name, cache, data, start, end, ds.resolution_max, fmt)
 
 
 def check_pair(a: Take, b: Take) -> None:
@@ -115,6 +130,11 @@ def check_pair(a: Take, b: Take) -> None:
             f"{a.name} spans frames {a.frame_start}..{a.frame_end} but {b.name} spans "
             f"{b.frame_start}..{b.frame_end}: bake both over one frame range"
         )
+    if a.data_format != b.data_format:
+        raise BlenderError(
+            f"{a.name} is baked as {a.data_format} but {b.name} as {b.data_format}: bake both "
+            "in one Data File Format"
+        )
     if os.path.samefile(a.cache, b.cache):
         raise BlenderError(f"{a.name} and {b.name} share one cache folder: they are one take")
 
@@ -126,7 +146,8 @@ def _flows(a: Take, b: Take, folder: str, progress: Callable | None) -> tuple:
 
     def signature(t: Take) -> dict[str, Any]:
         files = sorted(os.listdir(t.data))
-        phi = [f for f in files if f.startswith("phi_")]
+        stem = "fluid_data_" if t.data_format == "OPENVDB" else "phi_"
+        phi = [f for f in files if f.startswith(stem)]
         newest = max(os.path.getmtime(os.path.join(t.data, f)) for f in phi)
         return {"cache": t.cache, "phi_files": len(phi), "newest": newest,
                 "frames": [t.frame_start, t.frame_end]}
@@ -176,7 +197,8 @@ def write_inbetween_cache(a: Take, b: Take, alpha: float, cache: str,
         fab, fba = _flows(a, b, work, progress)
         shutil.rmtree(out, ignore_errors=True)
         report = _core.interpolate(a.data, b.data, fab, fba, alpha=alpha, out=out,
-                                   frames=(a.frame_start, a.frame_end))
+                                   frames=(a.frame_start, a.frame_end),
+                                   format="vdb" if a.data_format == "OPENVDB" else "uni")
     except BaseException:
         # Interrupted or failed: a folder made for it goes again, an old one keeps its cache.
         if created:
