@@ -1039,6 +1039,20 @@ mod tests {
                 pos.iter().all(|p| (p[0] - 7.0).abs() < 0.5),
                 "{format:?}: {pos:?}"
             );
+            // The whole-animation path, both frames at once, places them alike.
+            let d = Dims::new(16, 8, 8, 2);
+            let psi2 = Field4::from_vec(d, [psi.clone(), psi.clone()].concat()).unwrap();
+            let ua2 = flow(d, [8.0, 0.0, 0.0, 0.0]);
+            let whole = root.join("whole");
+            let r = write_whole_cache(&be, &whole, &takes, &psi2, &ua2, true, 0.5, 0..2).unwrap();
+            assert_eq!(r.particles, [40, 40], "{format:?}");
+            if format == CacheFormat::OpenVdb {
+                let f = vdb_fluid::read(&whole.join("data/fluid_data_0001.vdb")).unwrap();
+                let p = f.particles.as_ref().unwrap();
+                assert!(p.pos.iter().all(|p| (p[0] - 7.0).abs() < 0.5));
+                assert_eq!(p.vectors[0].0, vdb_fluid::PARTICLE_VELOCITY);
+                assert!(f.grid("phi").is_some() && f.voxel_size == 0.125);
+            }
             std::fs::remove_dir_all(&root).ok();
         }
     }
