@@ -23,6 +23,7 @@ use pyo3::types::{PyList, PyString};
 
 use l0flow_cli::backend::{with_backend, BackendChoice, Job};
 use l0flow_cli::cmd::register::{self as reg_cmd, EventSink, ParamArgs, RegisterJob, SolveGrid};
+use l0flow_cli::cmd::space as space_cmd;
 use l0flow_cli::cmd::{self as cli_cmd, error as err_cmd, interpolate as interp_cmd, results};
 use l0flow_cli::cmd::{Cli, Command, LoadArgs};
 use l0flow_cli::output::Verbosity;
@@ -1177,6 +1178,63 @@ fn save(
 }
 
 // ---------------------------------------------------------------------------------------
+// Parameter spaces (the package's l0flow.Space is Python over these).
+
+/// Runs ``l0flow space ARGS…`` (``build``, ``at`` or ``sheet``) with the GIL released:
+/// ``l0flow.Space`` makes the command line from its keywords, so every option, default and
+/// message is the CLI's.
+#[pyfunction]
+#[pyo3(signature = (args, *, progress=false))]
+fn _space(py: Python<'_>, args: Vec<String>, progress: bool) -> PyResult<()> {
+    let mut argv: Vec<std::ffi::OsString> = vec!["l0flow".into(), "space".into()];
+    argv.extend(args.into_iter().map(Into::into));
+    let Command::Space(a) = parse_command(argv)? else {
+        unreachable!("parsed as space")
+    };
+    let progress = if progress {
+        Progress::Bar
+    } else {
+        Progress::Off
+    };
+    let v = progress.verbosity();
+    run_off_interpreter(py, &progress, move |_| space_cmd::run(a, v))
+}
+
+/// The in-between at ``point`` of the built space at ``space``, as an array (what ``space
+/// at`` writes).
+#[pyfunction]
+#[pyo3(signature = (space, point, *, scheme=None, keep_volume=true, backend=None, frames=None, sanitize=false))]
+#[allow(clippy::too_many_arguments)]
+fn _space_at<'py>(
+    py: Python<'py>,
+    space: PathBuf,
+    point: Vec<f64>,
+    scheme: Option<&str>,
+    keep_volume: bool,
+    backend: Option<&str>,
+    frames: Option<&Bound<'py, PyAny>>,
+    sanitize: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let scheme = scheme
+        .map(|s| s.parse::<l0flow_core::space::Scheme>())
+        .transpose()
+        .map_err(value_err)?;
+    let backend = backend.map(backend_arg).transpose()?;
+    let load = load_args(frames, sanitize)?;
+    let p = l0flow_core::space::Point(point);
+    let field = run_off_interpreter(py, &Progress::Off, move |_| {
+        space_cmd::at_in_memory(&space, &p, scheme, keep_volume, backend, &load)
+    })?;
+    array_of(py, field)
+}
+
+/// The weights of the space's takes at ``point``.
+#[pyfunction]
+fn _space_weights(space: PathBuf, point: Vec<f64>) -> PyResult<Vec<f32>> {
+    space_cmd::weights_at(&space, &l0flow_core::space::Point(point)).map_err(to_pyerr)
+}
+
+// ---------------------------------------------------------------------------------------
 // The console script.
 
 /// The ``l0flow`` command (``pip install l0flow`` puts it on the PATH): the CLI itself, on
@@ -1201,6 +1259,9 @@ fn _l0flow(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_flow, m)?)?;
     m.add_function(wrap_pyfunction!(main, m)?)?;
     m.add_function(wrap_pyfunction!(_default_params, m)?)?;
+    m.add_function(wrap_pyfunction!(_space, m)?)?;
+    m.add_function(wrap_pyfunction!(_space_at, m)?)?;
+    m.add_function(wrap_pyfunction!(_space_weights, m)?)?;
     m.add("BackendError", m.py().get_type::<BackendError>())?;
     m.add("NumericalError", m.py().get_type::<NumericalError>())?;
     Ok(())

@@ -165,6 +165,10 @@ pub struct SpaceFile {
     pub registrations: usize,
     pub flows: Vec<FlowEntry>,
     pub complete: bool,
+    /// The takes' frames the space was built on (`--frames`), `FIRST..LAST`; the
+    /// in-betweens read the same frames unless told otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<String>,
 }
 
 impl SpaceFile {
@@ -323,11 +327,13 @@ fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
         "no takes: give --take S[,H]=TAKE for each, or a space.toml"
     );
     for (p, path) in &mut takes {
-        anyhow::ensure!(
-            path.exists(),
-            "take at {p}: {} does not exist",
-            path.display()
-        );
+        if !path.exists() {
+            return Err(anyhow::Error::new(l0flow_core::Error::file(
+                &*path,
+                "no such file or folder",
+            ))
+            .context(format!("take at {p}")));
+        }
         *path = absolute(path);
     }
     // The manifest's [params] as a parameter file of their own, then any flags given.
@@ -407,14 +413,19 @@ fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
         registrations: n * (n - 1),
         flows: Vec::new(),
         complete: false,
+        frames: a.load.frames.map(|r| format!("{}..{}", r.first, r.last)),
     };
     // A space folder already there: go on with the same space, refuse another.
     if a.output.join("space.json").is_file() {
         let old = SpaceFile::load(&a.output)?;
         let same_params = serde_json::to_value(&old.params)? == serde_json::to_value(&params)?;
-        if old.takes != file.takes || !same_params || old.grid != file.grid {
+        if old.takes != file.takes
+            || !same_params
+            || old.grid != file.grid
+            || old.frames != file.frames
+        {
             anyhow::bail!(
-                "{} holds another space (other takes, parameters or grid): pick another -o, or remove it",
+                "{} holds another space (other takes, parameters, grid or frames): pick another -o, or remove it",
                 a.output.display()
             );
         }
@@ -562,6 +573,18 @@ fn open(
     );
     let n = file.takes.len();
     let scheme = scheme.unwrap_or(file.scheme);
+    // The frames the space was built on, unless told otherwise.
+    let load =
+        &LoadArgs {
+            frames: match (load.frames, &file.frames) {
+                (Some(r), _) => Some(r),
+                (None, Some(f)) => Some(f.parse().map_err(|e| {
+                    anyhow::anyhow!("{}: space.json frames {f:?}: {e}", dir.display())
+                })?),
+                (None, None) => None,
+            },
+            sanitize: load.sanitize,
+        };
     let store = FileStore {
         dir: dir.to_path_buf(),
         takes: vec![None; n],
@@ -725,6 +748,83 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The in-between at `point` of the built space at `dir`, in memory: what `space at` writes
+/// (the volume kept at the weighted volume unless `keep_volume` is false), for the Python
+/// package. A space registered on a coarser grid (`--grid`) is made frame by frame at full
+/// resolution by `space at` only.
+pub fn at_in_memory(
+    dir: &Path,
+    point: &Point,
+    scheme: Option<Scheme>,
+    keep_volume: bool,
+    backend: Option<BackendChoice>,
+    load: &LoadArgs,
+) -> anyhow::Result<Field4> {
+    let (sp, weights, _) = open(
+        dir,
+        std::slice::from_ref(point),
+        scheme,
+        load,
+        Verbosity::Quiet,
+    )?;
+    anyhow::ensure!(
+        sp.store.file.grid.is_none(),
+        "{}: the space was registered on a coarser grid ({}): its in-betweens are made frame by \
+         frame at full resolution, to files (pass out=)",
+        dir.display(),
+        sp.store.file.grid.as_deref().unwrap_or("")
+    );
+    let backend = match backend {
+        Some(b) => b,
+        None => parse_backend(&sp.store.file.backend)?,
+    };
+    let mut made = None;
+    let mut on_made = |_: usize, f: Field4, _: f64| -> anyhow::Result<()> {
+        made = Some(f);
+        Ok(())
+    };
+    with_backend(
+        backend,
+        AtJob {
+            sp: &sp,
+            points: std::slice::from_ref(point),
+            on_made: &mut on_made,
+        },
+    )?;
+    let mut field = made.expect("one point, one in-between");
+    let w = &weights[0];
+    let live = w.iter().filter(|&&x| x > 0.0).count();
+    let same = sp
+        .store
+        .file
+        .takes
+        .iter()
+        .all(|t| t.dims == grid_str(field.dims()));
+    if keep_volume && same && live > 1 {
+        let nt = field.dims().nt;
+        let vols: Vec<Vec<f64>> = sp
+            .store
+            .takes
+            .iter()
+            .map(|t| {
+                t.as_ref()
+                    .map_or_else(|| vec![0.0; nt], volume::frame_volumes)
+            })
+            .collect();
+        let want = space::weighted_volumes(&vols, w);
+        volume::keep_volume(&mut field, &want, volume::MAX_SHIFT);
+    }
+    Ok(field)
+}
+
+/// The weights the space at `dir` gives its takes at `point` (an error names the hull for
+/// a point outside it).
+pub fn weights_at(dir: &Path, point: &Point) -> anyhow::Result<Vec<f32>> {
+    let file = SpaceFile::load(dir)?;
+    let pts = file.points();
+    Ok(space::Layout::of(&pts)?.weights(&pts, point)?)
+}
+
 /// `space at` for a space registered on a coarser grid (`--grid`): a take's point is the
 /// take, a point between two takes is `interpolate`'s frame-by-frame in-between with the
 /// pair's flows (run as `interpolate` runs it: the same bytes); points between three or
@@ -788,7 +888,8 @@ fn at_solved_on_a_grid(
         if let Some(r) = a.output_frames {
             args.extend(["--output-frames".into(), format!("{}..{}", r.first, r.last)]);
         }
-        if let Some(r) = a.load.frames {
+        // The frames the space was built on unless told otherwise (open()'s reading).
+        if let Some(r) = sp.store.load.frames {
             args.extend(["--frames".into(), format!("{}..{}", r.first, r.last)]);
         }
         if a.load.sanitize {
@@ -935,7 +1036,14 @@ fn sheet(a: SheetArgs, v: Verbosity) -> anyhow::Result<()> {
             grid_points.push(Point(p));
         }
     }
-    let (sp, _, first) = open(&a.space, &grid_points, a.scheme, &a.load, v)?;
+    // A triangulated space's sheet spans its takes' box: points outside their hull are
+    // left empty.
+    let layout = space::Layout::of(&pts)?;
+    let inside: Vec<usize> = (0..grid_points.len())
+        .filter(|&k| layout.weights(&pts, &grid_points[k]).is_ok())
+        .collect();
+    let made_points: Vec<Point> = inside.iter().map(|&k| grid_points[k].clone()).collect();
+    let (sp, _, first) = open(&a.space, &made_points, a.scheme, &a.load, v)?;
     let backend = match a.backend {
         Some(b) => b,
         None => parse_backend(&sp.store.file.backend)?,
@@ -955,8 +1063,12 @@ fn sheet(a: SheetArgs, v: Verbosity) -> anyhow::Result<()> {
     let t = a.frame as usize - first as usize;
     let n3 = d.frame_len();
     let d1 = Dims { nt: ns, ..d };
-    let mut rows: Vec<Field4> = (0..nh).map(|_| Field4::zeros(d1)).collect();
-    let mut on_made = |k: usize, f: Field4, seconds: f64| -> anyhow::Result<()> {
+    // Air (a positive level set) where no in-between is drawn.
+    let mut rows: Vec<Field4> = (0..nh)
+        .map(|_| Field4::from_vec(d1, vec![5.0; d1.len()]))
+        .collect::<l0flow_core::Result<_>>()?;
+    let mut on_made = |j: usize, f: Field4, seconds: f64| -> anyhow::Result<()> {
+        let k = inside[j];
         let (r, c) = (k / ns, k % ns);
         rows[r].data_mut()[c * n3..(c + 1) * n3].copy_from_slice(f.frame(t));
         if v == Verbosity::Verbose {
@@ -968,7 +1080,7 @@ fn sheet(a: SheetArgs, v: Verbosity) -> anyhow::Result<()> {
         backend,
         AtJob {
             sp: &sp,
-            points: &grid_points,
+            points: &made_points,
             on_made: &mut on_made,
         },
     )?;

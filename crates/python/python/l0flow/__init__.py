@@ -29,11 +29,13 @@ from ._l0flow import (
     register,
     save,
 )
+from .space import Space
 
 __all__ = [
     "BackendError",
     "Flow",
     "NumericalError",
+    "Space",
     "__version__",
     "error",
     "interpolate",

@@ -13,6 +13,9 @@ __all__ = [
     "NumericalError",
     "__version__",
     "_default_params",
+    "_space",
+    "_space_at",
+    "_space_weights",
     "error",
     "interpolate",
     "load",
@@ -152,3 +155,15 @@ def save(
 def load_flow(path: _PathArg) -> Flow: ...
 def main() -> int: ...
 def _default_params() -> dict[str, Any]: ...
+def _space(args: list[str], *, progress: bool = False) -> None: ...
+def _space_at(
+    space: _PathArg,
+    point: list[float],
+    *,
+    scheme: str | None = None,
+    keep_volume: bool = True,
+    backend: str | None = None,
+    frames: _FrameArg = None,
+    sanitize: bool = False,
+) -> npt.NDArray[np.float32]: ...
+def _space_weights(space: _PathArg, point: list[float]) -> list[float]: ...
