@@ -502,3 +502,147 @@ fn a_space_registered_on_a_coarser_grid() {
     assert!(!bad.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A bundled take as a whole Blender UNI cache: its first `nt` frames' `phi_` and a FLIP
+/// particle at the centre of every liquid cell (`pp_`), as a resumable bake holds them.
+fn whole_take(src: &Path, dst: &Path, nt: u32) {
+    use l0flow_core::io::mantaflow;
+    let data = dst.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    for t in 1..=nt {
+        let name = format!("phi_{t:04}.uni");
+        std::fs::copy(src.join(&name), data.join(&name)).unwrap();
+        let g = io::uni::read(&src.join(&name)).unwrap();
+        let (dims, phi) = ([g.header.dim_x, g.header.dim_y, g.header.dim_z], g.data);
+        let mut pos = Vec::new();
+        for (i, &v) in phi.iter().enumerate() {
+            if v < 0.0 {
+                let (x, y, z) = (
+                    i % dims[0],
+                    (i / dims[0]) % dims[1],
+                    i / (dims[0] * dims[1]),
+                );
+                pos.push([x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5]);
+            }
+        }
+        let flag = vec![0; pos.len()];
+        let p = mantaflow::Particles { dims, pos, flag };
+        mantaflow::write_particles(&data.join(format!("pp_{t:04}.uni")), &p).unwrap();
+    }
+}
+
+/// The fraction of a point's particles that lie in its in-between's liquid (ψ < 1 cell).
+fn particles_in_liquid(data: &Path, t: u32) -> (usize, f64) {
+    use l0flow_core::io::mantaflow;
+    let p = mantaflow::read_particles(&data.join(format!("pp_{t:04}.uni"))).unwrap();
+    let g = io::uni::read(&data.join(format!("phi_{t:04}.uni"))).unwrap();
+    let (dims, phi) = ([g.header.dim_x, g.header.dim_y, g.header.dim_z], g.data);
+    let at = |q: &[f32; 3]| {
+        let c = [0, 1, 2].map(|k| (q[k].floor().max(0.0) as usize).min(dims[k] - 1));
+        phi[(c[2] * dims[1] + c[1]) * dims[0] + c[0]]
+    };
+    let inside = p.pos.iter().filter(|q| at(q) < 1.0).count();
+    (p.pos.len(), inside as f64 / p.pos.len().max(1) as f64)
+}
+
+/// Points of a space of whole Blender caches are whole caches too: a take's point carries
+/// the take's particles unmoved, a pair's point is `interpolate`'s whole cache, and a point
+/// between three takes carries each take's particles into its in-between's liquid; the
+/// level set is the one `--phi-only`-free `space at` writes for level sets alone.
+#[test]
+fn points_of_whole_caches_are_whole_caches() {
+    let dir = scratch("whole");
+    let r = repo().join("data");
+    let src = [
+        ("0,0", r.join("droplets/A")),
+        ("1,0", r.join("droplets/B")),
+        ("0,1", r.join("droplets2d/s0_h1")),
+    ];
+    let nt = 8;
+    let mut args = vec!["-q".to_string(), "space".into(), "build".into()];
+    for (k, (at, p)) in src.iter().enumerate() {
+        let take = dir.join(format!("take{k}"));
+        whole_take(p, &take, nt);
+        args.extend(["--take".into(), format!("{at}={}", take.display())]);
+    }
+    let sp = dir.join("space");
+    args.extend(["-o".into(), s(&sp).into()]);
+    ok(&l0flow(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    let out = dir.join("out");
+    ok(&l0flow(&[
+        "-q",
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0,0",
+        "--at",
+        "0.5,0",
+        "--at",
+        "0.25,0.5",
+        "-o",
+        s(&out),
+    ]));
+    // A take's point: the take's particles, all of them, where they were.
+    let own = io::mantaflow::read_particles(&dir.join("take0/data/pp_0004.uni")).unwrap();
+    let at_take =
+        io::mantaflow::read_particles(&out.join("at_0.00_0.00/data/pp_0004.uni")).unwrap();
+    assert_eq!(own.pos.len(), at_take.pos.len());
+    assert!(own.pos.iter().zip(&at_take.pos).all(|(a, b)| a == b));
+    // Three takes: each frame's particles in the in-between's liquid.
+    let mid = out.join("at_0.25_0.50/data");
+    for t in 1..=nt {
+        let (n, inside) = particles_in_liquid(&mid, t);
+        assert!(
+            n > 100 && inside > 0.95,
+            "frame {t}: {n} particles, {inside:.3} in the liquid"
+        );
+    }
+    // The level sets are those of the level sets alone.
+    let phi_only = dir.join("phi");
+    ok(&l0flow(&[
+        "-q",
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.25,0.5",
+        "-o",
+        s(&phi_only),
+        "--format",
+        "npy",
+    ]));
+    let whole = load(&mid);
+    let alone = load(&phi_only.join("at_0.25_0.50.npy"));
+    assert_eq!(whole.data(), alone.data());
+    // A pair's point: interpolate's whole cache.
+    let flows = sp.join("flows");
+    let int = dir.join("interp");
+    ok(&l0flow(&[
+        "-q",
+        "interpolate",
+        s(&dir.join("take0")),
+        s(&dir.join("take1")),
+        "--flow-ab",
+        s(&flows.join("1-2.npz")),
+        "--flow-ba",
+        s(&flows.join("2-1.npz")),
+        "--alpha",
+        "0.5",
+        "-o",
+        s(&int),
+    ]));
+    for t in [1, 4, nt] {
+        let name = format!("pp_{t:04}.uni");
+        let a = io::mantaflow::read_particles(&int.join("alpha_0.50/data").join(&name)).unwrap();
+        let b = io::mantaflow::read_particles(&out.join("at_0.50_0.00/data").join(&name)).unwrap();
+        assert_eq!(a, b, "frame {t}");
+    }
+    assert_eq!(
+        load(&int.join("alpha_0.50/data")).data(),
+        load(&out.join("at_0.50_0.00/data")).data()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

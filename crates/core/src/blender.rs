@@ -197,6 +197,22 @@ pub struct Takes<'a> {
     pub b_first: u32,
 }
 
+/// One take of an in-between of many ([`write_whole_cache_of`]): the in-between's
+/// material at `q` came from this take's `q + scale·field(q)`.
+#[derive(Clone, Copy)]
+pub struct Source<'a> {
+    /// The take's cache.
+    pub cache: &'a BlenderCache,
+    /// The frame number of its first frame.
+    pub first: u32,
+    /// Its weight: the share of its particles the in-between keeps, and of its velocity.
+    pub weight: f32,
+    /// The field the displacement towards the take is a multiple of.
+    pub field: &'a VecField4,
+    /// The multiple.
+    pub scale: f32,
+}
+
 /// What [`write_whole_cache`] wrote.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct CacheReport {
@@ -225,55 +241,121 @@ pub fn write_whole_cache<B: Backend>(
     alpha: f32,
     frames: Range<usize>,
 ) -> Result<CacheReport> {
+    // A's material at q came from q − α·u_α(q), B's from q + (1 − α)·u_α(q); one-way, the
+    // in-between is A's material alone.
+    let a = Source {
+        cache: takes.a,
+        first: takes.a_first,
+        weight: if two_way { 1.0 - alpha } else { 1.0 },
+        field: ua,
+        scale: -alpha,
+    };
+    let b = Source {
+        cache: takes.b,
+        first: takes.b_first,
+        weight: alpha,
+        field: ua,
+        scale: 1.0 - alpha,
+    };
+    let sources = if two_way { vec![a, b] } else { vec![a] };
+    let (near, label) = if alpha <= 0.5 { (a, "A") } else { (b, "B") };
+    write_sources(be, out, &sources, near, label, takes.a_first, psi, frames)
+}
+
+/// Writes the in-between `psi` of many takes as a whole Blender cache under `out`, as
+/// [`write_whole_cache`] writes a pair's: each source's particles carried to where its
+/// material is and kept in its weight's share, its velocities sampled along the same
+/// displacement and blended by the weights, flags derived from and the scene's fixed
+/// parts copied from `sources[near]`, frames numbered from `first`.
+pub fn write_whole_cache_of<B: Backend>(
+    be: &B,
+    out: &Path,
+    sources: &[Source<'_>],
+    near: usize,
+    first: u32,
+    psi: &Field4,
+    frames: Range<usize>,
+) -> Result<CacheReport> {
+    let Some(n) = sources.get(near).copied() else {
+        return Err(Error::invalid(format!(
+            "the nearer take {near} is not one of the {} sources",
+            sources.len()
+        )));
+    };
+    write_sources(
+        be,
+        out,
+        sources,
+        n,
+        &format!("take {}", near + 1),
+        first,
+        psi,
+        frames,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_sources<B: Backend>(
+    be: &B,
+    out: &Path,
+    sources: &[Source<'_>],
+    near: Source<'_>,
+    label: &str,
+    first: u32,
+    psi: &Field4,
+    frames: Range<usize>,
+) -> Result<CacheReport> {
     let d = psi.dims();
-    if ua.dims() != d {
+    if let Some(s) = sources.iter().find(|s| s.field.dims() != d) {
         return Err(Error::invalid(format!(
             "the carried flow is {} but the in-between is {d}",
-            ua.dims()
+            s.field.dims()
         )));
     }
-    if takes.a.format != takes.b.format {
+    if let Some(s) = sources.iter().find(|s| s.cache.format != near.cache.format) {
         return Err(Error::invalid(format!(
-            "take A's cache is {:?} and take B's {:?}: bake both in one Data File Format",
-            takes.a.format, takes.b.format
+            "{} is {:?} and {} {:?}: bake every take in one Data File Format",
+            s.cache.data.display(),
+            s.cache.format,
+            near.cache.data.display(),
+            near.cache.format
         )));
     }
-    if takes.a.format == CacheFormat::OpenVdb {
-        return write_whole_vdb_cache(be, out, takes, psi, ua, two_way, alpha, frames);
+    let sources: Vec<Source<'_>> = sources.iter().copied().filter(|s| s.weight > 0.0).collect();
+    if near.cache.format == CacheFormat::OpenVdb {
+        return write_whole_vdb_cache(be, out, &sources, near, label, first, psi, frames);
     }
     let dims3 = [d.nx, d.ny, d.nz];
-    let a_num = |t: usize| takes.a_first + t as u32;
-    let b_num = |t: usize| takes.b_first + t as u32;
-    let out_num = a_num;
-    let (near, near_num): (&BlenderCache, &(dyn Fn(usize) -> u32 + Sync)) = if alpha <= 0.5 {
-        (takes.a, &a_num)
-    } else {
-        (takes.b, &b_num)
-    };
+    let out_num = |t: usize| first + t as u32;
+    let near_num = |t: usize| near.first + t as u32;
+    let near_num: &(dyn Fn(usize) -> u32 + Sync) = &near_num;
+    let near = near.cache;
     let mut report = CacheReport {
-        nearer_take: if alpha <= 0.5 { "A" } else { "B" }.into(),
+        nearer_take: label.into(),
         ..Default::default()
     };
 
     // Everything is read and made before the first file is written, so that a take's
     // bad file stops the in-between before any of it is on disk.
     // Velocities, carried and blended like ψ.
-    let side_b = two_way && alpha > 0.0;
-    let has_vel = takes.a.file("vel", a_num(0)).is_file()
-        && (!side_b || takes.b.file("vel", b_num(0)).is_file());
+    let has_vel = sources
+        .iter()
+        .all(|s| s.cache.file("vel", s.first).is_file());
     let vel = if has_vel {
-        let (va, gt) = read_vec3_frames(takes.a, "vel", d, &a_num)?;
-        let vb = if side_b {
-            read_vec3_frames(takes.b, "vel", d, &b_num)?.0
-        } else {
-            va.clone()
-        };
-        Some((carry_vectors(be, &va, &vb, ua, side_b, alpha)?, gt))
+        let mut gt = 0;
+        let mut vs = Vec::with_capacity(sources.len());
+        for s in &sources {
+            let num = |t: usize| s.first + t as u32;
+            let (v, g) = read_vec3_frames(s.cache, "vel", d, &num)?;
+            gt = g;
+            vs.push(v);
+        }
+        Some((carry_source_vectors(be, &sources, &vs)?, gt))
     } else {
         None
     };
-    // Particles: each take's, carried to the in-between along u_α, in proportion.
-    let carried = carry_takes_particles(takes, ua, two_way, alpha, d, &a_num, &b_num)?;
+    // Particles: each take's, carried to the in-between, in proportion.
+    let carried = carry_sources_particles(&sources, d)?;
     let has_pvel = carried.iter().any(|f| f.vel.is_some());
     // Flags: the nearer take's cells, fluid and empty from the in-between's ψ.
     let flags: Option<Vec<RawGrid>> = if near.file("flags", near_num(frames.start)).is_file() {
@@ -463,25 +545,21 @@ const VDB_FIXED: [&str; 3] = ["phi_obstacle", "phi_inflow", "phi_out"];
 fn write_whole_vdb_cache<B: Backend>(
     be: &B,
     out: &Path,
-    takes: &Takes<'_>,
+    sources: &[Source<'_>],
+    near: Source<'_>,
+    label: &str,
+    first: u32,
     psi: &Field4,
-    ua: &VecField4,
-    two_way: bool,
-    alpha: f32,
     frames: Range<usize>,
 ) -> Result<CacheReport> {
     let d = psi.dims();
     let dims3 = [d.nx, d.ny, d.nz];
-    let a_num = |t: usize| takes.a_first + t as u32;
-    let b_num = |t: usize| takes.b_first + t as u32;
-    let out_num = a_num;
-    let (near, near_num): (&BlenderCache, &(dyn Fn(usize) -> u32 + Sync)) = if alpha <= 0.5 {
-        (takes.a, &a_num)
-    } else {
-        (takes.b, &b_num)
-    };
+    let out_num = |t: usize| first + t as u32;
+    let near_num = |t: usize| near.first + t as u32;
+    let near_num: &(dyn Fn(usize) -> u32 + Sync) = &near_num;
+    let near = near.cache;
     let mut report = CacheReport {
-        nearer_take: if alpha <= 0.5 { "A" } else { "B" }.into(),
+        nearer_take: label.into(),
         ..Default::default()
     };
     let check = |path: &Path, f: &vdb_fluid::FluidFrame| check_grid_dims(path, f.dims, dims3);
@@ -513,19 +591,19 @@ fn write_whole_vdb_cache<B: Backend>(
         };
         Ok(Some([comp(0)?, comp(1)?, comp(2)?]))
     };
-    let side_b = two_way && alpha > 0.0;
-    let va = read_velocity(takes.a, &a_num)?;
-    let vb = if side_b {
-        read_velocity(takes.b, &b_num)?
+    let mut vs = Vec::with_capacity(sources.len());
+    for s in sources {
+        let num = |t: usize| s.first + t as u32;
+        vs.push(read_velocity(s.cache, &num)?);
+    }
+    let vel = if vs.iter().all(Option::is_some) {
+        let vs: Vec<[Field4; 3]> = vs.into_iter().flatten().collect();
+        Some(carry_source_vectors(be, sources, &vs)?)
     } else {
-        va.clone()
+        None
     };
-    let vel = match (&va, &vb) {
-        (Some(va), Some(vb)) => Some(carry_vectors(be, va, vb, ua, side_b, alpha)?),
-        _ => None,
-    };
-    // Particles: each take's, carried to the in-between along u_α, in proportion.
-    let carried = carry_takes_particles(takes, ua, two_way, alpha, d, &a_num, &b_num)?;
+    // Particles: each take's, carried to the in-between, in proportion.
+    let carried = carry_sources_particles(sources, d)?;
     // The nearer take's frames: its voxel size (Blender checks it), flags and fixed grids.
     let mut wanted = vec!["flags"];
     wanted.extend(VDB_FIXED);
@@ -702,30 +780,26 @@ pub struct FrameParticles {
     pub vel: Option<Vec<[f32; 3]>>,
 }
 
-/// Both takes' particles carried to the in-between's frames.
-fn carry_takes_particles(
-    takes: &Takes<'_>,
-    ua: &VecField4,
-    two_way: bool,
-    alpha: f32,
-    d: Dims,
-    a_num: &(dyn Fn(usize) -> u32 + Sync),
-    b_num: &(dyn Fn(usize) -> u32 + Sync),
-) -> Result<Vec<FrameParticles>> {
+/// Each source's particles carried to the in-between's frames, in its weight's share.
+fn carry_sources_particles(sources: &[Source<'_>], d: Dims) -> Result<Vec<FrameParticles>> {
     let mut out = vec![FrameParticles::default(); d.nt];
-    // One-way, the in-between is A's material alone: A's particles, all of them.
-    let sides: Vec<(&BlenderCache, &(dyn Fn(usize) -> u32 + Sync), Side)> = if two_way {
-        vec![(takes.a, a_num, Side::A), (takes.b, b_num, Side::B)]
-    } else {
-        vec![(takes.a, a_num, Side::AOnly)]
-    };
-    for (cache, num, side) in sides {
-        if side.share(alpha) == 0.0 {
+    for src in sources {
+        if src.weight <= 0.0 {
             continue;
         }
         for t in 0..d.nt {
-            let (parts, vel) = cache.particles(num(t), [d.nx, d.ny, d.nz])?;
-            for m in carry_particles(&parts, vel.as_deref(), t, ua, side, alpha) {
+            let (parts, vel) = src
+                .cache
+                .particles(src.first + t as u32, [d.nx, d.ny, d.nz])?;
+            let carried = carry_particles_scaled(
+                &parts,
+                vel.as_deref(),
+                t,
+                src.field,
+                -src.scale,
+                src.weight as f64,
+            );
+            for m in carried {
                 let o = &mut out[m.frame];
                 o.pos.push(m.pos);
                 o.flag.push(m.flag);
@@ -744,6 +818,39 @@ fn carry_takes_particles(
         }
     }
     Ok(out)
+}
+
+/// Vector grids carried like ψ from many takes: each component of source `k`'s `vs[k]`
+/// sampled where its material came from, `v_k(q + scale_k·field_k(q))`, and blended by the
+/// weights (for a pair, [`carry_vectors`]).
+fn carry_source_vectors<B: Backend>(
+    be: &B,
+    sources: &[Source<'_>],
+    vs: &[[Field4; 3]],
+) -> Result<[Field4; 3]> {
+    let d = vs[0][0].dims();
+    let mut out = Vec::with_capacity(3);
+    for k in 0..3 {
+        let mut acc: Option<(B::Scalar, f32)> = None;
+        for (src, v) in sources.iter().zip(vs) {
+            let gu = be.lend_vector(src.field)?;
+            let (gv, _) = be.lend_frames(&v[k], 0..d.nt)?;
+            let mut w = be.scalar(d)?;
+            be.warp(&gv, &gu, -src.scale, &mut w);
+            acc = Some(match acc {
+                None => (w, src.weight),
+                Some((a, sum)) => {
+                    let total = sum + src.weight;
+                    let mut o = be.scalar(d)?;
+                    be.blend(&a, &w, src.weight / total, &mut o);
+                    (o, total)
+                }
+            });
+        }
+        let (made, _) = acc.ok_or_else(|| Error::invalid("no take with weight"))?;
+        out.push(be.download_scalar_owned(made)?);
+    }
+    Ok(out.try_into().expect("three components"))
 }
 
 /// Whose particles are carried.
@@ -811,8 +918,20 @@ pub fn carry_particles(
     side: Side,
     alpha: f32,
 ) -> Vec<Carried> {
+    carry_particles_scaled(parts, vel, t, ua, side.step(alpha), side.share(alpha))
+}
+
+/// [`carry_particles`] along any field: a particle at `p` lands at the `q` with
+/// `q = p + s·field(q)`, a `share` of them kept (evenly).
+pub fn carry_particles_scaled(
+    parts: &Particles,
+    vel: Option<&[[f32; 3]]>,
+    t: usize,
+    ua: &VecField4,
+    s: f32,
+    share: f64,
+) -> Vec<Carried> {
     let d = ua.dims();
-    let (share, s) = (side.share(alpha), side.step(alpha));
     parts
         .pos
         .par_iter()

@@ -18,7 +18,7 @@ use l0flow_core::io::{atomic, npy, preview};
 use l0flow_core::levelset::volume;
 use l0flow_core::pipeline::{Event, Registration};
 use l0flow_core::space::{self, manifest::Manifest, BuildEvent, Point, Scheme, Space, Store};
-use l0flow_core::{Backend, Dims, Field4, Params, VecField4};
+use l0flow_core::{blender, Backend, Dims, Field4, Params, VecField4};
 
 use super::register::{self, ParamArgs, SolveGrid};
 use super::results::{alpha_name, write_result, Format};
@@ -641,6 +641,54 @@ impl Job for AtJob<'_> {
     }
 }
 
+/// What a point's in-between was made along ([`Space::at_carried`]).
+type Carrying = (Vec<VecField4>, Vec<(usize, f32, usize, f32)>);
+
+/// Each point's in-between and what it was made along, for the whole Blender cache.
+struct AtCarriedJob<'x> {
+    sp: &'x Space<FileStore>,
+    points: &'x [Point],
+    on_made: &'x mut dyn FnMut(usize, Field4, Option<Carrying>, f64) -> anyhow::Result<()>,
+}
+
+impl Job for AtCarriedJob<'_> {
+    type Output = ();
+    fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+        for (k, p) in self.points.iter().enumerate() {
+            let t0 = Instant::now();
+            let (f, fields, takes) = self.sp.at_carried(be, p)?;
+            (self.on_made)(k, f, Some((fields, takes)), t0.elapsed().as_secs_f64())?;
+        }
+        Ok(())
+    }
+}
+
+/// The space's takes as whole Blender caches of the output's format, when every take is
+/// one (`--format uni` for UNI caches, `vdb` for OpenVDB ones) and the scheme carries the
+/// particles of every point asked for.
+fn whole_caches(
+    sp: &Space<FileStore>,
+    format: Format,
+    weights: &[Vec<f32>],
+) -> Option<Vec<blender::BlenderCache>> {
+    let want = match format {
+        Format::Uni => blender::CacheFormat::Uni,
+        Format::Vdb => blender::CacheFormat::OpenVdb,
+        _ => return None,
+    };
+    let caches: Vec<blender::BlenderCache> = sp
+        .store
+        .file
+        .takes
+        .iter()
+        .map(|t| blender::BlenderCache::find(&t.path).filter(|c| c.format == want))
+        .collect::<Option<_>>()?;
+    let carried = weights
+        .iter()
+        .all(|w| w.iter().filter(|&&x| x > 0.0).count() <= 2 || sp.scheme == Scheme::Nearest);
+    carried.then_some(caches)
+}
+
 fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
     let points: Vec<Point> =
         a.at.iter()
@@ -679,8 +727,28 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         .iter()
         .map(|t| t.as_ref().map(volume::frame_volumes))
         .collect();
+    let caches = whole_caches(&sp, a.format, &weights);
+    if caches.is_none() && matches!(a.format, Format::Uni | Format::Vdb) && v != Verbosity::Quiet {
+        let takes_are = sp
+            .store
+            .file
+            .takes
+            .iter()
+            .all(|t| blender::BlenderCache::find(&t.path).is_some());
+        if takes_are {
+            eprintln!(
+                "l0flow: note: writing the level set alone (Blender meshes it without \
+                 particles): whole caches need every take in the output's format and, between \
+                 three or more takes, the nearest scheme"
+            );
+        }
+    }
     let mut report = Vec::new();
-    let mut on_made = |k: usize, mut field: Field4, seconds: f64| -> anyhow::Result<()> {
+    let mut on_made = |k: usize,
+                       mut field: Field4,
+                       carrying: Option<Carrying>,
+                       seconds: f64|
+     -> anyhow::Result<()> {
         let p = &points[k];
         let w = &weights[k];
         let live: Vec<usize> = (0..n).filter(|&i| w[i] > 0.0).collect();
@@ -692,7 +760,58 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         let want = space::weighted_volumes(&vols, w);
         let offsets = (keep && live.len() > 1)
             .then(|| volume::keep_volume(&mut field, &want, volume::MAX_SHIFT));
-        let written = write_point(&a.output, a.format, p, &field, first, only.clone())?;
+        let (written, cache_report) = match (&caches, carrying) {
+            (Some(caches), Some((fields, takes))) => {
+                let sources: Vec<blender::Source<'_>> = takes
+                    .iter()
+                    .map(|&(i, weight, f, scale)| blender::Source {
+                        cache: &caches[i],
+                        first,
+                        weight,
+                        field: &fields[f],
+                        scale,
+                    })
+                    .collect();
+                let near = (0..sources.len()).fold(0, |m, k| {
+                    if sources[k].weight > sources[m].weight {
+                        k
+                    } else {
+                        m
+                    }
+                });
+                let name = p.folder_name();
+                let scratch = a.output.join(format!(".{name}.partial"));
+                let _ = std::fs::remove_dir_all(&scratch);
+                let be = l0flow_core::cpu::CpuBackend;
+                let r = blender::write_whole_cache_of(
+                    &be,
+                    &scratch,
+                    &sources,
+                    near,
+                    first,
+                    &field,
+                    only.clone(),
+                );
+                let r = match r {
+                    Ok(r) => r,
+                    Err(e) => {
+                        let _ = std::fs::remove_dir_all(&scratch);
+                        return Err(e.into());
+                    }
+                };
+                let to = a.output.join(&name);
+                if to.exists() {
+                    std::fs::remove_dir_all(&to)?;
+                }
+                std::fs::rename(&scratch, &to)
+                    .with_context(|| format!("{}: cannot write", to.display()))?;
+                (to.join("data"), Some(r))
+            }
+            _ => (
+                write_point(&a.output, a.format, p, &field, first, only.clone())?,
+                None,
+            ),
+        };
         let made = match live.len() {
             1 => "take".to_string(),
             2 => "pair".to_string(),
@@ -719,17 +838,30 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
             "volume_before_keep": before,
             "volume_target": want,
             "level_set_offsets": offsets,
+            "blender_cache": cache_report,
         }));
         Ok(())
     };
-    with_backend(
-        backend,
-        AtJob {
-            sp: &sp,
-            points: &points,
-            on_made: &mut on_made,
-        },
-    )?;
+    if caches.is_some() {
+        with_backend(
+            backend,
+            AtCarriedJob {
+                sp: &sp,
+                points: &points,
+                on_made: &mut on_made,
+            },
+        )?;
+    } else {
+        let mut plain = |k: usize, f: Field4, seconds: f64| on_made(k, f, None, seconds);
+        with_backend(
+            backend,
+            AtJob {
+                sp: &sp,
+                points: &points,
+                on_made: &mut plain,
+            },
+        )?;
+    }
     let name = match a.output_frames {
         None => "space_at.json".to_string(),
         Some(r) => format!("space_at_{:04}-{:04}.json", r.first, r.last),

@@ -295,6 +295,100 @@ impl<S: Store> Space<S> {
         }
     }
 
+    /// [`Space::at`] with what the in-between was made along, for carrying the takes'
+    /// particles into it ([`crate::blender::write_whole_cache_of`]): for each take with
+    /// weight, `(take, weight, field, scale)` — the in-between's material at `q` came from
+    /// the take's `q + scale·fields[field](q)`. A take's own point carries it unmoved, a
+    /// pair along its carried flow, three or more takes (the nearest scheme) along each
+    /// take's carried displacement; the other schemes merge several results, which no one
+    /// displacement describes.
+    #[allow(clippy::type_complexity)]
+    pub fn at_carried<B: Backend>(
+        &self,
+        be: &B,
+        at: &Point,
+    ) -> Result<(Field4, Vec<VecField4>, Vec<(usize, f32, usize, f32)>)> {
+        let w = self.weights(at)?;
+        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+        match live.len() {
+            0 => Err(Error::invalid(format!("point {at}: no take has weight"))),
+            1 => {
+                let take = self.store.take(live[0])?.into_owned();
+                let zero = VecField4::zeros(take.dims());
+                Ok((take, vec![zero], vec![(live[0], 1.0, 0, 0.0)]))
+            }
+            2 => {
+                let (i, j) = (live[0], live[1]);
+                let alpha = w[j] / (w[i] + w[j]);
+                let (a, b) = (self.store.take(i)?, self.store.take(j)?);
+                let (u12, u21) = (self.store.flow(i, j)?, self.store.flow(j, i)?);
+                let (psi, ua) =
+                    interpolate::interpolate_carried(be, &a, &b, &u12, Some(&u21), alpha)?;
+                Ok((
+                    psi,
+                    vec![ua],
+                    vec![(i, 1.0 - alpha, 0, -alpha), (j, alpha, 0, 1.0 - alpha)],
+                ))
+            }
+            _ if self.scheme == Scheme::Nearest => self.nearest_carried(be, &w),
+            _ => Err(Error::invalid(format!(
+                "point {at}: its in-between by the {} scheme merges several, which no one \
+                 displacement carries particles along: use the nearest scheme for whole \
+                 Blender caches",
+                self.scheme
+            ))),
+        }
+    }
+
+    /// The nearest scheme's in-between at weights `w` and each take's carried displacement.
+    #[allow(clippy::type_complexity)]
+    fn nearest_carried<B: Backend>(
+        &self,
+        be: &B,
+        w: &[f32],
+    ) -> Result<(Field4, Vec<VecField4>, Vec<(usize, f32, usize, f32)>)> {
+        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
+        let takes: Vec<Cow<'_, Field4>> = live
+            .iter()
+            .map(|&i| self.store.take(i))
+            .collect::<Result<_>>()?;
+        let d = takes[0].dims();
+        if let Some(k) = takes.iter().position(|t| t.dims() != d) {
+            return Err(Error::invalid(format!(
+                "take {} is {} but take {} is {}: a space's takes share one grid",
+                live[k] + 1,
+                takes[k].dims(),
+                live[0] + 1,
+                d
+            )));
+        }
+        let lent: Vec<_> = takes
+            .iter()
+            .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
+            .collect::<Result<_>>()?;
+        let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
+        let wl: Vec<f32> = live.iter().map(|&i| w[i]).collect();
+        let b = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
+        let (land, flows) = self.base_flows(be, &live, &wl, b, d)?;
+        let mut splat = be.splat_fields(d, takes[b].max_value(), live.len())?;
+        be.splat_key(&mut splat, psi[b], &land, 1.0, Frames::whole(d.nt));
+        let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
+        be.splat_carry(&mut splat, psi[b], &land, &carried, ACCEPT);
+        let mut acc = None;
+        let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
+        let mut fields = Vec::with_capacity(live.len());
+        for k in 0..live.len() {
+            let scratch = (&mut e, &mut fb);
+            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
+            // ψ_k was sampled at q + ẽ_k(q): that is where take k's material came from.
+            fields.push(be.download_vector(&e)?);
+            acc = Some(blend_in(be, acc, warped, wl[k], d)?);
+        }
+        let made = be.download_scalar_owned(acc.expect("three or more takes").0)?;
+        let entries = (0..live.len()).map(|k| (live[k], wl[k], k, 1.0)).collect();
+        Ok((made, fields, entries))
+    }
+
     /// The two-way material in-between of takes `i` and `j` at weight `alpha` of `j`:
     /// `interpolate` with A the earlier take of the space, B the later.
     pub fn pair<B: Backend>(&self, be: &B, i: usize, j: usize, alpha: f32) -> Result<Field4> {

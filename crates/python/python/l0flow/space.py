@@ -68,9 +68,7 @@ def _flags(options: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def _frames(frames: Any) -> str | None:
-    if frames is None:
-        return None
+def _frames(frames: tuple[int, int] | str) -> str:
     if isinstance(frames, str):
         return frames
     first, last = frames
