@@ -72,11 +72,14 @@ def fix_manta():
 
 
 # A drop falling into a pool, as the bundled droplets pair: take A's drop is a sphere left
-# of centre, take B's an upright ellipsoid right of it and higher. Blender units, the
+# of centre, take B's an upright ellipsoid right of it and higher, take C's A's started
+# lower. Blender units, the
 # domain the default 2 m cube.
 TAKES = {
     "A": {"centre": (-0.3, 0.0, 0.5), "radius": 0.22, "scale": (1.0, 1.0, 1.0)},
     "B": {"centre": (0.24, -0.16, 0.6), "radius": 0.19, "scale": (0.8, 0.8, 1.5)},
+    # A third take for parameter spaces: A's drop, starting lower.
+    "C": {"centre": (-0.3, 0.0, 0.2), "radius": 0.22, "scale": (1.0, 1.0, 1.0)},
 }
 
 

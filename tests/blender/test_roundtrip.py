@@ -103,6 +103,38 @@ def test_the_openvdb_inbetween_meshes_between_the_takes(vdb_scene, tmp_path):
     assert np.array_equal(ours, cli)
 
 
+def test_a_point_of_a_space_of_three_domains_meshes_among_them(scene, tmp_path_factory):
+    """The take at (0.25, 0.25) between A at (0, 0), B at (1, 0) and C at (0, 1): its
+    cache carries all three takes' particles (the nearest scheme), and Blender's mesh of
+    it has one pool and one drop, inside the range of the three takes'."""
+    root, a, b = scene
+    croot = tmp_path_factory.mktemp("blender_c")
+    c = h.add_take("Take C", "C", RES, FRAMES, str(croot / "C"))
+    new = lb.make_space_inbetween({(0, 0): a, (1, 0): b, (0, 1): c}, (0.25, 0.25),
+                                  result_name="Space point", bake_mesh_too=True)
+    cache = bpy.path.abspath(lb.fluid_modifier(new).domain_settings.cache_directory)
+    for f in range(1, FRAMES + 1):
+        for stem in ("phi", "pp", "flags"):
+            assert os.path.isfile(os.path.join(cache, "data", f"{stem}_{f:04d}.uni")), (stem, f)
+    space = l0flow.Space(os.path.join(cache, "l0flow", "space"))
+    assert space.complete and len(space.points) == 3
+    assert np.allclose(space.weights((0.25, 0.25)), [0.5, 0.25, 0.25])
+    takes = [str(root / "A"), str(root / "B"), str(croot / "C")]
+    ps = [h.pieces(mesh_file(t, MIDDLE)) for t in takes]
+    pm = h.pieces(mesh_file(cache, MIDDLE))
+    print("pieces A", ps[0], "B", ps[1], "C", ps[2], "space point", pm)
+    vols = [sum(p[0] for p in q) for q in ps]
+    vm = sum(p[0] for p in pm)
+    assert min(vols) * 0.98 <= vm <= max(vols) * 1.02, (vols, vm)
+    drops = [q[1] for q in ps if len(q) > 1]
+    assert len(pm) == 2, pm  # one pool, one drop: no ghost of any take's drop
+    for k in range(3):
+        lo = min(d[1][k] for d in drops) - CELL
+        hi = max(d[1][k] for d in drops) + CELL
+        assert lo <= pm[1][1][k] <= hi, (k, drops, pm[1])
+    assert min(d[0] for d in drops) * 0.95 <= pm[1][0] <= max(d[0] for d in drops) * 1.05
+
+
 def test_its_level_set_is_l0flow_interpolate(scene, tmp_path):
     root, a, b = scene
     new = bpy.data.objects.get("In-between") or lb.make_inbetween(a, b, alpha=0.5)

@@ -16,6 +16,14 @@ scene's obstacles), so Blender's *Bake Mesh* meshes it as it meshes its own take
 registrations are kept in the new cache folder's ``l0flow/``: another α for the same takes
 does not register again.
 
+A wedge of baked domains — takes at points of one or two parameters — gives the take at
+any point between them (:func:`make_space_inbetween`, an :class:`l0flow.Space` built in
+the new cache folder's ``l0flow/space``)::
+
+    corners = {(0, 0): bpy.data.objects["s0_h0"], (1, 0): bpy.data.objects["s1_h0"],
+               (0, 1): bpy.data.objects["s0_h1"], (1, 1): bpy.data.objects["s1_h1"]}
+    mid = lb.make_space_inbetween(corners, (0.5, 0.5), bake_mesh_too=True)
+
 Errors are :class:`BlenderError` (a ``ValueError``) with a message for a report; nothing
 is written before the takes are checked.
 """
@@ -26,9 +34,10 @@ import json
 import os
 import shutil
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Mapping, Sequence
 
 from . import _l0flow as _core
+from .space import Space
 
 
 class BlenderError(ValueError):
@@ -182,15 +191,7 @@ def write_inbetween_cache(a: Take, b: Take, alpha: float, cache: str,
     check_pair(a, b)
     if not 0.0 <= alpha <= 1.0:
         raise BlenderError(f"alpha {alpha} is outside [0, 1]")
-    created = not os.path.exists(cache)
-    try:
-        os.makedirs(cache, exist_ok=True)
-        probe = os.path.join(cache, ".l0flow-write-test")
-        with open(probe, "w"):
-            pass
-        os.remove(probe)
-    except OSError as e:
-        raise BlenderError(f"cannot write the cache folder {cache}: {e.strerror or e}") from e
+    created = _writable(cache)
     work = os.path.join(cache, "l0flow")
     out = os.path.join(work, "out")
     try:
@@ -206,15 +207,118 @@ def write_inbetween_cache(a: Take, b: Take, alpha: float, cache: str,
         else:
             shutil.rmtree(out, ignore_errors=True)
         raise
-    made = os.path.join(out, f"alpha_{alpha:.2f}")
     # Only now, with the whole in-between made, is the cache's old content replaced.
+    _replace_cache(cache, os.path.join(out, f"alpha_{alpha:.2f}"))
+    shutil.rmtree(out, ignore_errors=True)
+    return report
+
+
+def _replace_cache(cache: str, made: str) -> None:
+    """Moves a made cache folder's ``data/`` and ``config/`` into ``cache``, replacing its
+    old ``data/``, ``config/`` and ``mesh/``."""
     for part in ("data", "config", "mesh"):
         shutil.rmtree(os.path.join(cache, part), ignore_errors=True)
     for part in ("data", "config"):
         if os.path.isdir(os.path.join(made, part)):
             shutil.move(os.path.join(made, part), os.path.join(cache, part))
+
+
+def _writable(cache: str) -> bool:
+    """Makes ``cache`` (if it is not there) and checks it can be written; whether it was
+    made here."""
+    created = not os.path.exists(cache)
+    try:
+        os.makedirs(cache, exist_ok=True)
+        probe = os.path.join(cache, ".l0flow-write-test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as e:
+        raise BlenderError(f"cannot write the cache folder {cache}: {e.strerror or e}") from e
+    return created
+
+
+def write_space_cache(takes: Sequence[tuple[Any, Take]], at: Any, cache: str,
+                      progress: bool = False) -> dict[str, Any]:
+    """Writes the in-between at the point ``at`` of baked takes at points (``(point,
+    Take)`` pairs; one or two parameters) as a Blender cache folder ``cache``, building
+    their parameter space in ``cache/l0flow/space`` first unless it is there for the same
+    takes. Returns the point's report (``l0flow space at``'s)."""
+    if len(takes) < 2:
+        raise BlenderError("a parameter space needs two takes or more")
+    first = takes[0][1]
+    for _, t in takes[1:]:
+        check_pair(first, t)
+    created = _writable(cache)
+    work = os.path.join(cache, "l0flow")
+    folder, out = os.path.join(work, "space"), os.path.join(work, "out")
+    stamp = os.path.join(work, "space_takes.json")
+    want = [[list(p) if isinstance(p, (tuple, list)) else [p], t.cache] for p, t in takes]
+    try:
+        os.makedirs(work, exist_ok=True)
+        try:
+            with open(stamp) as f:
+                same = json.load(f) == want
+        except (OSError, ValueError):
+            same = False
+        if not same:
+            # Other takes than the space there was built of: build afresh.
+            shutil.rmtree(folder, ignore_errors=True)
+            with open(stamp, "w") as f:
+                json.dump(want, f)
+        sp = Space.build(folder, [(p, t.data) for p, t in takes],
+                         frames=(first.frame_start, first.frame_end), progress=progress)
+        shutil.rmtree(out, ignore_errors=True)
+        report = sp.at(at, out=out, format="vdb" if first.data_format == "OPENVDB" else "uni")
+    except BaseException:
+        if created:
+            shutil.rmtree(cache, ignore_errors=True)
+        else:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    point = report["points"][0]
+    _replace_cache(cache, os.path.dirname(point["written"]))
     shutil.rmtree(out, ignore_errors=True)
     return report
+
+
+def make_space_inbetween(takes: Mapping[Any, Any], at: Any, result_name: str = "Space point",
+                         bake_mesh_too: bool = False, cache_directory: str | None = None,
+                         progress: bool = False):
+    """Makes the domain of the take at the point ``at`` between baked liquid domains
+    (``takes`` maps each domain's point — a number, or ``(s, h)`` — to the domain object).
+
+    The new domain copies the settings of the take nearest the point (the largest
+    weight); its cache folder is ``cache_directory`` or a folder named after it beside that
+    take's cache. With ``bake_mesh_too`` Blender's mesh is baked as well. Returns the new
+    object."""
+    bpy = _bpy()
+    items = list(takes.items())
+    checked = [(p, take(obj)) for p, obj in items]
+    if len(checked) < 2:
+        raise BlenderError("a parameter space needs two takes or more")
+    for _, t in checked[1:]:
+        check_pair(checked[0][1], t)
+    # The nearest take, by the space's weights once it is built: first by distance.
+    def dist(p):
+        pp = p if isinstance(p, (tuple, list)) else (p,)
+        aa = at if isinstance(at, (tuple, list)) else (at,)
+        return sum((float(x) - float(y)) ** 2 for x, y in zip(pp, aa))
+    k = min(range(len(items)), key=lambda i: dist(items[i][0]))
+    near_obj, near = items[k][1], checked[k][1]
+    name = result_name.strip() or "Space point"
+    cache = os.path.abspath(cache_directory or os.path.join(
+        os.path.dirname(near.cache.rstrip(os.sep)), bpy.path.clean_name(name)))
+    for _, t in checked:
+        if os.path.abspath(t.cache) == cache:
+            raise BlenderError(f"the in-between's cache folder {cache} is {t.name}'s")
+    report = write_space_cache(checked, at, cache, progress)
+    w = report["points"][0]["weights"]
+    heaviest = max(range(len(w)), key=lambda i: w[i])
+    new = new_domain(items[heaviest][1] if w else near_obj, name, cache)
+    if bake_mesh_too:
+        bake_mesh(new)
+    return new
 
 
 def new_domain(obj_a, name: str, cache: str):
