@@ -6,12 +6,18 @@ the in-between as a whole Blender cache (level set, FLIP particles, velocities),
 *Bake Mesh* meshes it as Blender meshes its own bakes. The work is the l0flow library's
 (``l0flow.blender``), bundled as a wheel; from the UI the registrations run off Blender's
 main thread with progress in the status bar, and Esc cancels.
+
+Its *Parameter space* sub-panel makes the take at a point between several baked domains
+(a wedge along one parameter, or takes over two): list the domains with their points, pick
+the point, *Make Space Point*. The space (every take registered onto every other) is kept
+in the new cache folder, so another point of the same domains registers nothing.
 """
 
 import os
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.props import (BoolProperty, CollectionProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
 
 from .worker import InbetweenJob
 
@@ -157,6 +163,135 @@ class L0FLOW_OT_make_inbetween(bpy.types.Operator):
         self._stop(context)
 
 
+def _liquid_poll(self, obj):
+    return _is_liquid_domain(obj)
+
+
+class L0FLOW_SpaceTake(bpy.types.PropertyGroup):
+    """One baked domain of a parameter space and its point."""
+
+    domain: PointerProperty(name="Domain", type=bpy.types.Object, poll=_liquid_poll,
+                            description="A baked liquid domain")
+    s: FloatProperty(name="s", default=0.0, description="The take's first parameter")
+    h: FloatProperty(name="h", default=0.0, description="Its second (two-parameter spaces)")
+
+
+class L0FLOW_SpaceSettings(bpy.types.PropertyGroup):
+    """The scene's parameter space: its domains, the point asked for."""
+
+    takes: CollectionProperty(type=L0FLOW_SpaceTake)
+    two_parameters: BoolProperty(name="Two parameters", default=True,
+                                 description="Points (s, h); off: points s on a line")
+    s: FloatProperty(name="s", default=0.5, description="The point's first parameter")
+    h: FloatProperty(name="h", default=0.5, description="The point's second parameter")
+    result_name: StringProperty(name="Name", default="Space point",
+                                description="The new domain's name")
+    bake_mesh: BoolProperty(name="Bake mesh", default=True,
+                            description="Bake Blender's mesh of the point once its cache is written")
+
+
+def _parse_point(text: str) -> tuple:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise _lb().BlenderError(f"point {text!r}: write s or s,h (numbers)") from None
+    if len(values) not in (1, 2):
+        raise _lb().BlenderError(f"point {text!r}: a space has one or two parameters")
+    return values
+
+
+def _parse_takes(text: str) -> dict:
+    """``"Domain=s[,h];Other=s[,h]"`` as {point: object}."""
+    takes = {}
+    for item in filter(None, (x.strip() for x in text.split(";"))):
+        name, eq, at = item.rpartition("=")
+        if not eq:
+            raise _lb().BlenderError(f"take {item!r}: write Domain=s or Domain=s,h")
+        ob = bpy.data.objects.get(name)
+        if ob is None:
+            raise _lb().BlenderError(f"no object named {name!r} for the take at {at}")
+        takes[_parse_point(at)] = ob
+    return takes
+
+
+class L0FLOW_OT_make_space_point(bpy.types.Operator):
+    """Make a new liquid domain holding the take at a point between baked domains"""
+
+    bl_idname = "l0flow.make_space_point"
+    bl_label = "Make Space Point"
+    bl_options = {"REGISTER", "UNDO"}
+
+    takes: StringProperty(name="Takes",
+                          description="The domains and their points: Domain=s,h;Other=s,h")
+    point: StringProperty(name="Point", default="0.5,0.5", description="s or s,h")
+    result_name: StringProperty(name="Name", default="Space point")
+    bake_mesh: BoolProperty(name="Bake mesh", default=False)
+
+    def execute(self, context):
+        lb = _lb()
+        try:
+            takes = _parse_takes(self.takes)
+            new = lb.make_space_inbetween(takes, _parse_point(self.point),
+                                          result_name=self.result_name,
+                                          bake_mesh_too=self.bake_mesh)
+        except BaseException as e:  # reports, never tracebacks
+            self.report({"ERROR"}, str(e) or type(e).__name__)
+            return {"CANCELLED"}
+        for ob in context.view_layer.objects:
+            ob.select_set(False)
+        new.select_set(True)
+        context.view_layer.objects.active = new
+        self.report({"INFO"}, f"{new.name}: the take at {self.point}")
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        # Building a space registers every take onto every other: the status bar says so
+        # while Blender waits (the space is kept: the next point of the same takes is quick).
+        context.workspace.status_text_set("l0flow: building the parameter space…")
+        try:
+            return self.execute(context)
+        finally:
+            context.workspace.status_text_set(None)
+
+
+class L0FLOW_OT_space_take_add(bpy.types.Operator):
+    """Add a domain to the parameter space (the active one, if it is a liquid domain)"""
+
+    bl_idname = "l0flow.space_take_add"
+    bl_label = "Add Take"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        t = context.scene.l0flow_space.takes.add()
+        if _is_liquid_domain(context.object):
+            t.domain = context.object
+        return {"FINISHED"}
+
+
+class L0FLOW_OT_space_take_remove(bpy.types.Operator):
+    """Remove a domain from the parameter space"""
+
+    bl_idname = "l0flow.space_take_remove"
+    bl_label = "Remove Take"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(default=-1)
+
+    def execute(self, context):
+        takes = context.scene.l0flow_space.takes
+        if 0 <= self.index < len(takes):
+            takes.remove(self.index)
+        return {"FINISHED"}
+
+
+def space_arguments(sp) -> tuple[str, str]:
+    """The panel's space as the operator's ``takes`` and ``point``."""
+    def at(s, h):
+        return f"{s!r},{h!r}" if sp.two_parameters else f"{s!r}"
+    takes = ";".join(f"{t.domain.name}={at(t.s, t.h)}" for t in sp.takes if t.domain)
+    return takes, at(sp.s, sp.h)
+
+
 class L0FLOW_PT_inbetween(bpy.types.Panel):
     """In the Physics tab of a liquid domain."""
 
@@ -189,16 +324,56 @@ class L0FLOW_PT_inbetween(bpy.types.Panel):
         op.bake_mesh = s.bake_mesh
 
 
-CLASSES = (L0FLOW_Settings, L0FLOW_OT_make_inbetween, L0FLOW_PT_inbetween)
+class L0FLOW_PT_space(bpy.types.Panel):
+    """The take at a point between several baked domains."""
+
+    bl_label = "Parameter space"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "physics"
+    bl_parent_id = "L0FLOW_PT_inbetween"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        sp = context.scene.l0flow_space
+        col = self.layout.column()
+        col.prop(sp, "two_parameters")
+        for i, t in enumerate(sp.takes):
+            row = col.row(align=True)
+            row.prop(t, "domain", text="")
+            row.prop(t, "s")
+            if sp.two_parameters:
+                row.prop(t, "h")
+            row.operator(L0FLOW_OT_space_take_remove.bl_idname, text="", icon="X").index = i
+        col.operator(L0FLOW_OT_space_take_add.bl_idname, icon="ADD")
+        row = col.row(align=True)
+        row.prop(sp, "s", text="Point s")
+        if sp.two_parameters:
+            row.prop(sp, "h", text="h")
+        col.prop(sp, "result_name")
+        col.prop(sp, "bake_mesh")
+        takes, point = space_arguments(sp)
+        row = col.row()
+        row.enabled = sum(1 for t in sp.takes if t.domain) >= 2
+        op = row.operator(L0FLOW_OT_make_space_point.bl_idname)
+        op.takes, op.point = takes, point
+        op.result_name, op.bake_mesh = sp.result_name, sp.bake_mesh
+
+
+CLASSES = (L0FLOW_Settings, L0FLOW_OT_make_inbetween, L0FLOW_PT_inbetween,
+           L0FLOW_SpaceTake, L0FLOW_SpaceSettings, L0FLOW_OT_make_space_point,
+           L0FLOW_OT_space_take_add, L0FLOW_OT_space_take_remove, L0FLOW_PT_space)
 
 
 def register():
     for c in CLASSES:
         bpy.utils.register_class(c)
     bpy.types.Object.l0flow = PointerProperty(type=L0FLOW_Settings)
+    bpy.types.Scene.l0flow_space = PointerProperty(type=L0FLOW_SpaceSettings)
 
 
 def unregister():
+    del bpy.types.Scene.l0flow_space
     del bpy.types.Object.l0flow
     for c in reversed(CLASSES):
         bpy.utils.unregister_class(c)

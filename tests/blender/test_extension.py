@@ -107,6 +107,52 @@ def test_make_inbetween_from_a_script(scene, tmp_path):
     assert os.path.getmtime(os.path.join(flows, "a2b.npz")) == stamp
 
 
+def test_a_space_point_from_the_panel_and_a_script(scene):
+    """The Parameter space sub-panel's takes as the operator's arguments, and the point
+    half-way along a line of two domains: the pair in-between, the same level set as
+    Make In-between's at α = 0.5."""
+    import importlib
+
+    root, a, b = scene
+    ext = importlib.import_module(MODULE)
+    sp = bpy.context.scene.l0flow_space
+    bpy.context.view_layer.objects.active = a
+    assert bpy.ops.l0flow.space_take_add() == {"FINISHED"}
+    bpy.context.view_layer.objects.active = b
+    assert bpy.ops.l0flow.space_take_add() == {"FINISHED"}
+    sp.takes[1].s = 1.0
+    sp.two_parameters = False
+    sp.s = 0.5
+    takes, point = ext.space_arguments(sp)
+    assert (takes, point) == ("Take A=0.0;Take B=1.0", "0.5")
+    r = bpy.ops.l0flow.make_space_point(takes=takes, point=point, result_name="Space point",
+                                        bake_mesh=True)
+    assert r == {"FINISHED"}
+    new = bpy.data.objects["Space point"]
+    cache = bpy.path.abspath(new.modifiers["Fluid"].domain_settings.cache_directory)
+    assert os.path.isdir(os.path.join(cache, "l0flow", "space"))
+    for f in range(1, FRAMES + 1):
+        assert os.path.isfile(os.path.join(cache, "data", f"pp_{f:04d}.uni")), f
+        assert os.path.isfile(os.path.join(cache, "mesh", f"fluid_mesh_{f:04d}.bobj.gz")), f
+    import l0flow
+
+    # The same level set as the two-take operator's in-between at α = 0.5.
+    assert bpy.ops.l0flow.make_inbetween(take_a=a.name, take_b=b.name, alpha=0.5,
+                                         result_name="Pair") == {"FINISHED"}
+    pair = bpy.path.abspath(bpy.data.objects["Pair"].modifiers["Fluid"]
+                            .domain_settings.cache_directory)
+    assert np.array_equal(l0flow.load(os.path.join(cache, "data"), frames=(1, FRAMES)),
+                          l0flow.load(os.path.join(pair, "data"), frames=(1, FRAMES)))
+    # Bad takes are reports.
+    for takes, point, why in (("Take A=0", "0.5", "two takes"),
+                              ("Nope=0;Take B=1", "0.5", "no object"),
+                              ("Take A=0;Take B=1", "2.0", "hull"),
+                              ("Take A=0;Take B=1", "x", "numbers")):
+        with pytest.raises(RuntimeError, match=why):
+            bpy.ops.l0flow.make_space_point(takes=takes, point=point, result_name="Bad point")
+    assert "Bad point" not in bpy.data.objects
+
+
 def test_bad_takes_are_reports_and_write_nothing(scene, tmp_path):
     root, a, b = scene
     before = sorted(os.listdir(root))
