@@ -240,3 +240,22 @@ fn bad_files_are_errors_naming_the_file() {
         .to_string()
         .contains("finite"));
 }
+
+#[test]
+fn corrupt_bytes_anywhere_give_an_error_or_a_frame_never_a_crash() {
+    for name in ["half_blosc", "full_zip"] {
+        let bytes = std::fs::read(data(&format!("blender_vdb/{name}.vdb"))).unwrap();
+        let path = Path::new("corrupt.vdb");
+        // 160 positions spread over the file, each byte set to three patterns.
+        for k in 0..160 {
+            let at = 60 + (bytes.len() - 61) * k / 160;
+            for v in [0x00u8, 0xff, 0x7f] {
+                let mut b = bytes.clone();
+                b[at] = v;
+                if let Err(e) = vdb_fluid::decode(path, &b) {
+                    assert!(e.to_string().contains("corrupt.vdb"), "{e}");
+                }
+            }
+        }
+    }
+}

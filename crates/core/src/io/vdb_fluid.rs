@@ -475,8 +475,37 @@ fn read_points(
         .iter()
         .map(|l| l.2.first().map_or(0, |m| m.size as u64))
         .sum();
-    if total > MAX_POINTS {
-        return Err(r.bad(format!("{total} particles is more than l0flow reads")));
+    // A point costs its file at least a couple of bytes however well it compresses: a
+    // count beyond that is a corrupt header, refused before anything is allocated for it.
+    if total > MAX_POINTS || total > bytes.len() as u64 / 2 {
+        return Err(r.bad(format!(
+            "{total} particles in a file of {} bytes (corrupt?)",
+            bytes.len()
+        )));
+    }
+    // Each paged array holds its values uncompressed in its page: its size is its count's.
+    let mut attr_bytes = vec![0u64; n_attr];
+    for leaf in &per_leaf {
+        for (a, m) in leaf.2.iter().enumerate() {
+            let t = leaf.0[a].storage().ok_or_else(|| {
+                r.bad(format!(
+                    "attribute type {} / {} is not supported",
+                    leaf.0[a].value, leaf.0[a].codec
+                ))
+            })? as u64;
+            let want = if m.uniform {
+                t
+            } else {
+                m.size as u64 * m.stride as u64 * t
+            };
+            if m.paged && m.bytes != want {
+                return Err(r.bad(format!(
+                    "an attribute array of {} values holds {} bytes",
+                    m.size, m.bytes
+                )));
+            }
+            attr_bytes[a] += want;
+        }
     }
     // Passes 2 … n+1: the page headers of each paged attribute stream.
     let mut pages: Vec<Vec<Page>> = (0..n_attr).map(|_| Vec::new()).collect();
@@ -499,6 +528,9 @@ fn read_points(
                 };
                 if compressed == 0 || uncompressed <= 0 {
                     return Err(r.bad("an empty attribute page"));
+                }
+                if uncompressed as u64 > attr_bytes[a] {
+                    return Err(r.bad("an attribute page larger than its arrays"));
                 }
                 pages[a].push(Page {
                     compressed,
