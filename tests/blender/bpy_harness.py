@@ -91,9 +91,12 @@ def liquid_scene(frames=12, fps=12):
     return sc
 
 
-def add_take(name, take, res, frames, cache, fmt="UNI", resumable=True):
-    """A liquid domain with its pool and drop (flow objects), baked data and mesh into
-    ``cache``. The cache folder is set last: changing a Fluid setting of a domain that
+def add_take(name, take, res, frames, cache, fmt="UNI", resumable=True, mesh=True,
+             vdb_depth=None, vdb_compress=None):
+    """A liquid domain with its pool and drop (flow objects), baked data (and, with
+    ``mesh``, its mesh) into ``cache``; OpenVDB at Blender's default depth and compression
+    unless ``vdb_depth`` ('16', '32') or ``vdb_compress`` ('BLOSC', 'ZIP', 'NONE') say
+    otherwise. The cache folder is set last: changing a Fluid setting of a domain that
     points at a bake deletes it."""
     sc = bpy.context.scene
     bpy.ops.mesh.primitive_cube_add(size=2.0, location=(0, 0, 0))
@@ -109,8 +112,12 @@ def add_take(name, take, res, frames, cache, fmt="UNI", resumable=True):
     ds.time_scale = 0.5
     ds.cache_type = "MODULAR"
     ds.cache_data_format = fmt
+    if vdb_depth is not None:
+        ds.openvdb_data_depth = vdb_depth
+    if vdb_compress is not None:
+        ds.openvdb_cache_compress_type = vdb_compress
     ds.cache_resumable = resumable
-    ds.use_mesh = True
+    ds.use_mesh = mesh
     ds.mesh_scale = 1
     ds.cache_frame_start, ds.cache_frame_end = 1, frames
     spec = TAKES[take]
@@ -143,7 +150,8 @@ def add_take(name, take, res, frames, cache, fmt="UNI", resumable=True):
     with bpy.context.temp_override(scene=sc, view_layer=sc.view_layers[0], active_object=dom,
                                    object=dom, selected_objects=[dom]):
         assert "FINISHED" in bpy.ops.fluid.bake_data()
-        assert "FINISHED" in bpy.ops.fluid.bake_mesh()
+        if mesh:
+            assert "FINISHED" in bpy.ops.fluid.bake_mesh()
     return dom
 
 

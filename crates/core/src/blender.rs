@@ -30,7 +30,7 @@ use rayon::prelude::*;
 
 use crate::backend::Backend;
 use crate::error::{Error, Result};
-use crate::field::{Dims, Field4, Frames, VecField4};
+use crate::field::{Dims, Field4, VecField4};
 use crate::io::mantaflow::{self, flag, GridValues, Particles, RawGrid};
 use crate::io::{atomic, uni, vdb_fluid};
 
@@ -745,30 +745,6 @@ fn read_vec3_frames(
     Ok(([comp(0)?, comp(1)?, comp(2)?], gt))
 }
 
-/// Vector grids carried like ψ: each component sampled along `ua` from both takes and
-/// blended, `(1 − α)·v_A(q − α·u_α(q)) + α·v_B(q + (1 − α)·u_α(q))` (one-way: `v_A`'s term
-/// alone).
-pub fn carry_vectors<B: Backend>(
-    be: &B,
-    va: &[Field4; 3],
-    vb: &[Field4; 3],
-    ua: &VecField4,
-    two_way: bool,
-    alpha: f32,
-) -> Result<[Field4; 3]> {
-    let d = ua.dims();
-    let gu = be.lend_vector(ua)?;
-    let f = Frames::whole(d.nt);
-    let mut out = Vec::with_capacity(3);
-    for k in 0..3 {
-        let (ga, _) = be.lend_frames(&va[k], 0..d.nt)?;
-        let (gb, _) = be.lend_frames(&vb[k], 0..d.nt)?;
-        let s = crate::interpolate::sample_along(be, &*ga, &*gb, &*gu, two_way, alpha, f, f, d)?;
-        out.push(be.download_scalar_owned(s)?);
-    }
-    Ok(out.try_into().expect("three components"))
-}
-
 /// The particles of one in-between frame.
 #[derive(Clone, Debug, Default)]
 pub struct FrameParticles {
@@ -791,7 +767,7 @@ fn carry_sources_particles(sources: &[Source<'_>], d: Dims) -> Result<Vec<FrameP
             let (parts, vel) = src
                 .cache
                 .particles(src.first + t as u32, [d.nx, d.ny, d.nz])?;
-            let carried = carry_particles_scaled(
+            let carried = carry_particles(
                 &parts,
                 vel.as_deref(),
                 t,
@@ -822,18 +798,21 @@ fn carry_sources_particles(sources: &[Source<'_>], d: Dims) -> Result<Vec<FrameP
 
 /// Vector grids carried like ψ from many takes: each component of source `k`'s `vs[k]`
 /// sampled where its material came from, `v_k(q + scale_k·field_k(q))`, and blended by the
-/// weights (for a pair, [`carry_vectors`]).
+/// weights: for a pair, `(1 − α)·v_A(q − α·u_α(q)) + α·v_B(q + (1 − α)·u_α(q))`, as ψ.
 fn carry_source_vectors<B: Backend>(
     be: &B,
     sources: &[Source<'_>],
     vs: &[[Field4; 3]],
 ) -> Result<[Field4; 3]> {
     let d = vs[0][0].dims();
+    let fields: Vec<_> = sources
+        .iter()
+        .map(|s| be.lend_vector(s.field))
+        .collect::<Result<_>>()?;
     let mut out = Vec::with_capacity(3);
     for k in 0..3 {
         let mut acc: Option<(B::Scalar, f32)> = None;
-        for (src, v) in sources.iter().zip(vs) {
-            let gu = be.lend_vector(src.field)?;
+        for ((src, v), gu) in sources.iter().zip(vs).zip(&fields) {
             let (gv, _) = be.lend_frames(&v[k], 0..d.nt)?;
             let mut w = be.scalar(d)?;
             be.warp(&gv, &gu, -src.scale, &mut w);
@@ -851,36 +830,6 @@ fn carry_source_vectors<B: Backend>(
         out.push(be.download_scalar_owned(made)?);
     }
     Ok(out.try_into().expect("three components"))
-}
-
-/// Whose particles are carried.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Side {
-    /// Take A's in a two-way in-between: at `q` with `q − α·u_α(q) = p`, a share 1 − α.
-    A,
-    /// Take B's: at `q` with `q + (1 − α)·u_α(q) = p`, a share α.
-    B,
-    /// Take A's in a one-way in-between: all of them.
-    AOnly,
-}
-
-impl Side {
-    /// The share of the take's particles the in-between keeps.
-    pub fn share(self, alpha: f32) -> f64 {
-        match self {
-            Side::A => 1.0 - alpha as f64,
-            Side::B => alpha as f64,
-            Side::AOnly => 1.0,
-        }
-    }
-
-    /// `s` in the fixed point `q = p + s·u_α(q)`.
-    fn step(self, alpha: f32) -> f32 {
-        match self {
-            Side::A | Side::AOnly => alpha,
-            Side::B => alpha - 1.0,
-        }
-    }
 }
 
 /// One carried particle.
@@ -904,26 +853,15 @@ const GOLDEN: f64 = 0.618_033_988_749_894_8;
 const PLACE_ITERS: usize = 8;
 const PLACE_TOL: f32 = 1e-3;
 
-/// The particles of frame `t` of one take carried to the in-between at `alpha` along `ua`
-/// (on the in-between's grid). The material at the in-between's `q` (in cells and frames)
-/// came from `q − α·u_α(q)` in A and from `q + (1 − α)·u_α(q)` in B, so a particle of A at
-/// `p` sits where `q − α·u_α(q) = p`, found by the fixed point `q ← p + α·u_α(q)` (B's
-/// with `α − 1`). The flow moves material in time too: a particle lands in the frame
-/// nearest its carried time, and one carried out of the grid or the animation is dropped.
+/// The particles of frame `t` of one take carried to the in-between along `ua` (on the
+/// in-between's grid): a particle at `p` lands at the `q` with `q = p + s·ua(q)`, found by
+/// that fixed point, and a `share` of them is kept (evenly). For a pair, the material at
+/// the in-between's `q` (in cells and frames) came from `q − α·u_α(q)` in A and from
+/// `q + (1 − α)·u_α(q)` in B: A's particles take `s = α` and a share 1 − α (all of them
+/// one-way), B's `s = α − 1` and a share α. The flow moves material in time too: a
+/// particle lands in the frame nearest its carried time, and one carried out of the grid
+/// or the animation is dropped.
 pub fn carry_particles(
-    parts: &Particles,
-    vel: Option<&[[f32; 3]]>,
-    t: usize,
-    ua: &VecField4,
-    side: Side,
-    alpha: f32,
-) -> Vec<Carried> {
-    carry_particles_scaled(parts, vel, t, ua, side.step(alpha), side.share(alpha))
-}
-
-/// [`carry_particles`] along any field: a particle at `p` lands at the `q` with
-/// `q = p + s·field(q)`, a `share` of them kept (evenly).
-pub fn carry_particles_scaled(
     parts: &Particles,
     vel: Option<&[[f32; 3]]>,
     t: usize,
@@ -1190,7 +1128,7 @@ mod tests {
         };
         let vel: Vec<[f32; 3]> = vec![[1.0, 2.0, 3.0]; 100];
         // A's particles move α·4 forward; B's come back (1 − α)·4.
-        let a = carry_particles(&parts, Some(&vel), 1, &ua, Side::A, 0.5);
+        let a = carry_particles(&parts, Some(&vel), 1, &ua, 0.5, 0.5);
         assert!(a
             .iter()
             .all(|c| (c.pos[0] - (parts.pos[0][0] + 2.0)).abs() < 0.41));
@@ -1201,22 +1139,22 @@ mod tests {
         assert!((a.len() as i64 - 50).abs() <= 2, "{}", a.len());
         let mut right = parts.clone();
         right.pos.iter_mut().for_each(|p| p[0] += 8.0);
-        let b = carry_particles(&right, None, 2, &ua, Side::B, 0.25);
+        let b = carry_particles(&right, None, 2, &ua, -0.75, 0.25);
         assert!(b
             .iter()
             .all(|c| (c.pos[0] - (right.pos[0][0] - 3.0)).abs() < 0.41));
         assert!((b.len() as i64 - 25).abs() <= 2, "{}", b.len());
         // α = 0 gives A's particles as they are; B's none.
-        let same = carry_particles(&parts, None, 0, &ua, Side::A, 0.0);
+        let same = carry_particles(&parts, None, 0, &ua, 0.0, 1.0);
         assert_eq!(same.len(), 100);
         assert!(same.iter().zip(&parts.pos).all(|(c, p)| c.pos == *p));
-        assert!(carry_particles(&parts, None, 0, &ua, Side::B, 0.0).is_empty());
+        assert!(carry_particles(&parts, None, 0, &ua, -1.0, 0.0).is_empty());
         // Carried out of the grid: dropped.
         let far = flow(d, [40.0, 0.0, 0.0, 0.0]);
-        assert!(carry_particles(&parts, None, 0, &far, Side::AOnly, 0.5).is_empty());
+        assert!(carry_particles(&parts, None, 0, &far, 0.5, 1.0).is_empty());
         // Carried in time: a whole frame later.
         let late = flow(d, [0.0, 0.0, 0.0, 2.0]);
-        let l = carry_particles(&parts, None, 1, &late, Side::AOnly, 0.5);
+        let l = carry_particles(&parts, None, 1, &late, 0.5, 1.0);
         assert!(l.len() == 100 && l.iter().all(|c| c.frame == 2));
     }
 
@@ -1280,11 +1218,31 @@ mod tests {
         let va = [0.0, 1.0, 2.0].map(|v| Field4::filled(d, v));
         let vb = [4.0, 1.0, 6.0].map(|v| Field4::filled(d, v));
         let be = crate::cpu::CpuBackend;
-        let v = carry_vectors(&be, &va, &vb, &ua, true, 0.25).unwrap();
+        let (ca, cb) = (
+            BlenderCache {
+                data: PathBuf::new(),
+                config: None,
+                format: CacheFormat::Uni,
+            },
+            BlenderCache {
+                data: PathBuf::new(),
+                config: None,
+                format: CacheFormat::Uni,
+            },
+        );
+        let src = |cache, weight, scale| Source {
+            cache,
+            first: 1,
+            weight,
+            field: &ua,
+            scale,
+        };
+        let pair = [src(&ca, 0.75, -0.25), src(&cb, 0.25, 0.75)];
+        let v = carry_source_vectors(&be, &pair, &[va.clone(), vb.clone()]).unwrap();
         for (k, want) in [1.0f32, 1.0, 3.0].iter().enumerate() {
             assert!(v[k].data().iter().all(|x| (x - want).abs() < 1e-5), "{k}");
         }
-        let one = carry_vectors(&be, &va, &vb, &ua, false, 0.25).unwrap();
+        let one = carry_source_vectors(&be, &[src(&ca, 1.0, -0.25)], &[va]).unwrap();
         assert!(one[2].data().iter().all(|x| (x - 2.0).abs() < 1e-6));
     }
 }

@@ -347,44 +347,17 @@ impl<S: Store> Space<S> {
         be: &B,
         w: &[f32],
     ) -> Result<(Field4, Vec<VecField4>, Vec<(usize, f32, usize, f32)>)> {
-        let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
-        let takes: Vec<Cow<'_, Field4>> = live
-            .iter()
-            .map(|&i| self.store.take(i))
-            .collect::<Result<_>>()?;
+        let (live, wl, takes) = self.live_takes(w)?;
         let d = takes[0].dims();
-        if let Some(k) = takes.iter().position(|t| t.dims() != d) {
-            return Err(Error::invalid(format!(
-                "take {} is {} but take {} is {}: a space's takes share one grid",
-                live[k] + 1,
-                takes[k].dims(),
-                live[0] + 1,
-                d
-            )));
-        }
         let lent: Vec<_> = takes
             .iter()
             .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
             .collect::<Result<_>>()?;
         let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
-        let wl: Vec<f32> = live.iter().map(|&i| w[i]).collect();
         let b = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
-        let (land, flows) = self.base_flows(be, &live, &wl, b, d)?;
-        let mut splat = be.splat_fields(d, takes[b].max_value(), live.len())?;
-        be.splat_key(&mut splat, psi[b], &land, 1.0, Frames::whole(d.nt));
-        let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
-        be.splat_carry(&mut splat, psi[b], &land, &carried, ACCEPT);
-        let mut acc = None;
-        let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
         let mut fields = Vec::with_capacity(live.len());
-        for k in 0..live.len() {
-            let scratch = (&mut e, &mut fb);
-            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
-            // ψ_k was sampled at q + ẽ_k(q): that is where take k's material came from.
-            fields.push(be.download_vector(&e)?);
-            acc = Some(blend_in(be, acc, warped, wl[k], d)?);
-        }
-        let made = be.download_scalar_owned(acc.expect("three or more takes").0)?;
+        let made = self.base_result(be, &live, &wl, &psi, &takes, b, d, Some(&mut fields))?;
+        let made = be.download_scalar_owned(made)?;
         let entries = (0..live.len()).map(|k| (live[k], wl[k], k, 1.0)).collect();
         Ok((made, fields, entries))
     }
@@ -410,9 +383,9 @@ impl<S: Store> Space<S> {
         )
     }
 
-    /// The material in-between at weights `w` (three or more of them non-zero) by
-    /// [`Scheme::Merged`], [`Scheme::Shared`] or [`Scheme::Nearest`].
-    pub fn at_weights<B: Backend>(&self, be: &B, w: &[f32]) -> Result<Field4> {
+    /// The takes with weight at `w`: their indices, weights and fields (one grid).
+    #[allow(clippy::type_complexity)]
+    fn live_takes(&self, w: &[f32]) -> Result<(Vec<usize>, Vec<f32>, Vec<Cow<'_, Field4>>)> {
         let live: Vec<usize> = (0..w.len()).filter(|&i| w[i] > 0.0).collect();
         let takes: Vec<Cow<'_, Field4>> = live
             .iter()
@@ -428,20 +401,28 @@ impl<S: Store> Space<S> {
                 d
             )));
         }
+        let wl = live.iter().map(|&i| w[i]).collect();
+        Ok((live, wl, takes))
+    }
+
+    /// The material in-between at weights `w` (three or more of them non-zero) by
+    /// [`Scheme::Merged`], [`Scheme::Shared`] or [`Scheme::Nearest`].
+    pub fn at_weights<B: Backend>(&self, be: &B, w: &[f32]) -> Result<Field4> {
+        let (live, wl, takes) = self.live_takes(w)?;
+        let d = takes[0].dims();
         let lent: Vec<_> = takes
             .iter()
             .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
             .collect::<Result<_>>()?;
         let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
-        let wl: Vec<f32> = live.iter().map(|&i| w[i]).collect();
         let heaviest = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
         let out = match self.scheme {
-            Scheme::Nearest => self.base_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
+            Scheme::Nearest => self.base_result(be, &live, &wl, &psi, &takes, heaviest, d, None)?,
             Scheme::Shared => self.shared_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
             Scheme::Merged | Scheme::Tensor => {
                 let mut acc = None;
                 for b in 0..live.len() {
-                    let r = self.base_result(be, &live, &wl, &psi, &takes, b, d)?;
+                    let r = self.base_result(be, &live, &wl, &psi, &takes, b, d, None)?;
                     acc = Some(blend_in(be, acc, r, wl[b], d)?);
                 }
                 acc.unwrap().0
@@ -510,7 +491,9 @@ impl<S: Store> Space<S> {
     }
 
     /// One base's in-between `ψ_w^b` (`b` indexes `live`): its cells splatted to where
-    /// their material is at `w` once, carrying the displacement towards every take.
+    /// their material is at `w` once, carrying the displacement towards every take. With
+    /// `keep`, each take's carried displacement `ẽ_k` (where its material came from: it is
+    /// sampled at `q + ẽ_k(q)`) is kept there, in `live`'s order.
     #[allow(clippy::too_many_arguments)]
     fn base_result<B: Backend>(
         &self,
@@ -521,6 +504,7 @@ impl<S: Store> Space<S> {
         host: &[Cow<'_, Field4>],
         b: usize,
         d: Dims,
+        mut keep: Option<&mut Vec<VecField4>>,
     ) -> Result<B::Scalar> {
         let (land, flows) = self.base_flows(be, live, wl, b, d)?;
         let mut splat = be.splat_fields(d, host[b].max_value(), live.len())?;
@@ -532,6 +516,9 @@ impl<S: Store> Space<S> {
         for k in 0..live.len() {
             let scratch = (&mut e, &mut fb);
             let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
+            if let Some(keep) = keep.as_deref_mut() {
+                keep.push(be.download_vector(&e)?);
+            }
             acc = Some(blend_in(be, acc, warped, wl[k], d)?);
         }
         Ok(acc.unwrap().0)

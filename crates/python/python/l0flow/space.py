@@ -68,6 +68,20 @@ def _flags(options: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def _choices(scheme: str | None, backend: str | None, frames: Any, sanitize: bool) -> list[str]:
+    """The flags every ``space`` command shares, for the keywords given."""
+    out = []
+    if scheme is not None:
+        out.append(f"--scheme={scheme}")
+    if backend is not None:
+        out.append(f"--backend={backend}")
+    if frames is not None:
+        out.append(f"--frames={_frames(frames)}")
+    if sanitize:
+        out.append("--sanitize")
+    return out
+
+
 def _frames(frames: tuple[int, int] | str) -> str:
     if isinstance(frames, str):
         return frames
@@ -131,16 +145,9 @@ class Space:
         args = ["build", "-o", os.fspath(out)]
         for p, path in items:
             args += ["--take", f"{_point_arg(p)}={os.fspath(path)}"]
-        if scheme is not None:
-            args.append(f"--scheme={scheme}")
-        if backend is not None:
-            args.append(f"--backend={backend}")
         if grid is not None:
             args.append(f"--grid={grid if isinstance(grid, str) else 'x'.join(map(str, grid))}")
-        if frames is not None:
-            args.append(f"--frames={_frames(frames)}")
-        if sanitize:
-            args.append("--sanitize")
+        args += _choices(scheme, backend, frames, sanitize)
         args += _flags(register_options)
         _core._space(args, progress=progress)
         return cls(out)
@@ -175,16 +182,9 @@ class Space:
                                    frames=frames, sanitize=sanitize)
         args = ["at", self.path, "--at", _point_arg(point), "-o", os.fspath(out),
                 f"--format={format}", "--keep-volume" if keep_volume else "--no-keep-volume"]
-        if scheme is not None:
-            args.append(f"--scheme={scheme}")
-        if backend is not None:
-            args.append(f"--backend={backend}")
         if output_frames is not None:
             args.append(f"--output-frames={_frames(output_frames)}")
-        if frames is not None:
-            args.append(f"--frames={_frames(frames)}")
-        if sanitize:
-            args.append("--sanitize")
+        args += _choices(scheme, backend, frames, sanitize)
         _core._space(args, progress=progress)
         name = "space_at.json"
         if output_frames is not None:
@@ -208,9 +208,6 @@ class Space:
         outlined; returns its path."""
         args = ["sheet", self.path, f"--frame={int(frame)}", f"--points={points}",
                 f"--scale={int(scale)}", "-o", os.fspath(out)]
-        if scheme is not None:
-            args.append(f"--scheme={scheme}")
-        if backend is not None:
-            args.append(f"--backend={backend}")
+        args += _choices(scheme, backend, None, False)
         _core._space(args, progress=progress)
         return os.fspath(out)
