@@ -40,6 +40,10 @@ measure() {  # label space point
 
 build() {  # name s0_h0 s1_h0 s0_h1 s1_h1
   local name=$1
+  if grep -qs '"complete": true' "$WORK/$name/space.json"; then
+    echo "$name: already built in $WORK (its registrations reused)"
+    return
+  fi
   local t0=$SECONDS
   "$BIN" -q space build --take "0,0=$2" --take "1,0=$3" --take "0,1=$4" --take "1,1=$5" \
     -o "$WORK/$name" > /dev/null 2>&1

@@ -980,7 +980,7 @@ fn splat_kernels() {
 /// kernels::vecops::axpy against their WGSL twins): a splat keyed once carries several
 /// displacement fields (one pass on the CPU, one a field on the GPU), from two calls;
 /// then a whole point of a three-take space on the real pair (l0flow_core::space) on both
-/// backends.
+/// backends, by every scheme that makes one in-between a point.
 #[test]
 fn space_kernels() {
     let Some(g) = gpu() else { return };
@@ -1036,22 +1036,25 @@ fn space_kernels() {
         });
         flows.insert((i, j), u);
     }
-    let space = l0flow_core::space::Space::new(
-        pts,
-        l0flow_core::space::Scheme::Merged,
-        l0flow_core::space::Memory {
-            takes: vec![a.clone(), b.clone(), c],
-            flows,
-            reports: Default::default(),
-        },
-    )
-    .unwrap();
-    let at = l0flow_core::space::Point(vec![0.3, 0.4]);
-    let fc = space.at(&cpu, &at).unwrap();
-    let fg = space.at(&g, &at).unwrap();
-    let e = l0flow_core::kernels::metric::error(&fc, &fg);
-    assert!(
-        e < 0.05,
-        "a three-take point: CPU and GPU differ by {e} % of the domain"
-    );
+    use l0flow_core::space::Scheme;
+    for scheme in [Scheme::Nearest, Scheme::Merged, Scheme::Shared] {
+        let space = l0flow_core::space::Space::new(
+            pts.clone(),
+            scheme,
+            l0flow_core::space::Memory {
+                takes: vec![a.clone(), b.clone(), c.clone()],
+                flows: flows.clone(),
+                reports: Default::default(),
+            },
+        )
+        .unwrap();
+        let at = l0flow_core::space::Point(vec![0.3, 0.4]);
+        let fc = space.at(&cpu, &at).unwrap();
+        let fg = space.at(&g, &at).unwrap();
+        let e = l0flow_core::kernels::metric::error(&fc, &fg);
+        assert!(
+            e < 0.05,
+            "a three-take point by {scheme}: CPU and GPU differ by {e} % of the domain"
+        );
+    }
 }

@@ -380,7 +380,7 @@ fn splat_block(
         shift,
         src: f.src,
     };
-    let sweep = |planes: std::ops::Range<usize>, reach: Reach, exclusive: bool| {
+    let sweep = |planes: &[usize], reach: Reach, exclusive: bool| {
         splat_planes(s, &block, &sources, planes, reach, op, exclusive);
     };
     let nz = ds.nz;
@@ -395,8 +395,15 @@ fn splat_block(
                 .into_par_iter()
                 .filter(|j| j % 2 == color)
                 .for_each(|j| {
-                    let planes = j * w * nz..((j + 1) * w).min(ds.nt) * nz;
-                    sweep(planes, Reach::Near(c as f32), true);
+                    // z before t: the corners of plane (t, z) are those of (t + 1, z)
+                    // a frame on, so the stripe's frames at one z share their cells in
+                    // the cache where a whole frame (tens of megabytes) between them
+                    // did not.
+                    let frames = j * w..((j + 1) * w).min(ds.nt);
+                    let planes: Vec<usize> = (0..nz)
+                        .flat_map(|z| frames.clone().map(move |t| t * nz + z))
+                        .collect();
+                    sweep(&planes, Reach::Near(c as f32), true);
                 });
         }
         let buckets = far_buckets(&sources, c as f32, w, f.nt);
@@ -411,7 +418,7 @@ fn splat_block(
     }
     (0..ds.nt * nz)
         .into_par_iter()
-        .for_each(|p| sweep(p..p + 1, Reach::All, false));
+        .for_each(|p| sweep(&[p], Reach::All, false));
 }
 
 /// The sources of a block that move more than `c` frames (`!(|shift·u_t| ≤ c)`, NaN
@@ -517,7 +524,7 @@ fn splat_planes<'a>(
     s: &SplatBuffers,
     block: &OutBlock,
     src: &Sources<'a>,
-    planes: std::ops::Range<usize>,
+    planes: &[usize],
     reach: Reach,
     op: Op,
     exclusive: bool,
@@ -526,7 +533,7 @@ fn splat_planes<'a>(
     let (nx, ny, nz) = (ds.nx, ds.ny, ds.nz);
     let ut = src.u.comp(3);
     let psi = src.psi.data();
-    for plane in planes {
+    for &plane in planes {
         let (t, z) = (plane / nz, plane % nz);
         for y in 0..ny {
             let row = (plane * ny + y) * nx;
@@ -666,25 +673,67 @@ fn carry_source(
             }
         }
     }
-    for (f, c) in carried.iter().enumerate() {
-        let val: [f32; 4] = match c {
-            None => land,
-            Some(c) => std::array::from_fn(|a| land[a] - c.comp(a)[i]),
-        };
-        let mut q = [[0i32; 16]; 4];
-        for a in 0..4 {
-            for k in 0..16 {
-                q[a][k] = fix(w[k] * val[a]);
+    // Four fields at a time: a corner's 16 sums of them are consecutive, so each
+    // accepted corner takes 16 products side by side (a vector loop) and, with the cell
+    // to itself, one vector add where the scalar adds were 16 (the carry pass of a
+    // four-take point was most of its time).
+    for (chunk, fields) in carried.chunks(4).enumerate() {
+        let m = 4 * fields.len();
+        let mut val = [0.0f32; 16];
+        for (f, c) in fields.iter().enumerate() {
+            for a in 0..4 {
+                val[4 * f + a] = match c {
+                    None => land[a],
+                    Some(c) => land[a] - c.comp(a)[i],
+                };
             }
         }
         for k in 0..16 {
-            if accepted[k] {
-                let base = (idx[k] * nf + f) * 4;
-                for a in 0..4 {
-                    add_i32(&s.extra[base + a], q[a][k], exclusive);
+            if !accepted[k] {
+                continue;
+            }
+            let mut q = [0i32; 16];
+            for j in 0..16 {
+                q[j] = fix(w[k] * val[j]);
+            }
+            let base = (idx[k] * nf + 4 * chunk) * 4;
+            let sums = &s.extra[base..base + m];
+            if exclusive {
+                add_exclusive(sums, &q[..m]);
+            } else {
+                for (x, &v) in sums.iter().zip(&q[..m]) {
+                    x.fetch_add(v, Relaxed);
                 }
             }
         }
+    }
+}
+
+/// `sums[j] += add[j]` (wrapping), with plain loads and stores, for a caller that has the
+/// cells of `sums` to itself: no other task reads or writes them until it returns
+/// ([`splat_block`]'s stripes and buckets write disjoint frames, and each sweep of them
+/// ends before the next begins).
+#[inline(always)]
+fn add_exclusive(sums: &[AtomicI32], add: &[i32]) {
+    debug_assert_eq!(sums.len(), add.len());
+    // SAFETY: `AtomicI32` has the size, alignment and bit validity of `i32` and holds it
+    // in an `UnsafeCell`, so a pointer from the shared slice may write its elements; the
+    // slice made from it covers exactly `sums`' elements; and no other access to them
+    // happens while it lives (the caller's exclusivity, above), so it aliases nothing and
+    // races with nothing. Afterwards the cells are read through the atomics again, after
+    // the join that ends the sweep (a happens-before edge).
+    let dst = unsafe { std::slice::from_raw_parts_mut(sums.as_ptr() as *mut i32, sums.len()) };
+    if let (Ok(d), Ok(a)) = (
+        <&mut [i32; 16]>::try_from(&mut *dst),
+        <&[i32; 16]>::try_from(add),
+    ) {
+        for j in 0..16 {
+            d[j] = d[j].wrapping_add(a[j]);
+        }
+        return;
+    }
+    for (x, &v) in dst.iter_mut().zip(add) {
+        *x = x.wrapping_add(v);
     }
 }
 

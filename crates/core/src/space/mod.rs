@@ -10,11 +10,12 @@
 //! on `b`'s grid, `W(ψ_i, v_bi) ≈ ψ_b`) says that the material of ψ_b at `x` came from
 //! `x − v_bi(x)` in take `i`. At weights `w` that material sits at `q = x − L_b(x)`,
 //! `L_b = Σ_i w_i v_bi` (`v_bb = 0`), and its displacement from there towards take `i`
-//! is `e_i = L_b − v_bi`. The base's cells are splatted forward to `q` (the key pass of
-//! [`crate::kernels::splat`]: collisions resolved by the material, liquid first), each
-//! `e_i` carried in turn by [`crate::backend::LevelSetOps::splat_carry`] with the keys
-//! kept (one field per pass: `N` displacement fields in `N` passes over one set of keys),
-//! holes filled, and every take sampled along its own carried displacement:
+//! is `e_i = L_b − v_bi`. The base's cells are splatted forward to `q` (the splat of
+//! [`crate::kernels::splat`]: collisions resolved by the material, liquid first), which
+//! carries `ẽ_b`, the displacement from `q` back to the base's cell `x = q + ẽ_b(q)`;
+//! holes are filled, each take's displacement is looked up from there,
+//! `ẽ_i(q) = ẽ_b(q) − v_bi(q + ẽ_b(q))` (one composition a take), and every take is
+//! sampled along its own:
 //!
 //! ```text
 //! ψ_w^b(q) = Σ_i w_i · ψ_i(q + ẽ_i(q))
@@ -358,7 +359,7 @@ impl<S: Store> Space<S> {
         let mut fields = Vec::with_capacity(live.len());
         let made = self.base_result(be, &live, &wl, &psi, &takes, b, d, Some(&mut fields))?;
         let made = be.download_scalar_owned(made)?;
-        let entries = (0..live.len()).map(|k| (live[k], wl[k], k, 1.0)).collect();
+        let entries = (0..live.len()).map(|k| (live[k], wl[k], k, -1.0)).collect();
         Ok((made, fields, entries))
     }
 
@@ -431,7 +432,8 @@ impl<S: Store> Space<S> {
         be.download_scalar_owned(out)
     }
 
-    /// `L_b = Σ_i w_i v_bi` on the backend, and the base's flows (None for itself).
+    /// `sign · L_b = sign · Σ_i w_i v_bi` on the backend, and the base's flows (None for
+    /// itself).
     #[allow(clippy::type_complexity)]
     fn base_flows<'s, B: Backend>(
         &'s self,
@@ -440,6 +442,7 @@ impl<S: Store> Space<S> {
         wl: &[f32],
         b: usize,
         d: Dims,
+        sign: f32,
     ) -> Result<(B::Vector, Vec<Option<B::Vector>>)> {
         let mut land = be.vector(d)?;
         let mut flows = Vec::with_capacity(live.len());
@@ -458,7 +461,7 @@ impl<S: Store> Space<S> {
                 )));
             }
             let v = be.upload_vector_owned(host.into_owned())?;
-            be.axpy_vector(wl[k], &v, &mut land);
+            be.axpy_vector(sign * wl[k], &v, &mut land);
             flows.push(Some(v));
         }
         Ok((land, flows))
@@ -490,10 +493,19 @@ impl<S: Store> Space<S> {
         Ok(warped)
     }
 
-    /// One base's in-between `ψ_w^b` (`b` indexes `live`): its cells splatted to where
-    /// their material is at `w` once, carrying the displacement towards every take. With
-    /// `keep`, each take's carried displacement `ẽ_k` (where its material came from: it is
-    /// sampled at `q + ẽ_k(q)`) is kept there, in `live`'s order.
+    /// One base's in-between `ψ_w^b` (`b` indexes `live`): the base's cells splatted once
+    /// to where their material is at `w`, which gives `ẽ_b`, the displacement back to the
+    /// base; take `k`'s is then looked up along it, `ẽ_k(q) = ẽ_b(q) − v_bk(q + ẽ_b(q))`
+    /// (where the base's material came from, and how far take `k`'s is from there). With
+    /// `keep`, each take's `−ẽ_k` (its material at `q` came from `q − (−ẽ_k)(q)`) is kept
+    /// there, in `live`'s order.
+    ///
+    /// Why a lookup, not a splat of every take's displacement: carrying `N` fields through
+    /// the splat made its sums `N` times the pair's (a gigabyte at 64⁴ for four takes) and
+    /// each take's holes filled apart; the lookup is one splat and one filling, then a
+    /// composition and a warp a take. Both agree where one source lands on a cell; where
+    /// several do, the splat averaged their `v_bk`, the lookup reads `v_bk` at their mean
+    /// place (docs/spaces.md, the figures).
     #[allow(clippy::too_many_arguments)]
     fn base_result<B: Backend>(
         &self,
@@ -506,21 +518,39 @@ impl<S: Store> Space<S> {
         d: Dims,
         mut keep: Option<&mut Vec<VecField4>>,
     ) -> Result<B::Scalar> {
-        let (land, flows) = self.base_flows(be, live, wl, b, d)?;
-        let mut splat = be.splat_fields(d, host[b].max_value(), live.len())?;
-        be.splat_key(&mut splat, psi[b], &land, 1.0, Frames::whole(d.nt));
-        let carried: Vec<Option<&B::Vector>> = flows.iter().map(Option::as_ref).collect();
-        be.splat_carry(&mut splat, psi[b], &land, &carried, ACCEPT);
+        // −L_b: a source p lands at p − L_b(p) (shift −1) and carries −L_b(p), so the
+        // resolved mean is −ẽ_b, the field both the base's warp and the compositions take.
+        let (neg_land, flows) = self.base_flows(be, live, wl, b, d, -1.0)?;
+        let mut back = be.vector(d)?;
+        {
+            let mut splat = be.splat(d, host[b].max_value())?;
+            be.splat_key(&mut splat, psi[b], &neg_land, -1.0, Frames::whole(d.nt));
+            let whole = Frames::whole(d.nt);
+            be.splat_accumulate(&mut splat, psi[b], &neg_land, -1.0, 1.0, ACCEPT, whole);
+            be.splat_resolve(&splat, &mut back);
+        }
+        be.fill_holes_passes(&mut back, FILL_PASSES, &neg_land)?;
+        drop(neg_land);
         let mut acc = None;
-        let (mut e, mut fb) = (be.vector(d)?, be.vector(d)?);
-        for k in 0..live.len() {
-            let scratch = (&mut e, &mut fb);
-            let warped = Self::sample_take(be, &splat, k, psi[k], &land, carried[k], scratch, d)?;
+        let mut along = be.vector(d)?;
+        for (k, flow) in flows.into_iter().enumerate() {
+            // −ẽ_k = −ẽ_b + v_bk(q + ẽ_b).
+            let e = match flow {
+                None => &back,
+                Some(v) => {
+                    be.compose(&v, &back, &mut along);
+                    &along
+                }
+            };
+            let mut warped = be.scalar(d)?;
+            be.warp(psi[k], e, 1.0, &mut warped);
             if let Some(keep) = keep.as_deref_mut() {
-                keep.push(be.download_vector(&e)?);
+                keep.push(be.download_vector(e)?);
             }
             acc = Some(blend_in(be, acc, warped, wl[k], d)?);
         }
+        // The compositions' scratch and bind groups go with this point's fields.
+        be.end_level();
         Ok(acc.unwrap().0)
     }
 
@@ -538,7 +568,7 @@ impl<S: Store> Space<S> {
         d: Dims,
     ) -> Result<B::Scalar> {
         let bases: Vec<(B::Vector, Vec<Option<B::Vector>>)> = (0..live.len())
-            .map(|b| self.base_flows(be, live, wl, b, d))
+            .map(|b| self.base_flows(be, live, wl, b, d, 1.0))
             .collect::<Result<_>>()?;
         let ceiling = host.iter().map(|h| h.max_value()).fold(f32::MIN, f32::max);
         let mut splat = be.splat_fields(d, ceiling, live.len())?;
