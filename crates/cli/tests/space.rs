@@ -161,9 +161,33 @@ fn a_built_space_makes_the_centre_an_edge_and_a_take() {
         .as_f64()
         .unwrap();
     assert!(
-        recall > 0.75 && half == 1.0,
+        recall > 0.85 && half == 1.0,
         "centre pieces: recall {recall}, half covered {half}"
     );
+    // Its drop holds the takes' weighted drop volume wherever every take has one.
+    use l0flow_core::levelset::drops;
+    let per_take: Vec<Vec<Vec<f64>>> = fields.iter().map(drops::frame_drop_volumes).collect();
+    let per_take: Vec<&[Vec<f64>]> = per_take.iter().map(Vec::as_slice).collect();
+    let want = drops::blended_drop_volumes(&per_take, &[0.25; 4]);
+    let got = drops::frame_drop_volumes(&made);
+    let kept = (0..want.len())
+        .filter_map(|t| want[t].as_ref().map(|w| (t, w)))
+        .inspect(|(t, w)| {
+            assert_eq!(
+                got[*t].len(),
+                w.len(),
+                "frame {t}: drops {:?} for {w:?}",
+                got[*t]
+            );
+            for (g, w) in got[*t].iter().zip(w.iter()) {
+                assert!(
+                    (g - w).abs() <= 0.01 * w + 0.5,
+                    "frame {t}: drop {g} for {w}"
+                );
+            }
+        })
+        .count();
+    assert!(kept >= 5, "{kept} frames with one drop in every take");
 
     // An edge point: `interpolate` with both flows, byte for byte.
     let ib = dir.join("interp");

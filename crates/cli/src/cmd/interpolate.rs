@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use l0flow_core::interpolate::Scheme;
 use l0flow_core::io::{anim, npy, uni};
-use l0flow_core::levelset::volume;
+use l0flow_core::levelset::{drops, volume};
 use l0flow_core::{blender, interpolate, resolution, Backend, Dims, Field4, VecField4};
 
 use super::flows::{for_source, same_size};
@@ -211,23 +211,26 @@ fn stream_on<B: Backend>(
     };
     // Per-frame liquid volumes of A and B for --keep-volume: one pass over the output
     // frames made (0 elsewhere), so that a run of frames reads only its own.
-    let volumes = |path: &Path| -> anyhow::Result<Vec<f64>> {
+    // The drops' volumes too (levelset::drops), frame by frame as the frames are kept.
+    let volumes = |path: &Path| -> anyhow::Result<(Vec<f64>, Vec<Vec<f64>>)> {
         let mut r = a.load.reader(path)?;
-        let mut v = vec![0.0; r.dims().nt];
+        let d = r.dims();
+        let (mut v, mut drop) = (vec![0.0; d.nt], vec![Vec::new(); d.nt]);
         for t in only.clone() {
             let f = r.frame(t)?;
             r.keep(t + 1, usize::MAX);
             v[t] = volume::volume_of(&f);
+            drop[t] = drops::drop_volumes(&f, d);
         }
-        Ok(v)
+        Ok((v, drop))
     };
     // Counted whether or not the volume is kept: the report holds them either way. Takes
     // of different sizes have no per-frame target (their volumes are counted in cells).
     let same = rb.dims() == out;
-    let (va, vb) = if same {
+    let ((va, da), (vb, db)) = if same {
         (volumes(&a.a)?, volumes(&a.b)?)
     } else {
-        (Vec::new(), Vec::new())
+        Default::default()
     };
     let mut report = Vec::new();
     let vdb_opts = (a.format == Format::Vdb)
@@ -238,6 +241,7 @@ fn stream_on<B: Backend>(
         .transpose()?;
     for &al in &a.alpha {
         let want = same.then(|| volume::blended_volumes(&va, &vb, al));
+        let drops_want = drops::blended_drop_volumes(&[&da, &db], &[1.0 - al, al]);
         let u21 = fba.as_ref().map(|f| f.apply());
         let bar = crate::output::frame_bar(only.len() as u64, &alpha_name(al), v);
         // Each frame goes out as soon as it is made; an .npy is assembled first.
@@ -266,6 +270,9 @@ fn stream_on<B: Backend>(
             let before = liquid(&f);
             let mut offset = 0.0;
             if let (true, Some(w)) = (keep_volume, &want) {
+                if let Some(Some(dw)) = drops_want.get(t) {
+                    drops::keep_drop_volumes_frame(&mut f, d3, dw);
+                }
                 let mut one = Field4::from_vec(d3, f)?;
                 offset = volume::keep_volume(&mut one, &w[t..t + 1], volume::MAX_SHIFT)[0];
                 f = one.into_vec();
@@ -455,14 +462,18 @@ pub fn make_inbetweens(
         },
     )?;
     let (va, vb) = (volume::frame_volumes(a), volume::frame_volumes(b));
+    let (da, db) = (drops::frame_drop_volumes(a), drops::frame_drop_volumes(b));
     Ok(alphas
         .iter()
         .zip(fields)
         .map(|(&alpha, (mut field, carried_flow))| {
             let want = volume::blended_volumes(&va, &vb, alpha);
             let before = volume::frame_volumes(&field);
-            let offsets =
-                keep_volume.then(|| volume::keep_volume(&mut field, &want, volume::MAX_SHIFT));
+            let offsets = keep_volume.then(|| {
+                let drops_want = drops::blended_drop_volumes(&[&da, &db], &[1.0 - alpha, alpha]);
+                drops::keep_drop_volumes(&mut field, &drops_want);
+                volume::keep_volume(&mut field, &want, volume::MAX_SHIFT)
+            });
             InBetween {
                 alpha,
                 volume_cells: volume::frame_volumes(&field),

@@ -15,7 +15,7 @@ use clap::{Args, Subcommand};
 use serde::{Deserialize, Serialize};
 
 use l0flow_core::io::{atomic, npy, preview};
-use l0flow_core::levelset::volume;
+use l0flow_core::levelset::{drops, volume};
 use l0flow_core::pipeline::{Event, Registration};
 use l0flow_core::space::{self, manifest::Manifest, BuildEvent, Point, Scheme, Space, Store};
 use l0flow_core::{blender, Backend, Dims, Field4, Params, VecField4};
@@ -727,6 +727,16 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         .iter()
         .map(|t| t.as_ref().map(volume::frame_volumes))
         .collect();
+    let drop_volumes: Vec<Vec<Vec<f64>>> = sp
+        .store
+        .takes
+        .iter()
+        .map(|t| {
+            t.as_ref()
+                .map(drops::frame_drop_volumes)
+                .unwrap_or_default()
+        })
+        .collect();
     let caches = whole_caches(&sp, a.format, &weights);
     if caches.is_none() && matches!(a.format, Format::Uni | Format::Vdb) && v != Verbosity::Quiet {
         let takes_are = sp
@@ -758,8 +768,10 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
             .map(|v| v.clone().unwrap_or_else(|| vec![0.0; d.nt]))
             .collect();
         let want = space::weighted_volumes(&vols, w);
-        let offsets = (keep && live.len() > 1)
-            .then(|| volume::keep_volume(&mut field, &want, volume::MAX_SHIFT));
+        let offsets = (keep && live.len() > 1).then(|| {
+            keep_drops(&mut field, &drop_volumes, w);
+            volume::keep_volume(&mut field, &want, volume::MAX_SHIFT)
+        });
         let (written, cache_report) = match (&caches, carrying) {
             (Some(caches), Some((fields, takes))) => {
                 let sources: Vec<blender::Source<'_>> = takes
@@ -944,9 +956,29 @@ pub fn at_in_memory(
             })
             .collect();
         let want = space::weighted_volumes(&vols, w);
+        let drop_volumes: Vec<Vec<Vec<f64>>> = sp
+            .store
+            .takes
+            .iter()
+            .map(|t| {
+                t.as_ref()
+                    .map(drops::frame_drop_volumes)
+                    .unwrap_or_default()
+            })
+            .collect();
+        keep_drops(&mut field, &drop_volumes, w);
         volume::keep_volume(&mut field, &want, volume::MAX_SHIFT);
     }
     Ok(field)
+}
+
+/// Keeps a point's drops at the weighted volume of the takes' drops
+/// ([`drops::blended_drop_volumes`]; takes not loaded weigh nothing at a point).
+fn keep_drops(field: &mut Field4, takes: &[Vec<Vec<f64>>], w: &[f32]) {
+    let per_take: Vec<&[Vec<f64>]> = takes.iter().map(Vec::as_slice).collect();
+    let mut want = drops::blended_drop_volumes(&per_take, w);
+    want.resize(field.dims().nt, None);
+    drops::keep_drop_volumes(field, &want);
 }
 
 /// The weights the space at `dir` gives its takes at `point` (an error names the hull for

@@ -3,6 +3,7 @@
 //! run once per registration (or measure), before the upload or after the download, on
 //! either backend.
 
+pub mod drops;
 pub mod pieces;
 pub mod redistance;
 pub mod volume;

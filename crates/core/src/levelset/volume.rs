@@ -12,6 +12,7 @@
 
 use rayon::prelude::*;
 
+use super::drops;
 use crate::field::Field4;
 
 /// The liquid volume of one frame's level set, in cells (sub-cell: `Σ clamp(½ − ψ, 0, 1)`).
@@ -65,9 +66,10 @@ pub fn deviation(got: &[f64], want: &[f64]) -> (f64, f64) {
 /// where a frame has none nearby.
 pub const MAX_SHIFT: f32 = 2.0;
 
-/// Keeps an in-between at `alpha` at the volume it should have,
-/// `(1 − α)·V_A + α·V_B` per frame ([`keep_volume`], at most [`MAX_SHIFT`] cells): what
-/// `l0flow interpolate`, the demo and the experiment do by default. Returns the offsets.
+/// Keeps an in-between at `alpha` at the volume it should have: its drops at the blended
+/// volume of the takes' drops ([`super::drops`]), then `(1 − α)·V_A + α·V_B` per frame
+/// ([`keep_volume`], at most [`MAX_SHIFT`] cells): what `l0flow interpolate`, the demo and
+/// the experiment do by default. Returns the frames' offsets.
 ///
 /// ```
 /// use l0flow_core::{levelset::volume, Dims, Field4};
@@ -80,6 +82,11 @@ pub const MAX_SHIFT: f32 = 2.0;
 /// assert!((offsets[0] - 1.0).abs() < 1e-3); // the surface moved out by one cell
 /// ```
 pub fn keep_blended_volume(psi: &mut Field4, a: &Field4, b: &Field4, alpha: f32) -> Vec<f32> {
+    let (da, db) = (drops::frame_drop_volumes(a), drops::frame_drop_volumes(b));
+    drops::keep_drop_volumes(
+        psi,
+        &drops::blended_drop_volumes(&[&da, &db], &[1.0 - alpha, alpha]),
+    );
     let want = blended_volumes(&frame_volumes(a), &frame_volumes(b), alpha);
     keep_volume(psi, &want, MAX_SHIFT)
 }
