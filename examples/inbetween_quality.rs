@@ -58,7 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (name, scheme, two_way) in [
         ("scaled warp, two-way", Scheme::Scaled, true),
         ("material, one-way", Scheme::Material, false),
-        ("material, two-way (default)", Scheme::Material, true),
+        ("material, two-way, as made", Scheme::Material, true),
     ] {
         let t0 = Instant::now();
         let f = interpolate_with(
@@ -72,10 +72,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         row(name, &f, t0.elapsed().as_secs_f64());
         if two_way && scheme == Scheme::Material {
-            let mut kept = f;
-            volume::keep_volume(&mut kept, &want, 2.0);
+            // The frames' volume alone, then what `interpolate` does: the drops' first.
+            let mut frames_only = f.clone();
+            volume::keep_volume(&mut frames_only, &want, volume::MAX_SHIFT);
             row(
-                "material, two-way, keep-volume",
+                "material, two-way, frames' volume kept",
+                &frames_only,
+                t0.elapsed().as_secs_f64(),
+            );
+            let mut kept = f;
+            volume::keep_blended_volume(&mut kept, &a, &b, alpha);
+            row(
+                "material, two-way, volume kept (default)",
                 &kept,
                 t0.elapsed().as_secs_f64(),
             );

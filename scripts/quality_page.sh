@@ -88,8 +88,10 @@ for line in open(path):
 def cell(name):
     e, rec, half, n = rows[name]
     return "%s · %s %%" % (e, rec) if rec != "-" else e
-print("| %s | **%s** | %s | %s | %s |" % (pair, cell("material, two-way, keep-volume"),
-      cell("material, two-way (default)"), cell("scaled warp, two-way"), cell("cross-fade")))
+print("| %s | **%s** | %s | %s | %s | %s |" % (pair,
+      cell("material, two-way, volume kept (default)"),
+      cell("material, two-way, frames' volume kept"), cell("material, two-way, as made"),
+      cell("scaled warp, two-way"), cell("cross-fade")))
 PY
 )$'\n'
 done
@@ -152,10 +154,13 @@ B's parameters: what an α = 0.5 in-between should look like. Error of the α = 
 in-between against M (percent) · the share of M's separate-piece cells it has (pieces ≥ 8
 cells), from the two default L0 flows above (\`examples/inbetween_quality\`):
 
-| pair | default (material, volume kept) | material, volume as made | scaled warp (the paper's) | cross-fade |
-|---|---|---|---|---|
+| pair | default (material, drops' and frames' volume kept) | frames' volume kept | volume as made | scaled warp (the paper's) | cross-fade |
+|---|---|---|---|---|---|
 ${rows_mid}
 A cross-fade, \`(1 − α)·A + α·B\`, is what blending two caches without a registration gives.
+Keeping the frames' volume alone leaves a drop that blending made small as it is (a
+frame's volume is mostly its pool); the default keeps each drop's volume first
+([method.md §7](method.md#7-the-in-between-that-follows-the-material)).
 
 ![droplets: rows A, the α = 0.5 in-between, the simulated half-way take M, B; columns frames]($(basename "$sheet"))
 

@@ -44,7 +44,8 @@ pub struct InterpolateArgs {
     #[arg(long, default_value_t = Scheme::Material)]
     pub scheme: Scheme,
     /// Shift each output frame's level set so that its liquid volume matches
-    /// (1 − α)·V_A + α·V_B (at most 2 cells). The default; this flag makes it an error when
+    /// (1 − α)·V_A + α·V_B (at most 2 cells), each drop's first where A and B have as many
+    /// drops (at most a cell). The default; this flag makes it an error when
     /// A and B differ in size (their volumes are counted in cells), where the default
     /// leaves the volume as made.
     #[arg(long, overrides_with = "no_keep_volume")]

@@ -88,7 +88,8 @@ pub struct AtArgs {
     #[arg(long)]
     pub scheme: Option<Scheme>,
     /// Shift each frame's level set so that its liquid volume matches the weighted
-    /// volume Σ w_i V_i (the default).
+    /// volume Σ w_i V_i, each drop's first where the takes have as many drops (the
+    /// default).
     #[arg(long, overrides_with = "no_keep_volume")]
     pub keep_volume: bool,
     /// Leave each frame's volume as the scheme makes it.
