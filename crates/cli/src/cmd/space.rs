@@ -244,6 +244,14 @@ impl Store for FileStore {
         }
         Ok(Cow::Owned(f.u))
     }
+    fn flows(&self, pairs: &[(usize, usize)]) -> l0flow_core::Result<Vec<Cow<'_, VecField4>>> {
+        // Side by side: a 64⁴ flow is 268 MB, mostly page faults and a checksum to read.
+        use rayon::prelude::*;
+        pairs
+            .par_iter()
+            .map(|&(from, to)| self.flow(from, to))
+            .collect()
+    }
     fn has_flow(&self, from: usize, to: usize) -> bool {
         self.file.flows.iter().any(|f| f.from == from && f.to == to)
             && self.dir.join(flow_name(from, to)).is_file()

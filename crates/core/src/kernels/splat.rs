@@ -620,8 +620,13 @@ fn splat_source(
                         unordered(key)
                     };
                     if v <= key + accept {
-                        for a in 0..4 {
-                            add_i32(&cell.acc[a], q[a][k], exclusive);
+                        let sums = [q[0][k], q[1][k], q[2][k], q[3][k]];
+                        if exclusive {
+                            add_exclusive(&cell.acc, &sums);
+                        } else {
+                            for a in 0..4 {
+                                cell.acc[a].fetch_add(sums[a], Relaxed);
+                            }
                         }
                         add_i32(&cell.weight, q[4][k], exclusive);
                     }
@@ -728,6 +733,15 @@ fn add_exclusive(sums: &[AtomicI32], add: &[i32]) {
         <&[i32; 16]>::try_from(add),
     ) {
         for j in 0..16 {
+            d[j] = d[j].wrapping_add(a[j]);
+        }
+        return;
+    }
+    if let (Ok(d), Ok(a)) = (
+        <&mut [i32; 4]>::try_from(&mut *dst),
+        <&[i32; 4]>::try_from(add),
+    ) {
+        for j in 0..4 {
             d[j] = d[j].wrapping_add(a[j]);
         }
         return;

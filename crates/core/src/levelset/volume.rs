@@ -104,7 +104,13 @@ pub fn keep_volume(psi: &mut Field4, target: &[f64], max_shift: f32) -> Vec<f32>
         .par_chunks_mut(n)
         .zip(target.par_iter())
         .map(|(frame, &want)| {
-            let vol = |c: f32| shifted_volume(frame, c);
+            // Only the cells within `max_shift + ½` of the surface change with an offset
+            // of at most `max_shift`; the rest are whole liquid or air for every one the
+            // bisection tries (a frame's band is a few per cent of its cells).
+            let reach = max_shift + 0.5;
+            let band: Vec<f32> = frame.iter().copied().filter(|v| v.abs() < reach).collect();
+            let inside = frame.iter().filter(|&&v| v <= -reach).count() as f64;
+            let vol = |c: f32| inside + shifted_volume(&band, c);
             if (vol(0.0) - want).abs() <= 0.5 {
                 return 0.0;
             }

@@ -102,6 +102,14 @@ pub trait Store {
     /// `v`, the registration of take `from` onto take `to` (on `to`'s grid:
     /// `W(ψ_from, v) ≈ ψ_to`).
     fn flow(&self, from: usize, to: usize) -> Result<Cow<'_, VecField4>>;
+    /// [`Store::flow`] of each `(from, to)`, in order. A store whose reads are slow (files)
+    /// reads them side by side.
+    fn flows(&self, pairs: &[(usize, usize)]) -> Result<Vec<Cow<'_, VecField4>>> {
+        pairs
+            .iter()
+            .map(|&(from, to)| self.flow(from, to))
+            .collect()
+    }
     /// Whether the registration of `from` onto `to` is made (a resumed build skips it).
     fn has_flow(&self, from: usize, to: usize) -> bool;
     /// Source and target of the registration of `from` onto `to`, on the grid it is
@@ -446,12 +454,17 @@ impl<S: Store> Space<S> {
     ) -> Result<(B::Vector, Vec<Option<B::Vector>>)> {
         let mut land = be.vector(d)?;
         let mut flows = Vec::with_capacity(live.len());
+        let pairs: Vec<(usize, usize)> = (0..live.len())
+            .filter(|&k| k != b)
+            .map(|k| (live[k], live[b]))
+            .collect();
+        let mut read = self.store.flows(&pairs)?.into_iter();
         for (k, &i) in live.iter().enumerate() {
             if k == b {
                 flows.push(None);
                 continue;
             }
-            let host = self.store.flow(i, live[b])?;
+            let host = read.next().expect("one flow a take but the base");
             if host.dims() != d {
                 return Err(Error::invalid(format!(
                     "the registration of take {} onto take {} is {} but the takes are {d}",
