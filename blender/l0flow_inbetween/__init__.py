@@ -19,7 +19,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
-from .worker import InbetweenJob
+from .worker import InbetweenJob, SpacePointJob
 
 
 def _lb():
@@ -227,7 +227,19 @@ class L0FLOW_OT_make_space_point(bpy.types.Operator):
     result_name: StringProperty(name="Name", default="Space point")
     bake_mesh: BoolProperty(name="Bake mesh", default=False)
 
+    _job = None
+    _timer = None
+    _plan = None
+
+    def _select(self, context, new):
+        for ob in context.view_layer.objects:
+            ob.select_set(False)
+        new.select_set(True)
+        context.view_layer.objects.active = new
+        self.report({"INFO"}, f"{new.name}: the take at {self.point}")
+
     def execute(self, context):
+        # The synchronous path: scripts, and Blender without a window.
         lb = _lb()
         try:
             takes = _parse_takes(self.takes)
@@ -237,21 +249,64 @@ class L0FLOW_OT_make_space_point(bpy.types.Operator):
         except BaseException as e:  # reports, never tracebacks
             self.report({"ERROR"}, str(e) or type(e).__name__)
             return {"CANCELLED"}
-        for ob in context.view_layer.objects:
-            ob.select_set(False)
-        new.select_set(True)
-        context.view_layer.objects.active = new
-        self.report({"INFO"}, f"{new.name}: the take at {self.point}")
+        self._select(context, new)
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        # Building a space registers every take onto every other: the status bar says so
-        # while Blender waits (the space is kept: the next point of the same takes is quick).
-        context.workspace.status_text_set("l0flow: building the parameter space…")
+        # Building a space registers every take onto every other (minutes at 64³): in a
+        # thread, with progress in the status bar and Esc to stop it.
+        lb = _lb()
         try:
-            return self.execute(context)
-        finally:
-            context.workspace.status_text_set(None)
+            at = _parse_point(self.point)
+            self._plan = lb.space_point_plan(_parse_takes(self.takes), at, self.result_name)
+        except BaseException as e:
+            self.report({"ERROR"}, str(e) or type(e).__name__)
+            return {"CANCELLED"}
+        self._job = SpacePointJob(lb.write_space_cache, self._plan.takes, at, self._plan.cache)
+        self._job.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC":
+            job.cancel()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(100 * job.progress))
+        context.workspace.status_text_set(f"l0flow: {job.message} (Esc cancels)")
+        if not job.done:
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        if job.cancelled:
+            self.report({"WARNING"}, "l0flow: space point cancelled; nothing was added")
+            return {"CANCELLED"}
+        if job.error:
+            self.report({"ERROR"}, job.error)
+            return {"CANCELLED"}
+        try:
+            new = _lb().finish_space_point(self._plan, job.report, self.bake_mesh)
+        except BaseException as e:
+            self.report({"ERROR"}, str(e) or type(e).__name__)
+            return {"CANCELLED"}
+        self._select(context, new)
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        if self._job is not None:
+            self._job.cancel()
+        self._stop(context)
 
 
 class L0FLOW_OT_space_take_add(bpy.types.Operator):

@@ -200,3 +200,36 @@ def test_the_worker_reports_progress_and_cancels(scene):
     assert job.error is None and not job.cancelled and job.progress == 1.0
     assert any(m.startswith("registering") for m in seen) or len(seen) >= 1
     assert os.path.isfile(str(root / "Threaded" / "data" / f"phi_{FRAMES:04d}.uni"))
+
+
+def test_the_space_point_worker_reports_progress_and_cancels(scene):
+    """Make Space Point's thread: a build cancelled from the progress callback leaves no
+    folder; a whole one reports each registration's progress through the package's
+    callable, and its cache becomes the new domain on the main thread."""
+    import importlib
+
+    import l0flow.blender as lb
+
+    root, a, b = scene
+    worker = importlib.import_module(MODULE + ".worker")
+    plan = lb.space_point_plan({0.0: a, 1.0: b}, 0.25, "Space cancelled")
+    job = worker.SpacePointJob(lb.write_space_cache, plan.takes, 0.25, plan.cache)
+    job.cancel()
+    job.start()
+    job.join(120)
+    assert job.done and job.cancelled and job.error is None
+    assert not os.path.exists(plan.cache), "a cancelled space point leaves nothing"
+    plan = lb.space_point_plan({0.0: a, 1.0: b}, 0.25, "Space threaded")
+    job = worker.SpacePointJob(lb.write_space_cache, plan.takes, 0.25, plan.cache)
+    seen = set()
+    job.start()
+    while not job.done:
+        seen.add(job.message)
+        job.join(0.01)
+    assert job.error is None and not job.cancelled and job.progress == 1.0
+    assert job._registration == 1, "two registrations, both reported"
+    assert any(m.startswith("building the space") for m in seen), seen
+    new = lb.finish_space_point(plan, job.report)
+    assert new.name == "Space threaded"
+    cache = bpy.path.abspath(new.modifiers["Fluid"].domain_settings.cache_directory)
+    assert os.path.isfile(os.path.join(cache, "data", f"phi_{FRAMES:04d}.uni"))

@@ -1182,22 +1182,26 @@ fn save(
 
 /// Runs ``l0flow space ARGS…`` (``build``, ``at`` or ``sheet``) with the GIL released:
 /// ``l0flow.Space`` makes the command line from its keywords, so every option, default and
-/// message is the CLI's.
+/// message is the CLI's. ``progress`` is ``True`` (the CLI's bar), ``False``, or a callable
+/// receiving ``(level, iteration, error)`` as each of a build's registrations goes (an
+/// exception it raises stops the build at once; the registrations made are kept, and the
+/// next build of the same takes goes on from there).
 #[pyfunction]
-#[pyo3(signature = (args, *, progress=false))]
-fn _space(py: Python<'_>, args: Vec<String>, progress: bool) -> PyResult<()> {
+#[pyo3(signature = (args, *, progress=None))]
+fn _space(py: Python<'_>, args: Vec<String>, progress: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
     let mut argv: Vec<std::ffi::OsString> = vec!["l0flow".into(), "space".into()];
     argv.extend(args.into_iter().map(Into::into));
     let Command::Space(a) = parse_command(argv)? else {
         unreachable!("parsed as space")
     };
-    let progress = if progress {
-        Progress::Bar
-    } else {
-        Progress::Off
+    let progress = match progress {
+        Some(p) => Progress::from_arg(p)?,
+        None => Progress::Off,
     };
     let v = progress.verbosity();
-    run_off_interpreter(py, &progress, move |_| space_cmd::run(a, v))
+    run_off_interpreter(py, &progress, move |events| {
+        space_cmd::run_with_events(a, v, events)
+    })
 }
 
 /// The in-between at ``point`` of the built space at ``space``, as an array (what ``space

@@ -81,3 +81,28 @@ def test_bad_points_spaces_and_options_raise(space, tmp_path):
     with pytest.raises(OSError):
         l0flow.Space.build(tmp_path / "y", {(0,): tmp_path / "missing", (1,): TAKES[(1, 0)]})
     assert not (tmp_path / "y" / "space.json").exists()
+
+
+def test_a_builds_progress_callable_sees_each_registration_and_can_stop_it(tmp_path):
+    line = {0.0: DATA / "droplets" / "A", 1.0: DATA / "droplets" / "B"}
+    ticks = []
+    l0flow.Space.build(tmp_path / "whole", line, progress=lambda *t: ticks.append(t))
+    levels = [t[0] for t in ticks]
+    # Two registrations: the level goes back to the coarsest once, when the second starts.
+    assert sum(b < a for a, b in zip(levels, levels[1:])) == 1, levels
+    assert all(isinstance(e, float) and e >= 0 for _, _, e in ticks)
+
+    class Enough(Exception):
+        pass
+
+    def stop(level, iteration, error):
+        raise Enough("stop")
+
+    with pytest.raises(Enough):
+        l0flow.Space.build(tmp_path / "stopped", line, progress=stop)
+    rec = json.loads((tmp_path / "stopped" / "space.json").read_text())
+    assert rec["complete"] is False and rec["flows"] == []
+    # Built again, it goes on and ends as the whole one did.
+    sp = l0flow.Space.build(tmp_path / "stopped", line)
+    assert sp.complete
+    assert np.array_equal(sp.at(0.5), l0flow.Space(tmp_path / "whole").at(0.5))

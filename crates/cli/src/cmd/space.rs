@@ -307,14 +307,28 @@ fn parse_backend(s: &str) -> anyhow::Result<BackendChoice> {
 }
 
 pub fn run(a: SpaceArgs, v: Verbosity) -> anyhow::Result<()> {
+    run_with_events(a, v, None)
+}
+
+/// [`run`], with the build's registrations' solve events also handed to `events` (a
+/// library caller's progress: the Python package's callable). Other commands have none.
+pub fn run_with_events(
+    a: SpaceArgs,
+    v: Verbosity,
+    events: Option<super::register::EventSink<'_>>,
+) -> anyhow::Result<()> {
     match a.command {
-        SpaceCommand::Build(b) => build(b, v),
+        SpaceCommand::Build(b) => build(b, v, events),
         SpaceCommand::At(b) => at(b, v),
         SpaceCommand::Sheet(b) => sheet(b, v),
     }
 }
 
-fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
+fn build(
+    a: BuildArgs,
+    v: Verbosity,
+    events: Option<super::register::EventSink<'_>>,
+) -> anyhow::Result<()> {
     let manifest = a.manifest.as_deref().map(Manifest::load).transpose()?;
     let mut takes: Vec<(Point, PathBuf)> = match &manifest {
         Some(m) => {
@@ -462,18 +476,20 @@ fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
         verbosity: v,
     };
     let mut sp = Space::new(points, scheme, store)?;
-    struct BuildJob<'x> {
+    struct BuildJob<'x, 'e> {
         sp: &'x mut Space<FileStore>,
         params: &'x Params,
         v: Verbosity,
+        events: Option<super::register::EventSink<'e>>,
     }
-    impl Job for BuildJob<'_> {
+    impl Job for BuildJob<'_, '_> {
         type Output = ();
-        fn run<B: Backend>(self, be: &B) -> anyhow::Result<()> {
+        fn run<B: Backend>(mut self, be: &B) -> anyhow::Result<()> {
             let bar = build_bar(self.sp.store.file.registrations as u64, self.v);
             let t0 = Instant::now();
             let v = self.v;
             let mut current = String::new();
+            let mut events = self.events.take();
             let mut on = |e: BuildEvent<'_>| match e {
                 BuildEvent::Registration {
                     index,
@@ -497,25 +513,28 @@ fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
                     }
                     bar.set_message(current.clone());
                 }
-                BuildEvent::Solve(Event::Level {
-                    index,
-                    count,
-                    error,
-                    ..
-                }) => {
-                    bar.set_message(format!(
-                        "{current}: level {}/{count}, error {error:.4} %",
-                        index + 1
-                    ));
+                BuildEvent::Solve(e) => {
+                    match &e {
+                        Event::Level {
+                            index,
+                            count,
+                            error,
+                            ..
+                        } => bar.set_message(format!(
+                            "{current}: level {}/{count}, error {error:.4} %",
+                            index + 1
+                        )),
+                        Event::Iteration { level, report, .. } => bar.set_message(format!(
+                            "{current}: level {}, error {:.4} %",
+                            level + 1,
+                            report.error
+                        )),
+                        _ => {}
+                    }
+                    if let Some(sink) = events.as_mut() {
+                        sink(e);
+                    }
                 }
-                BuildEvent::Solve(Event::Iteration { level, report, .. }) => {
-                    bar.set_message(format!(
-                        "{current}: level {}, error {:.4} %",
-                        level + 1,
-                        report.error
-                    ));
-                }
-                BuildEvent::Solve(_) => {}
             };
             self.sp.build(be, self.params, &mut on)?;
             bar.finish_and_clear();
@@ -529,6 +548,7 @@ fn build(a: BuildArgs, v: Verbosity) -> anyhow::Result<()> {
             sp: &mut sp,
             params: &params,
             v,
+            events,
         },
     )?;
     sp.store.file.complete = true;

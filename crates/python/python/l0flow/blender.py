@@ -239,11 +239,14 @@ def _writable(cache: str) -> bool:
 
 
 def write_space_cache(takes: Sequence[tuple[Any, Take]], at: Any, cache: str,
-                      progress: bool = False) -> dict[str, Any]:
+                      progress: Any = False) -> dict[str, Any]:
     """Writes the in-between at the point ``at`` of baked takes at points (``(point,
     Take)`` pairs; one or two parameters) as a Blender cache folder ``cache``, building
     their parameter space in ``cache/l0flow/space`` first unless it is there for the same
-    takes. Returns the point's report (``l0flow space at``'s)."""
+    takes. Returns the point's report (``l0flow space at``'s). ``progress`` is
+    ``Space.build``'s (a callable that raises stops the build). On any error, a cancel
+    included, a cache folder this call made is removed whole. Touches no ``bpy``: it may
+    run off Blender's main thread."""
     if len(takes) < 2:
         raise BlenderError("a parameter space needs two takes or more")
     first = takes[0][1]
@@ -284,14 +287,37 @@ def write_space_cache(takes: Sequence[tuple[Any, Take]], at: Any, cache: str,
 
 def make_space_inbetween(takes: Mapping[Any, Any], at: Any, result_name: str = "Space point",
                          bake_mesh_too: bool = False, cache_directory: str | None = None,
-                         progress: bool = False):
+                         progress: Any = False):
     """Makes the domain of the take at the point ``at`` between baked liquid domains
     (``takes`` maps each domain's point — a number, or ``(s, h)`` — to the domain object).
 
     The new domain copies the settings of the take nearest the point (the largest
     weight); its cache folder is ``cache_directory`` or a folder named after it beside that
     take's cache. With ``bake_mesh_too`` Blender's mesh is baked as well. Returns the new
-    object."""
+    object. It is :func:`space_point_plan`, :func:`write_space_cache` and
+    :func:`finish_space_point` in turn (the extension runs the middle one in a thread)."""
+    plan = space_point_plan(takes, at, result_name, cache_directory)
+    report = write_space_cache(plan.takes, at, plan.cache, progress)
+    return finish_space_point(plan, report, bake_mesh_too)
+
+
+class SpacePointPlan:
+    """What :func:`space_point_plan` resolved: the domains, their takes, the point's
+    name and cache folder."""
+
+    def __init__(self, objects: list[Any], takes: list[tuple[Any, Take]], name: str,
+                 cache: str, nearest: int):
+        self.objects = objects
+        self.takes = takes
+        self.name = name
+        self.cache = cache
+        self.nearest = nearest
+
+
+def space_point_plan(takes: Mapping[Any, Any], at: Any, result_name: str = "Space point",
+                     cache_directory: str | None = None) -> SpacePointPlan:
+    """The domains' takes checked (one grid, one format, baked) and the new domain's name
+    and cache folder, on Blender's main thread: :func:`make_space_inbetween`'s first part."""
     bpy = _bpy()
     items = list(takes.items())
     checked = [(p, take(obj)) for p, obj in items]
@@ -305,17 +331,22 @@ def make_space_inbetween(takes: Mapping[Any, Any], at: Any, result_name: str = "
         aa = at if isinstance(at, (tuple, list)) else (at,)
         return sum((float(x) - float(y)) ** 2 for x, y in zip(pp, aa))
     k = min(range(len(items)), key=lambda i: dist(items[i][0]))
-    near_obj, near = items[k][1], checked[k][1]
+    near = checked[k][1]
     name = result_name.strip() or "Space point"
     cache = os.path.abspath(cache_directory or os.path.join(
         os.path.dirname(near.cache.rstrip(os.sep)), bpy.path.clean_name(name)))
     for _, t in checked:
         if os.path.abspath(t.cache) == cache:
             raise BlenderError(f"the in-between's cache folder {cache} is {t.name}'s")
-    report = write_space_cache(checked, at, cache, progress)
+    return SpacePointPlan([obj for _, obj in items], checked, name, cache, k)
+
+
+def finish_space_point(plan: SpacePointPlan, report: dict[str, Any], bake_mesh_too: bool = False):
+    """The new domain of a written point (:func:`write_space_cache`'s report), a copy of the
+    heaviest take's, on Blender's main thread: :func:`make_space_inbetween`'s last part."""
     w = report["points"][0]["weights"]
-    heaviest = max(range(len(w)), key=lambda i: w[i])
-    new = new_domain(items[heaviest][1] if w else near_obj, name, cache)
+    heaviest = max(range(len(w)), key=lambda i: w[i]) if w else plan.nearest
+    new = new_domain(plan.objects[heaviest], plan.name, plan.cache)
     if bake_mesh_too:
         bake_mesh(new)
     return new

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -134,13 +134,17 @@ class Space:
         grid: str | Sequence[int] | None = None,
         frames: tuple[int, int] | str | None = None,
         sanitize: bool = False,
-        progress: bool = False,
+        progress: bool | Callable[[int, int, float], Any] = False,
         **register_options: Any,
     ) -> Space:
         """Registers every take onto every other (``l0flow space build``); a build that was
         stopped goes on at the registration it was making. ``takes`` maps each take's
         point (a number, or ``(s, h)``) to its path. ``register_options`` are ``l0flow
-        register``'s solver options by keyword (``beta_t=0.02``, ``project=False``, …)."""
+        register``'s solver options by keyword (``beta_t=0.02``, ``project=False``, …).
+        ``progress``: ``True`` draws the CLI's bar; a callable receives ``(level,
+        iteration, error)`` as each registration goes (its level falls back to 0 when the
+        next one starts), and an exception it raises stops the build there, the
+        registrations made kept."""
         items = takes.items() if isinstance(takes, Mapping) else takes
         args = ["build", "-o", os.fspath(out)]
         for p, path in items:
