@@ -52,7 +52,63 @@ class L0FLOW_Settings(bpy.types.PropertyGroup):
         description="Bake Blender's mesh of the in-between once its cache is written")
 
 
-class L0FLOW_OT_make_inbetween(bpy.types.Operator):
+class _RunsAJob:
+    """The modal half of an operator whose long part is a worker job (``worker``): the
+    job's progress in the status bar, Esc to cancel it, and ``_job_done(context)`` on the
+    main thread once it has written its cache."""
+
+    _job = None
+    _timer = None
+    _what = "job"
+
+    def _start_job(self, context, job):
+        self._job = job
+        job.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC":
+            job.cancel()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(100 * job.progress))
+        context.workspace.status_text_set(f"l0flow: {job.message} (Esc cancels)")
+        if not job.done:
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        if job.cancelled:
+            self.report({"WARNING"}, f"l0flow: {self._what} cancelled; nothing was added")
+            return {"CANCELLED"}
+        if job.error:
+            self.report({"ERROR"}, job.error)
+            return {"CANCELLED"}
+        try:
+            self._job_done(context)
+        except BaseException as e:
+            self.report({"ERROR"}, str(e) or type(e).__name__)
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        if self._job is not None:
+            self._job.cancel()
+        self._stop(context)
+
+
+class L0FLOW_OT_make_inbetween(_RunsAJob, bpy.types.Operator):
     """Make a new liquid domain holding the in-between of two baked domains"""
 
     bl_idname = "l0flow.make_inbetween"
@@ -65,8 +121,7 @@ class L0FLOW_OT_make_inbetween(bpy.types.Operator):
     result_name: StringProperty(name="Name", default="In-between")
     bake_mesh: BoolProperty(name="Bake mesh", default=False)
 
-    _job = None
-    _timer = None
+    _what = "in-between"
 
     def _objects(self):
         objs = []
@@ -117,50 +172,11 @@ class L0FLOW_OT_make_inbetween(bpy.types.Operator):
         except BaseException as e:
             self.report({"ERROR"}, str(e) or type(e).__name__)
             return {"CANCELLED"}
-        self._job = InbetweenJob(lb.write_inbetween_cache, a, b, self.alpha, self._cache(a))
-        self._job.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        job = InbetweenJob(lb.write_inbetween_cache, a, b, self.alpha, self._cache(a))
+        return self._start_job(context, job)
 
-    def _stop(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        context.workspace.status_text_set(None)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC":
-            job.cancel()
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(100 * job.progress))
-        context.workspace.status_text_set(f"l0flow: {job.message} (Esc cancels)")
-        if not job.done:
-            return {"RUNNING_MODAL"}
-        self._stop(context)
-        if job.cancelled:
-            self.report({"WARNING"}, "l0flow: in-between cancelled; nothing was added")
-            return {"CANCELLED"}
-        if job.error:
-            self.report({"ERROR"}, job.error)
-            return {"CANCELLED"}
-        try:
-            self._finish(context, bpy.data.objects[self.take_a])
-        except BaseException as e:
-            self.report({"ERROR"}, str(e) or type(e).__name__)
-            return {"CANCELLED"}
-        return {"FINISHED"}
-
-    def cancel(self, context):
-        if self._job is not None:
-            self._job.cancel()
-        self._stop(context)
+    def _job_done(self, context):
+        self._finish(context, bpy.data.objects[self.take_a])
 
 
 def _liquid_poll(self, obj):
@@ -214,7 +230,7 @@ def _parse_takes(text: str) -> dict:
     return takes
 
 
-class L0FLOW_OT_make_space_point(bpy.types.Operator):
+class L0FLOW_OT_make_space_point(_RunsAJob, bpy.types.Operator):
     """Make a new liquid domain holding the take at a point between baked domains"""
 
     bl_idname = "l0flow.make_space_point"
@@ -227,8 +243,7 @@ class L0FLOW_OT_make_space_point(bpy.types.Operator):
     result_name: StringProperty(name="Name", default="Space point")
     bake_mesh: BoolProperty(name="Bake mesh", default=False)
 
-    _job = None
-    _timer = None
+    _what = "space point"
     _plan = None
 
     def _select(self, context, new):
@@ -262,51 +277,12 @@ class L0FLOW_OT_make_space_point(bpy.types.Operator):
         except BaseException as e:
             self.report({"ERROR"}, str(e) or type(e).__name__)
             return {"CANCELLED"}
-        self._job = SpacePointJob(lb.write_space_cache, self._plan.takes, at, self._plan.cache)
-        self._job.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        job = SpacePointJob(lb.write_space_cache, self._plan.takes, at, self._plan.cache)
+        return self._start_job(context, job)
 
-    def _stop(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        context.workspace.status_text_set(None)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC":
-            job.cancel()
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(100 * job.progress))
-        context.workspace.status_text_set(f"l0flow: {job.message} (Esc cancels)")
-        if not job.done:
-            return {"RUNNING_MODAL"}
-        self._stop(context)
-        if job.cancelled:
-            self.report({"WARNING"}, "l0flow: space point cancelled; nothing was added")
-            return {"CANCELLED"}
-        if job.error:
-            self.report({"ERROR"}, job.error)
-            return {"CANCELLED"}
-        try:
-            new = _lb().finish_space_point(self._plan, job.report, self.bake_mesh)
-        except BaseException as e:
-            self.report({"ERROR"}, str(e) or type(e).__name__)
-            return {"CANCELLED"}
+    def _job_done(self, context):
+        new = _lb().finish_space_point(self._plan, self._job.report, self.bake_mesh)
         self._select(context, new)
-        return {"FINISHED"}
-
-    def cancel(self, context):
-        if self._job is not None:
-            self._job.cancel()
-        self._stop(context)
 
 
 class L0FLOW_OT_space_take_add(bpy.types.Operator):

@@ -756,16 +756,7 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
         .iter()
         .map(|t| t.as_ref().map(volume::frame_volumes))
         .collect();
-    let drop_volumes: Vec<Vec<Vec<f64>>> = sp
-        .store
-        .takes
-        .iter()
-        .map(|t| {
-            t.as_ref()
-                .map(drops::frame_drop_volumes)
-                .unwrap_or_default()
-        })
-        .collect();
+    let drop_volumes = take_drop_volumes(&sp.store);
     let caches = whole_caches(&sp, a.format, &weights);
     if caches.is_none() && matches!(a.format, Format::Uni | Format::Vdb) && v != Verbosity::Quiet {
         let takes_are = sp
@@ -985,20 +976,23 @@ pub fn at_in_memory(
             })
             .collect();
         let want = space::weighted_volumes(&vols, w);
-        let drop_volumes: Vec<Vec<Vec<f64>>> = sp
-            .store
-            .takes
-            .iter()
-            .map(|t| {
-                t.as_ref()
-                    .map(drops::frame_drop_volumes)
-                    .unwrap_or_default()
-            })
-            .collect();
-        keep_drops(&mut field, &drop_volumes, w);
+        keep_drops(&mut field, &take_drop_volumes(&sp.store), w);
         volume::keep_volume(&mut field, &want, volume::MAX_SHIFT);
     }
     Ok(field)
+}
+
+/// Each loaded take's [`drops::frame_drop_volumes`] (none for a take not loaded).
+fn take_drop_volumes(store: &FileStore) -> Vec<Vec<Vec<f64>>> {
+    store
+        .takes
+        .iter()
+        .map(|t| {
+            t.as_ref()
+                .map(drops::frame_drop_volumes)
+                .unwrap_or_default()
+        })
+        .collect()
 }
 
 /// Keeps a point's drops at the weighted volume of the takes' drops

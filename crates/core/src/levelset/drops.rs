@@ -234,36 +234,10 @@ pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, target: &[f64]) -> Ve
         return Vec::new();
     }
     let mut offsets = Vec::with_capacity(target.len());
-    for (k, (&id, &want)) in r.drops.iter().zip(target).enumerate() {
+    for (&id, &want) in r.drops.iter().zip(target) {
         let cells: Vec<usize> = (0..frame.len()).filter(|&i| r.owner[i] == id).collect();
         let vol = |c: f32| cells.iter().map(|&i| liquid(frame[i], c)).sum::<f64>();
-        if (r.volumes[k] - want).abs() <= 0.5 {
-            offsets.push(0.0);
-            continue;
-        }
-        // The volume grows with c.
-        let (mut lo, mut hi) = (-DROP_MAX_SHIFT, DROP_MAX_SHIFT);
-        if vol(lo) >= want {
-            hi = lo;
-        } else if vol(hi) <= want {
-            lo = hi;
-        }
-        for _ in 0..32 {
-            if hi - lo < 1e-4 {
-                break;
-            }
-            let mid = 0.5 * (lo + hi);
-            if vol(mid) < want {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let c = if (vol(lo) - want).abs() <= (vol(hi) - want).abs() {
-            lo
-        } else {
-            hi
-        };
+        let c = super::volume::offset_to(vol, want, DROP_MAX_SHIFT);
         for &i in &cells {
             frame[i] -= c;
         }

@@ -111,38 +111,46 @@ pub fn keep_volume(psi: &mut Field4, target: &[f64], max_shift: f32) -> Vec<f32>
             let band: Vec<f32> = frame.iter().copied().filter(|v| v.abs() < reach).collect();
             let inside = frame.iter().filter(|&&v| v <= -reach).count() as f64;
             let vol = |c: f32| inside + shifted_volume(&band, c);
-            if (vol(0.0) - want).abs() <= 0.5 {
-                return 0.0;
-            }
-            // vol grows with c.
-            let (mut lo, mut hi) = (-max_shift, max_shift);
-            if vol(lo) >= want {
-                hi = lo;
-            } else if vol(hi) <= want {
-                lo = hi;
-            }
-            for _ in 0..32 {
-                if hi - lo < 1e-4 {
-                    break;
+            let c = offset_to(vol, want, max_shift);
+            if c != 0.0 {
+                for v in frame.iter_mut() {
+                    *v -= c;
                 }
-                let mid = 0.5 * (lo + hi);
-                if vol(mid) < want {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            let c = if (vol(lo) - want).abs() <= (vol(hi) - want).abs() {
-                lo
-            } else {
-                hi
-            };
-            for v in frame.iter_mut() {
-                *v -= c;
             }
             c
         })
         .collect()
+}
+
+/// The offset `c` in `[−max_shift, max_shift]` at which `vol(c)` (continuous, growing with
+/// `c`) is nearest `want`, by bisection; 0 when `vol(0)` is already within half a cell's
+/// worth of it. What [`keep_volume`] shifts a frame by and `drops` a drop's region.
+pub(crate) fn offset_to(vol: impl Fn(f32) -> f64, want: f64, max_shift: f32) -> f32 {
+    if (vol(0.0) - want).abs() <= 0.5 {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (-max_shift, max_shift);
+    if vol(lo) >= want {
+        hi = lo;
+    } else if vol(hi) <= want {
+        lo = hi;
+    }
+    for _ in 0..32 {
+        if hi - lo < 1e-4 {
+            break;
+        }
+        let mid = 0.5 * (lo + hi);
+        if vol(mid) < want {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    if (vol(lo) - want).abs() <= (vol(hi) - want).abs() {
+        lo
+    } else {
+        hi
+    }
 }
 
 #[cfg(test)]

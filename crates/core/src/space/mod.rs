@@ -536,9 +536,9 @@ impl<S: Store> Space<S> {
         let (neg_land, flows) = self.base_flows(be, live, wl, b, d, -1.0)?;
         let mut back = be.vector(d)?;
         {
-            let mut splat = be.splat(d, host[b].max_value())?;
-            be.splat_key(&mut splat, psi[b], &neg_land, -1.0, Frames::whole(d.nt));
             let whole = Frames::whole(d.nt);
+            let mut splat = be.splat(d, host[b].max_value())?;
+            be.splat_key(&mut splat, psi[b], &neg_land, -1.0, whole);
             be.splat_accumulate(&mut splat, psi[b], &neg_land, -1.0, 1.0, ACCEPT, whole);
             be.splat_resolve(&splat, &mut back);
         }
