@@ -61,6 +61,7 @@ fn bench_backend<B: Backend>(c: &mut Criterion, name: &str, be: &B) {
     let p = OpParams {
         beta_t: 0.01,
         beta: 0.5,
+        beta_time: 0.0,
     };
     let mut grp = c.benchmark_group(format!("kernels {n}^4"));
     grp.sample_size(10);

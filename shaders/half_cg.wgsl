@@ -10,13 +10,14 @@
 // CPU twins: kernels::half_cg::{to_half, from_half, apply, residual, precondition,
 // cg_update, xpay}; the device-side CG steps' twin is solve::pcg::cg_iterations_on_host,
 // with α and β from cg.wgsl's cg_alpha and cg_beta (st is its state buffer).
-// beta_t = β_T, beta = β, inv_scale and scale: what the stored values are divided and
+// beta_t = β_T, beta = β, beta_time = β_time (t's extra Tikhonov), inv_scale and scale: what the stored values are divided and
 // multiplied by, alpha / alpha_x: the update's steps of r and x, beta_d: β of d = z + β d.
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).
 fn beta_t() -> f32 { return P.a; }
 fn beta() -> f32 { return P.b; }
 fn inv_scale() -> f32 { return P.c; }
+fn beta_time() -> f32 { return P.d; }
 fn scale() -> f32 { return P.a; }
 fn alpha() -> f32 { return P.a; }
 fn alpha_x() -> f32 { return P.a; }
@@ -132,7 +133,7 @@ fn apply_h(i: u32) -> vec4<f32> {
     }
     let gi = gat(i);
     let xi = hat(i);
-    return gi * dot(gi, xi) + beta_t() * xi + beta() * (deg * xi - sum);
+    return gi * dot(gi, xi) + tikhonov() * xi + beta() * (deg * xi - sum);
 }
 
 // A x, x the f32 input f.
@@ -148,14 +149,22 @@ fn apply_f(i: u32) -> vec4<f32> {
     }
     let gi = gat(i);
     let xi = fat(i);
-    return gi * dot(gi, xi) + beta_t() * xi + beta() * (deg * xi - sum);
+    return gi * dot(gi, xi) + tikhonov() * xi + beta() * (deg * xi - sum);
 }
 
-// M⁻¹ r at cell i (Sherman–Morrison on the 4×4 block).
+// M⁻¹ r at cell i (Sherman–Morrison on the 4×4 block g gᵀ + diag(a, a, a, a_t), ρ = a / a_t
+// weighing t's lane: the CPU twin's ustep::block_inverse).
 fn block_inverse_at(i: u32, r: vec4<f32>) -> vec4<f32> {
     let g = gat(i);
     let a = beta_t() + beta() * degree(i);
-    return (r - g * (dot(g, r) / (a + dot(g, g)))) / a;
+    let a_t = a + beta_time();
+    let gr = g * vec4<f32>(1.0, 1.0, 1.0, a / a_t);
+    return (r - g * (dot(gr, r) / (a + dot(gr, g)))) / vec4<f32>(a, a, a, a_t);
+}
+
+// The Tikhonov weights of the four components.
+fn tikhonov() -> vec4<f32> {
+    return vec4<f32>(beta_t(), beta_t(), beta_t(), beta_t() + beta_time());
 }
 
 // o = inv_scale · f; partials: o·o

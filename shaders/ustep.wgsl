@@ -1,13 +1,14 @@
-// The u-step (docs/method.md §4.3): A u = (g gᵀ + β_T I) u + β L u, its block-Jacobi inverse
-// (Sherman–Morrison), the residual and a damped Jacobi sweep (the data right-hand side is
-// rhs.wgsl).
+// The u-step (docs/method.md §4.3): A u = (g gᵀ + T) u + β L u, T = diag(β_T, β_T, β_T,
+// β_T + β_time), its block-Jacobi inverse (Sherman–Morrison), the residual and a damped
+// Jacobi sweep (the data right-hand side is rhs.wgsl).
 // CPU twins: kernels::ustep::{apply, residual, precondition, jacobi_sweep}.
-// beta_t = β_T, beta = β, omega = ω (Jacobi).
+// beta_t = β_T, beta = β, omega = ω (Jacobi), beta_time = β_time (t's extra Tikhonov).
 
 // The kernel scalars, by name (common.wgsl's Params slots a–d).
 fn beta_t() -> f32 { return P.a; }
 fn beta() -> f32 { return P.b; }
 fn omega() -> f32 { return P.c; }
+fn beta_time() -> f32 { return P.d; }
 
 @group(0) @binding(1) var<storage, read> g0: array<f32>;
 @group(0) @binding(2) var<storage, read> g1: array<f32>;
@@ -61,15 +62,23 @@ fn degree(i: u32) -> f32 {
     return k;
 }
 
-fn block_inverse(g: vec4<f32>, a: f32, y: vec4<f32>) -> vec4<f32> {
-    return (y - g * (dot(g, y) / (a + dot(g, g)))) / a;
+// (g gᵀ + diag(a, a, a, a_t))⁻¹ y, ρ = a / a_t weighing t's lane (the CPU twin's
+// ustep::block_inverse).
+fn block_inverse(g: vec4<f32>, a: f32, a_t: f32, y: vec4<f32>) -> vec4<f32> {
+    let gr = g * vec4<f32>(1.0, 1.0, 1.0, a / a_t);
+    return (y - g * (dot(gr, y) / (a + dot(gr, g)))) / vec4<f32>(a, a, a, a_t);
+}
+
+// The Tikhonov weights of the four components.
+fn tikhonov() -> vec4<f32> {
+    return vec4<f32>(beta_t(), beta_t(), beta_t(), beta_t() + beta_time());
 }
 
 fn apply_at(i: u32) -> vec4<f32> {
     let nb = neighbours(i);
     let gi = gat(i);
     let xi = xat(i);
-    return gi * dot(gi, xi) + beta_t() * xi + beta() * (nb.deg * xi - nb.sum);
+    return gi * dot(gi, xi) + tikhonov() * xi + beta() * (nb.deg * xi - nb.sum);
 }
 
 // o = A x; partials: x·o
@@ -108,7 +117,7 @@ fn precondition(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     if (i < P.n) {
         let a = beta_t() + beta() * degree(i);
         let r = bat(i);
-        let z = block_inverse(gat(i), a, r);
+        let z = block_inverse(gat(i), a, a + beta_time(), r);
         store(i, z);
         v = vec4<f32>(dot(r, z), dot(r, r), 0.0, 0.0);
     }
@@ -123,6 +132,6 @@ fn jacobi_sweep(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     if (i >= P.n) { return; }
     let nb = neighbours(i);
     let a = beta_t() + beta() * nb.deg;
-    let xn = block_inverse(gat(i), a, bat(i) + beta() * nb.sum);
+    let xn = block_inverse(gat(i), a, a + beta_time(), bat(i) + beta() * nb.sum);
     store(i, (1.0 - omega()) * xat(i) + omega() * xn);
 }

@@ -41,6 +41,7 @@ pub fn from_args() -> System {
     let p = OpParams {
         beta_t: 0.01,
         beta: 0.5,
+        beta_time: 0.0,
     };
     println!("system: {d}, β_T = {}, β = {}", p.beta_t, p.beta);
     System { dims: d, g, rhs, p }

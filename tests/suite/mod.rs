@@ -83,6 +83,48 @@ pub fn translation<B: Backend>(be: &B, method: Method, shift: [f32; 4]) {
     );
 }
 
+/// A ball moving one cell a frame along x, and the same motion three cells ahead: a shift
+/// of 3 cells in space or of −3 frames in time explain it alike. With the t component's
+/// own Tikhonov weight (`beta_time`) the registration moves it in space at the same frame;
+/// without, part of it is a shift in time (the smallest flow the data allow is half and
+/// half). Mean of u where the surface faces x (in space-time: along (1, 0, 0, −1)).
+pub fn time_weight_moves_in_space<B: Backend>(be: &B) {
+    let d = Dims::new(24, 12, 12, 12);
+    let ball = |x0: f32| {
+        Field4::from_fn(d, |p| {
+            let c = [x0 + p[3] as f32, 5.5, 5.5];
+            let s: f32 = (0..3).map(|a| (p[a] as f32 - c[a]).powi(2)).sum();
+            (s.sqrt() - 3.5).clamp(-7.0, 5.0)
+        })
+    };
+    let (a, b) = (ball(4.0), ball(7.0));
+    let mean_t = |beta_time: f32| {
+        let params = Params {
+            beta_time,
+            project: false,
+            ..Params::default()
+        };
+        let r = register(be, &a, &b, &params, &mut |_| {}).unwrap();
+        assert!(
+            r.report.final_error < 0.2 * r.report.initial_error,
+            "beta_time {beta_time}: {}",
+            r.report.table()
+        );
+        // The moving surface's 4D normal: (1, 0, 0, −1)/√2 where it faces x.
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        mean_u_along(&r.u, &b, [h, 0.0, 0.0, -h])
+    };
+    let (free, weighed) = (mean_t(0.0), mean_t(10.0));
+    assert!(
+        (weighed[0] - 3.0).abs() < 0.5 && weighed[3].abs() < 0.3,
+        "with beta_time 10: mean u {weighed:?}, expected (3, 0, 0, 0)"
+    );
+    assert!(
+        free[3].abs() > weighed[3].abs() + 0.3,
+        "beta_time 0 should shift in time more than beta_time 10: {free:?} vs {weighed:?}"
+    );
+}
+
 /// A small problem with a non-trivial solution: (grid, g, rhs = g (ψs − ψt), ψs, ψt).
 #[allow(clippy::type_complexity)]
 fn smooth_problem<B: Backend>(be: &B) -> (Dims, B::Vector, B::Vector, B::Scalar, B::Scalar) {
@@ -419,6 +461,7 @@ pub fn pcg_and_jacobi_agree<B: Backend>(be: &B) {
     let op = OpParams {
         beta_t: 0.05,
         beta: 0.3,
+        beta_time: 0.0,
     };
     let mut w = LinearWork::new(d);
     let mut x_cg = be.vector(d).unwrap();
@@ -463,6 +506,7 @@ pub fn pcg_meets_tight_tolerances_in_any_units<B: Backend>(be: &B) {
     let op = OpParams {
         beta_t: 0.05,
         beta: 0.3,
+        beta_time: 0.0,
     };
     let host = be.download_vector(&rhs).unwrap();
     let p = Params {
@@ -522,6 +566,7 @@ pub fn multigrid_agrees_with_pcg<B: Backend>(be: &B) {
     let op = OpParams {
         beta_t: 0.01,
         beta: 0.5,
+        beta_time: 0.0,
     };
     assert_eq!(solve::mg::coarse_dims(d), vec![Dims::cube(8)]);
     let mut w = LinearWork::new(d);
@@ -571,6 +616,7 @@ pub fn l0_energy_decreases<B: Backend>(be: &B) {
     let op = OpParams {
         beta_t: params.beta_t,
         beta: beta_a,
+        beta_time: params.beta_time,
     };
     let mut w = LinearWork::new(d);
     let (mut u, mut b, mut mask) = (
@@ -582,6 +628,7 @@ pub fn l0_energy_decreases<B: Backend>(be: &B) {
     let weak = OpParams {
         beta_t: params.beta_t,
         beta: 0.02,
+        beta_time: params.beta_time,
     };
     solve::linear_solve(be, &params, &g, weak, &rhs, &mut u, &mut w).unwrap();
     let gh = be.download_vector(&g).unwrap();
@@ -1044,6 +1091,9 @@ macro_rules! backend_suite {
                 Method::L0,
                 [1.0, -1.5, 0.5, 1.0]
             ));
+            t!(time_weight_moves_in_space, |be| {
+                suite::time_weight_moves_in_space(be)
+            });
             t!(l2_is_l0_with_v_zero, |be| suite::l2_is_l0_with_v_zero(be));
             t!(tol_finest_max_loosens_the_finest_level_only, |be| {
                 suite::tol_finest_max_loosens_the_finest_level_only(be)

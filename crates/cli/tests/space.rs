@@ -171,7 +171,12 @@ fn a_built_space_makes_the_centre_an_edge_and_a_take() {
     let want = drops::blended_drop_volumes(&per_take, &[0.25; 4]);
     let got = drops::frame_drop_volumes(&made);
     let kept = (0..want.len())
-        .filter_map(|t| want[t].as_ref().map(|w| (t, w)))
+        .filter_map(|t| {
+            // The frames where every take has as many drops: the in-between has them too.
+            let m = per_take[0][t].len();
+            let plain = m > 0 && per_take.iter().all(|v| v[t].len() == m);
+            plain.then(|| (t, want[t].iter().find(|w| w.len() == m).expect("a target")))
+        })
         .inspect(|(t, w)| {
             assert_eq!(
                 got[*t].len(),

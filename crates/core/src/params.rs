@@ -95,6 +95,11 @@ pub struct Params {
     pub beta_s: Option<f32>,
     /// Tikhonov weight `β_T`.
     pub beta_t: f32,
+    /// The flow's t component's extra Tikhonov weight `β_time` (its weight is
+    /// `β_T + β_time`): above 0 a displacement in time costs more than one in space, so
+    /// the registration explains what it can by moving material in space at the same
+    /// frame (docs/defaults.md §12). 0 (the default of `register`) weighs them alike.
+    pub beta_time: f32,
     /// First half-quadratic weight `β_A0` (L0).
     pub beta_a0: f32,
     /// Growth of `β_A` per half-quadratic step (L0). `κ > 1` is the paper's continuation
@@ -203,6 +208,7 @@ impl Default for Params {
             redistance_finest: false,
             beta_s: None,
             beta_t: 0.01,
+            beta_time: 0.0,
             beta_a0: 0.5,
             kappa: 1.0,
             beta_max: 2.0,
@@ -258,11 +264,34 @@ impl Params {
         toml::from_str(text).map_err(|e| e.to_string())
     }
 
+    /// Parses a TOML parameter file whose missing keys keep `defaults`' values (rather
+    /// than [`Params::default`]'s).
+    ///
+    /// ```
+    /// use l0flow_core::Params;
+    /// let base = Params { beta_time: 0.3, ..Params::default() };
+    /// let p = Params::from_toml_over("beta_t = 0.02", &base).unwrap();
+    /// assert_eq!((p.beta_t, p.beta_time), (0.02, 0.3));
+    /// ```
+    pub fn from_toml_over(text: &str, defaults: &Params) -> std::result::Result<Self, String> {
+        let given: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut merged = toml::Table::try_from(defaults).map_err(|e| e.to_string())?;
+        merged.extend(given);
+        merged
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())
+    }
+
     /// Reads a TOML parameter file.
     pub fn load(path: &std::path::Path) -> Result<Self> {
+        Self::load_over(path, &Params::default())
+    }
+
+    /// Reads a TOML parameter file whose missing keys keep `defaults`' values.
+    pub fn load_over(path: &std::path::Path, defaults: &Params) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let p =
-            Self::from_toml(&text).map_err(|e| Error::file(path, e.trim().replace('\n', " ")))?;
+        let p = Self::from_toml_over(&text, defaults)
+            .map_err(|e| Error::file(path, e.trim().replace('\n', " ")))?;
         p.validate().map_err(|e| Error::file(path, e.to_string()))?;
         Ok(p)
     }
@@ -306,6 +335,12 @@ impl Params {
         pos("redistance_keep", self.redistance_keep)?;
         pos("beta_s", self.beta_s())?;
         pos("beta_t", self.beta_t)?;
+        if !(self.beta_time.is_finite() && self.beta_time >= 0.0) {
+            return Err(Error::invalid(format!(
+                "parameter beta_time must be a number at least 0, got {}",
+                self.beta_time
+            )));
+        }
         pos("beta_a0", self.beta_a0)?;
         pos("beta_coarse", self.beta_coarse)?;
         pos("beta_max", self.beta_max)?;

@@ -336,7 +336,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::apply",
         ops: &["apply"],
-        scalars: &[("beta_t", A), ("beta", B)],
+        scalars: &[("beta_t", A), ("beta", B), ("beta_time", D)],
         // g, x, out, partials.
         binds: "rrrr rrrr wwww w",
         twin_tests: &[USTEP_VSTEP],
@@ -346,7 +346,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::residual",
         ops: &["residual"],
-        scalars: &[("beta_t", A), ("beta", B)],
+        scalars: &[("beta_t", A), ("beta", B), ("beta_time", D)],
         // g, x, b, out, partials.
         binds: "rrrr rrrr rrrr wwww w",
         twin_tests: &[USTEP_VSTEP],
@@ -356,7 +356,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::precondition",
         ops: &["precondition", "cg_update"],
-        scalars: &[("beta_t", A), ("beta", B)],
+        scalars: &[("beta_t", A), ("beta", B), ("beta_time", D)],
         // g, r, z, partials.
         binds: "rrrr rrrr wwww w",
         twin_tests: &[USTEP_VSTEP],
@@ -366,7 +366,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "ustep.wgsl",
         cpu_twin: "kernels::ustep::jacobi_sweep",
         ops: &["jacobi_sweep"],
-        scalars: &[("beta_t", A), ("beta", B), ("omega", C)],
+        scalars: &[("beta_t", A), ("beta", B), ("omega", C), ("beta_time", D)],
         // g, x, b, out.
         binds: "rrrr rrrr rrrr wwww",
         twin_tests: &[USTEP_VSTEP],
@@ -458,7 +458,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "half_cg.wgsl",
         cpu_twin: "kernels::half_cg::apply",
         ops: &["apply_half", "cg_iterations"],
-        scalars: &[("beta_t", A), ("beta", B)],
+        scalars: &[("beta_t", A), ("beta", B), ("beta_time", D)],
         // g, d, q, partials.
         binds: "rrrr rrrr wwww w",
         twin_tests: &[HALF, CG],
@@ -468,7 +468,12 @@ pub const KERNELS: &[Kernel] = &[
         file: "half_cg.wgsl",
         cpu_twin: "kernels::half_cg::residual",
         ops: &["residual_half"],
-        scalars: &[("beta_t", A), ("beta", B), ("inv_scale", C)],
+        scalars: &[
+            ("beta_t", A),
+            ("beta", B),
+            ("inv_scale", C),
+            ("beta_time", D),
+        ],
         // g, x, b, r, partials.
         binds: "rrrr rrrr rrrr wwww w",
         twin_tests: &[HALF],
@@ -478,7 +483,7 @@ pub const KERNELS: &[Kernel] = &[
         file: "half_cg.wgsl",
         cpu_twin: "kernels::half_cg::precondition",
         ops: &["precondition_half", "cg_update_half", "cg_iterations"],
-        scalars: &[("beta_t", A), ("beta", B)],
+        scalars: &[("beta_t", A), ("beta", B), ("beta_time", D)],
         // g, r, z, partials.
         binds: "rrrr rrrr wwww w",
         twin_tests: &[HALF, CG],

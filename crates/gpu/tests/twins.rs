@@ -254,6 +254,8 @@ fn ustep_and_vstep_kernels() {
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.3,
+            // t's own Tikhonov share, so the twins are compared off the isotropic case.
+            beta_time: 0.4,
         };
         let (mut co, mut go) = (VecField4::zeros(d), g.vector(d).unwrap());
         close_f(
@@ -424,6 +426,7 @@ fn half_cg_kernels() {
     let p = OpParams {
         beta_t: 0.01,
         beta: 0.3,
+        beta_time: 0.4,
     };
     for psi in cases {
         let d = psi.dims();
@@ -601,6 +604,8 @@ fn cg_batches_match_the_host_loop() {
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.3,
+            // t's own Tikhonov share, so the twins are compared off the isotropic case.
+            beta_time: 0.4,
         };
         let gg = g.upload_vector(&grad).unwrap();
         let grhs = g.upload_vector(&rhs).unwrap();

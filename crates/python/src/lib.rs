@@ -622,7 +622,7 @@ fn py_float_repr(v: f64) -> String {
 #[pyfunction]
 #[pyo3(signature = (
     source, target, *, method="l0", backend="cpu", grid=None, max_cells=None,
-    gradient="source", levels=None, band=5.0, beta_s=None, beta_t=0.01, beta_a0=0.5,
+    gradient="source", levels=None, band=5.0, beta_s=None, beta_t=0.01, beta_time=0.0, beta_a0=0.5,
     beta_max=2.0, kappa=1.0, l0_iters=6, l0_levels=1, beta_coarse=1.0, stop_patience=2,
     stop_factor_finest=0.92, l0_step_factor=0.98, l0_min_kept=0.01, tol=0.02,
     tol_finest_max=0.1, solver="pcg", max_residual_iters=8, project=true, redistance=true,
@@ -642,6 +642,7 @@ fn register(
     band: f64,
     beta_s: Option<f64>,
     beta_t: f64,
+    beta_time: f64,
     beta_a0: f64,
     beta_max: f64,
     kappa: f64,
@@ -670,6 +671,7 @@ fn register(
             ("band", Some(band)),
             ("beta_s", beta_s),
             ("beta_t", Some(beta_t)),
+            ("beta_time", Some(beta_time)),
             ("beta_a0", Some(beta_a0)),
             ("beta_max", Some(beta_max)),
             ("kappa", Some(kappa)),

@@ -90,6 +90,7 @@ impl Job for BenchJob {
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.5,
+            beta_time: 0.0,
         };
         let (reps, copy_bw) = (self.reps, self.copy_bw);
         let mut rows: Vec<KernelRow> = Vec::new();

@@ -271,7 +271,7 @@ fn stream_on<B: Backend>(
             let before = liquid(&f);
             let mut offset = 0.0;
             if let (true, Some(w)) = (keep_volume, &want) {
-                if let Some(Some(dw)) = drops_want.get(t) {
+                if let Some(dw) = drops_want.get(t) {
                     drops::keep_drop_volumes_frame(&mut f, d3, dw);
                 }
                 let mut one = Field4::from_vec(d3, f)?;

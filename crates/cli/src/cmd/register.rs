@@ -39,6 +39,12 @@ pub struct ParamArgs {
     /// Tikhonov weight β_T.
     #[arg(long)]
     pub beta_t: Option<f32>,
+    /// Extra Tikhonov weight of the flow's t component (β_time ≥ 0): a displacement in
+    /// time costs β_T + β_time, so takes that differ in where their material is at a frame
+    /// are registered by moving it in space rather than by shifting it in time. Default 0
+    /// for `register` (space and time alike), 0.3 for `space build` (docs/defaults.md §12)
+    #[arg(long)]
+    pub beta_time: Option<f32>,
     /// First half-quadratic weight β_A0 (L0).
     #[arg(long)]
     pub beta_a0: Option<f32>,
@@ -115,9 +121,15 @@ pub struct ParamArgs {
 impl ParamArgs {
     /// Defaults, then `--config`, then flags.
     pub fn resolve(&self) -> anyhow::Result<Params> {
+        self.resolve_over(Params::default())
+    }
+
+    /// `defaults` (a command's own: a space's differ from `register`'s), then
+    /// `--config`, then flags.
+    pub fn resolve_over(&self, defaults: Params) -> anyhow::Result<Params> {
         let mut p = match &self.config {
-            Some(path) => Params::load(path)?,
-            None => Params::default(),
+            Some(path) => Params::load_over(path, &defaults)?,
+            None => defaults,
         };
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { p.$f = v; } )* };
@@ -127,6 +139,7 @@ impl ParamArgs {
             gradient,
             band,
             beta_t,
+            beta_time,
             beta_a0,
             beta_max,
             kappa,

@@ -361,7 +361,7 @@ fn build(
     }
     // The manifest's [params] as a parameter file of their own, then any flags given.
     let params = match manifest.as_ref().and_then(|m| m.params_toml.clone()) {
-        None => a.params.resolve()?,
+        None => a.params.resolve_over(space::default_params())?,
         Some(text) => {
             anyhow::ensure!(
                 a.params.config.is_none(),
@@ -372,7 +372,7 @@ fn build(
             std::fs::write(&tmp, text)?;
             let mut pa = a.params.clone();
             pa.config = Some(tmp.clone());
-            let p = pa.resolve();
+            let p = pa.resolve_over(space::default_params());
             let _ = std::fs::remove_file(&tmp);
             p?
         }
@@ -1000,7 +1000,7 @@ fn take_drop_volumes(store: &FileStore) -> Vec<Vec<Vec<f64>>> {
 fn keep_drops(field: &mut Field4, takes: &[Vec<Vec<f64>>], w: &[f32]) {
     let per_take: Vec<&[Vec<f64>]> = takes.iter().map(Vec::as_slice).collect();
     let mut want = drops::blended_drop_volumes(&per_take, w);
-    want.resize(field.dims().nt, None);
+    want.resize(field.dims().nt, Vec::new());
     drops::keep_drop_volumes(field, &want);
 }
 

@@ -516,7 +516,8 @@ unsafe fn stencil_plane<L: Lanes, X: Source, const FULL: bool>(
     let (planes, np) = neighbour_planes(d, k);
     let (rows, cap) = run_shape(d);
     let (xs, sums) = scr.split_at_mut(4 * cap);
-    let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
+    let b = L::splat(p.beta);
+    let tik = [0, 1, 2, 3].map(|c| L::splat(p.tikhonov(c)));
     let nxp = cap / rows;
     let mut acc = L::splat(0.0);
     let pb = planes.map(|o| o * n);
@@ -599,7 +600,7 @@ unsafe fn stencil_plane<L: Lanes, X: Source, const FULL: bool>(
                     let sum = L::load8_f(sums, c * cap + s);
                     let ax = gc[c]
                         .mul(gx)
-                        .add(bt.mul(xc[c]))
+                        .add(tik[c].mul(xc[c]))
                         .add(b.mul(deg.mul(xc[c]).sub(sum)));
                     let (v, is_apply) = match what {
                         StencilOut::Apply => (ax, true),
@@ -705,8 +706,9 @@ struct Step<'a> {
 
 /// The update on plane `k`: per run of rows, `x` and `r` a component a pass (the new
 /// `r` into scratch; without a step `r` is only read), then `g` (into scratch) with
-/// `s = (g·r)/(a + g·g)`, `a = β_T + β·deg`, then `z_c = (r_c − g_c s)/a` a component a
-/// pass; returns `[r·z, r·r]` of the stored values.
+/// `s = (g·ρr)/(a + g·ρg)`, `a = β_T + β·deg`, `ρ = (1, 1, 1, a/(a + β_time))`, then
+/// `z_c = (r_c − g_c s)/a_c` a component a pass (ustep::block_inverse); returns
+/// `[r·z, r·r]` of the stored values.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn update_plane<L: Lanes, const FULL: bool>(
@@ -730,7 +732,7 @@ unsafe fn update_plane<L: Lanes, const FULL: bool>(
     let (rs, rest) = scr.split_at_mut(4 * cap);
     let (gs, rest) = rest.split_at_mut(4 * cap);
     let (av, sv) = rest.split_at_mut(cap);
-    let (bt, b) = (L::splat(p.beta_t), L::splat(p.beta));
+    let (bt, b, btime) = (L::splat(p.beta_t), L::splat(p.beta), L::splat(p.beta_time));
     // Per component, in row order, so the sums do not depend on the run length.
     let (mut arz, mut arr) = ([L::splat(0.0); 4], [L::splat(0.0); 4]);
     // A block of `len` cells at `start` (the whole-block form when FULL). In bounds when
@@ -807,13 +809,20 @@ unsafe fn update_plane<L: Lanes, const FULL: bool>(
                 let s = (y - y0) * nxp + x0;
                 let deg = block_degree(x0, nx, ydeg, deg_inside);
                 let a = bt.add(b.mul(deg));
+                // ρ = a / a_t weighs t's lane (ustep::block_inverse; 1 when β_time = 0).
+                let rho = a.div(a.add(btime));
                 let (mut gy, mut gg) = (L::splat(0.0), L::splat(0.0));
                 for c in 0..4 {
                     let gv = ld_f(g.comp(c), i, len);
                     gv.store8_f(gs, c * cap + s);
                     let rv = L::load8_f(rs, c * cap + s);
-                    gy = gy.add(gv.mul(rv));
-                    gg = gg.add(gv.mul(gv));
+                    if c == 3 {
+                        gy = gy.add(gv.mul(rv).mul(rho));
+                        gg = gg.add(gv.mul(gv).mul(rho));
+                    } else {
+                        gy = gy.add(gv.mul(rv));
+                        gg = gg.add(gv.mul(gv));
+                    }
                 }
                 a.store8_f(av, s);
                 gy.div(a.add(gg)).store8_f(sv, s);
@@ -828,6 +837,7 @@ unsafe fn update_plane<L: Lanes, const FULL: bool>(
                     let rv = L::load8_f(rs, c * cap + s);
                     let gv = L::load8_f(gs, c * cap + s);
                     let a = L::load8_f(av, s);
+                    let a = if c == 3 { a.add(btime) } else { a };
                     let sm = L::load8_f(sv, s);
                     let z = st_h(rv.sub(gv.mul(sm)).div(a), zc, j, len);
                     // Lanes past the row's end hold r = 0, so they add 0.
@@ -1028,6 +1038,7 @@ mod tests {
     const P: OpParams = OpParams {
         beta_t: 0.05,
         beta: 0.7,
+        beta_time: 0.0,
     };
 
     /// Grids with rows of a multiple of eight and not, one-cell axes, and odd sizes.
@@ -1062,6 +1073,13 @@ mod tests {
     /// whole-block form against the partial-block one, bit for bit.
     #[test]
     fn kernels_are_the_f32_kernels_rounded_and_every_form_gives_the_same_bits() {
+        // β_time = 0 and not: t's lane has its own diagonal.
+        for beta_time in [0.0, 0.9] {
+            kernels_match_with(OpParams { beta_time, ..P });
+        }
+    }
+
+    fn kernels_match_with(p: OpParams) {
         let mut isas = vec![(Isa::Portable, false), (Isa::Portable, true)];
         if Isa::best() != Isa::Portable {
             isas.push((Isa::best(), false));
@@ -1079,17 +1097,17 @@ mod tests {
                 let mut res = vec![];
                 // apply
                 let mut q = HalfVecField4::zeros(d);
-                let dq = apply(&g, P, &xh, &mut q);
+                let dq = apply(&g, p, &xh, &mut q);
                 let mut q32 = VecField4::zeros(d);
-                let dq32 = ustep::apply(&g, P, &x32, &mut q32);
+                let dq32 = ustep::apply(&g, p, &x32, &mut q32);
                 assert_vec_close(&q.to_f32(), &q32, 1e-3, "apply");
                 assert!((dq - dq32).abs() <= 1e-3 * dq32.abs(), "{dq} {dq32}");
                 res.push((q, vec![dq]));
                 // residual, scaled
                 let mut r = HalfVecField4::zeros(d);
-                let rr = residual(&g, P, &b, &x32, 0.25, &mut r);
+                let rr = residual(&g, p, &b, &x32, 0.25, &mut r);
                 let mut r32 = VecField4::zeros(d);
-                ustep::residual(&g, P, &b, &x32, &mut r32);
+                ustep::residual(&g, p, &b, &x32, &mut r32);
                 for c in 0..4 {
                     r32.comp_mut(c).iter_mut().for_each(|v| *v *= 0.25);
                 }
@@ -1099,9 +1117,9 @@ mod tests {
                 res.push((r.clone(), vec![rr]));
                 // precondition
                 let mut z = HalfVecField4::zeros(d);
-                let [rz, rr2] = precondition(&g, P, &r, &mut z);
+                let [rz, rr2] = precondition(&g, p, &r, &mut z);
                 let mut z32 = VecField4::zeros(d);
-                ustep::precondition(&g, P, &stored, &mut z32);
+                ustep::precondition(&g, p, &stored, &mut z32);
                 assert_vec_close(&z.to_f32(), &z32, 1e-3, "precondition");
                 let zs = z.to_f32();
                 assert!(close(rz, crate::kernels::dot::dot(&stored, &zs)), "{rz}");
@@ -1110,7 +1128,7 @@ mod tests {
                 // update
                 let (mut x, mut r2, mut z2) = (b.clone(), r.clone(), z.clone());
                 let qh = res[0].0.clone();
-                let [urz, urr] = cg_update(&g, P, 0.3, 0.6, &xh, &qh, &mut x, &mut r2, &mut z2);
+                let [urz, urr] = cg_update(&g, p, 0.3, 0.6, &xh, &qh, &mut x, &mut r2, &mut z2);
                 let mut xe = b.clone();
                 for c in 0..4 {
                     for (o, v) in xe.comp_mut(c).iter_mut().zip(x32.comp(c)) {
@@ -1127,7 +1145,7 @@ mod tests {
                 }
                 assert_eq!(r2, HalfVecField4::from_f32(&re), "update's r");
                 let mut z3 = HalfVecField4::zeros(d);
-                let [prz, prr] = precondition(&g, P, &r2, &mut z3);
+                let [prz, prr] = precondition(&g, p, &r2, &mut z3);
                 assert_eq!(z2, z3, "update's z");
                 assert!(close(urz, prz) && close(urr, prr));
                 res.push((r2, vec![urz, urr]));

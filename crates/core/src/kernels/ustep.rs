@@ -1,9 +1,13 @@
-//! The u-step: the matrix-free operator `A u = (g gᵀ + β_T I) u + β L u` (docs/method.md §4.3), its
+//! The u-step: the matrix-free operator `A u = (g gᵀ + T) u + β L u` (docs/method.md §4.3), its
 //! block-Jacobi (Sherman–Morrison) preconditioner, the residual, a damped Jacobi sweep,
 //! and CG's fused update. Twin of `shaders/ustep.wgsl`; the update's `x += α d`,
 //! `r −= α q` are `axpy` in `shaders/vecops.wgsl` on the GPU.
 //!
 //! The same operator serves both methods: L2 uses `β = β_S`, the L0 u-step `β = β_A`.
+//! `T = diag(β_T, β_T, β_T, β_T + β_time)`: the Tikhonov weight of the flow, with the t
+//! component's own extra share (a displacement in time costs more than one in space when
+//! `β_time > 0`; with `β_time = 0` every kernel gives the bits it gave before the weight
+//! existed).
 
 use glam::Vec4;
 use multiversion::multiversion;
@@ -20,22 +24,42 @@ pub struct OpParams {
     pub beta_t: f32,
     /// Smoothness weight `β` (`β_S` for L2, `β_A` in the L0 u-step).
     pub beta: f32,
+    /// The t component's extra Tikhonov weight `β_time` (its weight is `β_T + β_time`).
+    pub beta_time: f32,
 }
 
-/// `M_p⁻¹ y` with `M_p = g gᵀ + a I`: `(y − g (g·y)/(a + g·g)) / a` (Sherman–Morrison).
-#[inline(always)]
-pub fn block_inverse(g: Vec4, a: f32, y: Vec4) -> Vec4 {
-    (y - g * (g.dot(y) / (a + g.dot(g)))) / a
+impl OpParams {
+    /// The Tikhonov weight of component `c`: `β_T`, and `β_T + β_time` for t.
+    #[inline(always)]
+    pub fn tikhonov(self, c: usize) -> f32 {
+        if c == 3 {
+            self.beta_t + self.beta_time
+        } else {
+            self.beta_t
+        }
+    }
 }
 
-/// [`block_inverse`] on one cell of component rows: `z_c = (y_c − g_c s) / a`,
-/// `s = (g·y)/(a + g·g)`; returns `(y·z, y·y)` in f32.
+/// `M_p⁻¹ y` with `M_p = g gᵀ + D`, `D = diag(a, a, a, a_t)` (Sherman–Morrison):
+/// `z = D⁻¹ (y − g s)`, `s = (gᵀD⁻¹y)/(1 + gᵀD⁻¹g)`, written with `ρ = a/a_t` as
+/// `s = (g·y − g_t y_t (1 − ρ))/(a + g·g − g_t² (1 − ρ))` summed lane by lane, so that
+/// `a_t = a` (ρ = 1) gives `(y − g (g·y)/(a + g·g)) / a` to the bit.
 #[inline(always)]
-fn block_inverse_at(g: [f32; 4], a: f32, y: [f32; 4]) -> ([f32; 4], f32, f32) {
-    let gy = g[0] * y[0] + g[1] * y[1] + g[2] * y[2] + g[3] * y[3];
-    let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3];
+pub fn block_inverse(g: Vec4, a: f32, a_t: f32, y: Vec4) -> Vec4 {
+    let rho = Vec4::new(1.0, 1.0, 1.0, a / a_t);
+    let s = (g * rho).dot(y) / (a + (g * rho).dot(g));
+    (y - g * s) / Vec4::new(a, a, a, a_t)
+}
+
+/// [`block_inverse`] on one cell of component rows: `z_c = (y_c − g_c s) / a_c`,
+/// `s = (g·ρy)/(a + g·ρg)` (`ρ = (1, 1, 1, a/a_t)`); returns `(y·z, y·y)` in f32.
+#[inline(always)]
+fn block_inverse_at(g: [f32; 4], a: f32, a_t: f32, y: [f32; 4]) -> ([f32; 4], f32, f32) {
+    let rho = a / a_t;
+    let gy = g[0] * y[0] + g[1] * y[1] + g[2] * y[2] + g[3] * y[3] * rho;
+    let gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3] * rho;
     let s = gy / (a + gg);
-    let lane = |c: usize| (y[c] - g[c] * s) / a;
+    let lane = |c: usize| (y[c] - g[c] * s) / if c == 3 { a_t } else { a };
     let z = [lane(0), lane(1), lane(2), lane(3)];
     let yz = y[0] * z[0] + y[1] * z[1] + y[2] * z[2] + y[3] * z[3];
     let yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3];
@@ -88,7 +112,7 @@ fn cut_mut(v: [&mut [f32]; 4], n: usize) -> [&mut [f32]; 4] {
     v.map(|r| &mut r[..n])
 }
 
-/// `(A x)_j = g (g·x) + β_T x + β (deg x − Σ_n x_n)` at cell j of a row.
+/// `(A x)_j = g (g·x) + T x + β (deg x − Σ_n x_n)` at cell j of a row.
 #[inline(always)]
 fn op_cell(
     g: &[&[f32]; 4],
@@ -101,7 +125,8 @@ fn op_cell(
     let gx = g[0][j] * x[0][j] + g[1][j] * x[1][j] + g[2][j] * x[2][j] + g[3][j] * x[3][j];
     // Four explicit lanes, not `array::from_fn`: that one was left out of line once the
     // loops ran over runs, which made every cell a call.
-    let lane = |c: usize| g[c][j] * gx + p.beta_t * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]);
+    let lane =
+        |c: usize| g[c][j] * gx + p.tikhonov(c) * x[c][j] + p.beta * (deg * x[c][j] - s[c][j]);
     [lane(0), lane(1), lane(2), lane(3)]
 }
 
@@ -122,10 +147,12 @@ impl OpRow<'_> {
         op_cell(&self.g, p, &self.x, self.deg[j], &self.s, j)
     }
 
-    /// The diagonal weight `β_T + β·deg` at cell `j`.
+    /// The diagonal weights at cell `j`: `a = β_T + β·deg` of the space components and
+    /// `a + β_time` of t.
     #[inline(always)]
-    fn diag(&self, p: OpParams, j: usize) -> f32 {
-        p.beta_t + p.beta * self.deg[j]
+    fn diag(&self, p: OpParams, j: usize) -> (f32, f32) {
+        let a = p.beta_t + p.beta * self.deg[j];
+        (a, a + p.beta_time)
     }
 }
 
@@ -247,6 +274,7 @@ fn precondition_run(
         let (zi, rz, r2) = block_inverse_at(
             [g[0][j], g[1][j], g[2][j], g[3][j]],
             a,
+            a + p.beta_time,
             [r[0][j], r[1][j], r[2][j], r[3][j]],
         );
         z0[j] = zi[0];
@@ -370,9 +398,11 @@ pub fn jacobi_sweep(
         let br = cut(rows4(b, row.range.clone()), row.deg.len());
         for j in 0..row.deg.len() {
             let y = |c: usize| br[c][j] + p.beta * s[c][j];
+            let (a, a_t) = row.diag(p, j);
             let (xn, _, _) = block_inverse_at(
                 [gr[0][j], gr[1][j], gr[2][j], gr[3][j]],
-                row.diag(p, j),
+                a,
+                a_t,
                 [y(0), y(1), y(2), y(3)],
             );
             o0[j] = (1.0 - omega) * xr[0][j] + omega * xn[0];
@@ -400,11 +430,13 @@ mod tests {
             let d = x.dims();
             let (sum, deg) = neighbour_sum(x, d, i, d.coords(i));
             let (gi, xi) = (g.at(i), x.at(i));
-            gi * gi.dot(xi) + p.beta_t * xi + p.beta * (deg * xi - sum)
+            let tik = Vec4::new(p.tikhonov(0), p.tikhonov(1), p.tikhonov(2), p.tikhonov(3));
+            gi * gi.dot(xi) + tik * xi + p.beta * (deg * xi - sum)
         }
 
-        pub fn diag(d: Dims, p: OpParams, i: usize) -> f32 {
-            p.beta_t + p.beta * degree(d, d.coords(i))
+        pub fn diag(d: Dims, p: OpParams, i: usize) -> (f32, f32) {
+            let a = p.beta_t + p.beta * degree(d, d.coords(i));
+            (a, a + p.beta_time)
         }
 
         pub fn jacobi(
@@ -417,7 +449,8 @@ mod tests {
         ) -> Vec4 {
             let d = x.dims();
             let (sum, _) = neighbour_sum(x, d, i, d.coords(i));
-            let xn = block_inverse(g.at(i), diag(d, p, i), b.at(i) + p.beta * sum);
+            let (a, a_t) = diag(d, p, i);
+            let xn = block_inverse(g.at(i), a, a_t, b.at(i) + p.beta * sum);
             (1.0 - w) * x.at(i) + w * xn
         }
     }
@@ -443,10 +476,16 @@ mod tests {
 
     #[test]
     fn row_kernels_match_the_per_cell_formulas() {
-        let p = OpParams {
-            beta_t: 0.03,
-            beta: 0.7,
-        };
+        for beta_time in [0.0, 0.9] {
+            row_kernels_match_with(OpParams {
+                beta_t: 0.03,
+                beta: 0.7,
+                beta_time,
+            });
+        }
+    }
+
+    fn row_kernels_match_with(p: OpParams) {
         // Odd sizes and axes of one cell: every border case of the row traversal.
         for d in [
             Dims::new(5, 4, 3, 2),
@@ -491,7 +530,10 @@ mod tests {
             let [rz, r2] = precondition(&g, p, &b, &mut out);
             let (mut wz, mut w2) = (0.0f64, 0.0f64);
             for i in 0..d.len() {
-                let z = block_inverse(g.at(i), reference::diag(d, p, i), b.at(i));
+                let z = {
+                    let (a, a_t) = reference::diag(d, p, i);
+                    block_inverse(g.at(i), a, a_t, b.at(i))
+                };
                 close(out.at(i), z, "precondition", i);
                 wz += b.at(i).dot(z) as f64;
                 w2 += b.at(i).dot(b.at(i)) as f64;
@@ -509,7 +551,10 @@ mod tests {
                 close(x2.at(i), x.at(i) + 0.3 * dir.at(i), "cg x", i);
                 let ri = b.at(i) - 0.3 * q.at(i);
                 close(r2f.at(i), ri, "cg r", i);
-                let zi = block_inverse(g.at(i), reference::diag(d, p, i), ri);
+                let zi = {
+                    let (a, a_t) = reference::diag(d, p, i);
+                    block_inverse(g.at(i), a, a_t, ri)
+                };
                 close(z.at(i), zi, "cg z", i);
                 wz += ri.dot(zi) as f64;
             }
@@ -520,11 +565,27 @@ mod tests {
     #[test]
     fn block_inverse_inverts() {
         let g = Vec4::new(0.3, -1.2, 0.7, 0.1);
-        let a = 1.7;
         let y = Vec4::new(1.0, 2.0, -3.0, 0.5);
-        let z = block_inverse(g, a, y);
-        let back = g * g.dot(z) + a * z;
-        assert!((back - y).abs().max_element() < 1e-5);
+        for (a, a_t) in [(1.7, 1.7), (1.7, 4.2), (0.05, 3.0)] {
+            let z = block_inverse(g, a, a_t, y);
+            let back = g * g.dot(z) + Vec4::new(a, a, a, a_t) * z;
+            assert!((back - y).abs().max_element() < 1e-5, "{a} {a_t}: {back}");
+            // The per-lane form used by the row kernels.
+            let (zl, _, _) = block_inverse_at(g.to_array(), a, a_t, y.to_array());
+            let tol = 1e-6 * (1.0 + z.abs().max_element());
+            assert!((Vec4::from_array(zl) - z).abs().max_element() < tol, "{zl:?} {z}");
+        }
+        // ρ = 1: the isotropic formula, to the bit.
+        let (a, gy) = (1.7f32, g.to_array());
+        let (zl, _, _) = block_inverse_at(gy, a, a, y.to_array());
+        let s = (gy[0] * y.x + gy[1] * y.y + gy[2] * y.z + gy[3] * y.w)
+            / (a + (gy[0] * gy[0] + gy[1] * gy[1] + gy[2] * gy[2] + gy[3] * gy[3]));
+        for c in 0..4 {
+            assert_eq!(
+                zl[c].to_bits(),
+                ((y.to_array()[c] - gy[c] * s) / a).to_bits()
+            );
+        }
     }
 
     #[test]
@@ -543,6 +604,7 @@ mod tests {
         let p = OpParams {
             beta_t: 0.01,
             beta: 0.5,
+            beta_time: 0.7,
         };
         let (mut ax, mut ay) = (VecField4::zeros(d), VecField4::zeros(d));
         let xax = apply(&g, p, &x, &mut ax);

@@ -15,10 +15,12 @@
 //! (`Σ clamp(½ − ψ, 0, 1)`, as [`super::volume::volume_of`]), so a drop and its surface's
 //! partial cells count as they do in the frame's volume.
 //!
-//! Drops are matched by rank of volume, and only where the match is plain: at a frame
-//! where every take of weight has `m` drops and so has the in-between, drop `j` (the
-//! `j`-th largest) should hold `Σ_i w_i V_ij`. Elsewhere — a take whose drop has already
-//! landed, a splash broken into a different number of pieces — nothing is changed. A drop
+//! Drops are matched by rank of volume: at a frame where the heaviest take has `m` drops
+//! and so has the in-between, drop `j` (the `j`-th largest) should hold `Σ_i w_i V_ij`. A
+//! take with another count there (its drop landed a frame or two earlier, or has not
+//! broken off yet) lends its drops' volumes from its nearest frame with `m` of them, at
+//! most [`NEAREST_FRAMES`] away: a drop in flight keeps its volume. Where a take has no
+//! such frame, or the in-between has another count, nothing is changed. A drop
 //! is kept by one offset of its region's level set (`ψ − c`, at most [`DROP_MAX_SHIFT`]
 //! cells), so its shape is kept and nothing outside its region moves; a drop already
 //! within half a cell's worth of its target is left as it is. Frame by frame, so the
@@ -186,11 +188,18 @@ pub fn frame_drop_volumes(psi: &Field4) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The drops' volumes an in-between at weights `w` should have per frame, given each
-/// take's [`frame_drop_volumes`]: `Σ_i w_i V_ij` for the `j`-th largest drop, where every
-/// take of weight has the same number of drops at that frame; `None` elsewhere (and at a
-/// frame without drops). Takes of weight 0 are not read.
-pub fn blended_drop_volumes(takes: &[&[Vec<f64>]], w: &[f32]) -> Vec<Option<Vec<f64>>> {
+/// How many frames away a take's drops may be read when at a frame it has not as many as
+/// the heaviest take (its drop has landed a frame or two earlier, or not yet broken
+/// off): a drop in flight keeps its volume, so its last frames apart say what it held.
+pub const NEAREST_FRAMES: usize = 3;
+
+/// The drops' volumes an in-between at weights `w` may be kept at, per frame, given each
+/// take's [`frame_drop_volumes`]: for each count `m` of drops a take of weight has at
+/// that frame, `Σ_i w_i V_ij` for the `j`-th largest drop, where a take with another count
+/// lends the volumes of its nearest frame (within [`NEAREST_FRAMES`]) with `m` drops; a
+/// count some take has no such frame for gives nothing. [`keep_drop_volumes_frame`] uses
+/// the one with the in-between's own count. Takes of weight 0 are not read.
+pub fn blended_drop_volumes(takes: &[&[Vec<f64>]], w: &[f32]) -> Vec<Vec<Vec<f64>>> {
     assert_eq!(
         takes.len(),
         w.len(),
@@ -201,36 +210,55 @@ pub fn blended_drop_volumes(takes: &[&[Vec<f64>]], w: &[f32]) -> Vec<Option<Vec<
         return Vec::new();
     };
     let total: f64 = live.iter().map(|&i| w[i] as f64).sum();
+    // Take i's drops at frame t, or at its nearest frame with m of them (earlier first).
+    let drops_near = |i: usize, t: usize, m: usize| -> Option<&Vec<f64>> {
+        let at = |f: usize| takes[i].get(f).filter(|v| v.len() == m);
+        at(t).or_else(|| {
+            (1..=NEAREST_FRAMES).find_map(|k| t.checked_sub(k).and_then(at).or_else(|| at(t + k)))
+        })
+    };
     (0..takes[first].len())
         .map(|t| {
-            let m = takes[first][t].len();
-            if m == 0
-                || live
-                    .iter()
-                    .any(|&i| takes[i].get(t).map(Vec::len) != Some(m))
-            {
-                return None;
-            }
-            Some(
-                (0..m)
-                    .map(|j| {
-                        live.iter()
-                            .map(|&i| w[i] as f64 * takes[i][t][j])
-                            .sum::<f64>()
-                            / total
-                    })
-                    .collect(),
-            )
+            let mut counts: Vec<usize> = live
+                .iter()
+                .filter_map(|&i| takes[i].get(t).map(Vec::len))
+                .filter(|&m| m > 0)
+                .collect();
+            counts.sort_unstable();
+            counts.dedup();
+            counts
+                .into_iter()
+                .filter_map(|m| {
+                    let per_take: Vec<&Vec<f64>> = live
+                        .iter()
+                        .map(|&i| drops_near(i, t, m))
+                        .collect::<Option<_>>()?;
+                    Some(
+                        (0..m)
+                            .map(|j| {
+                                live.iter()
+                                    .zip(&per_take)
+                                    .map(|(&i, v)| w[i] as f64 * v[j])
+                                    .sum::<f64>()
+                                    / total
+                            })
+                            .collect(),
+                    )
+                })
+                .collect()
         })
         .collect()
 }
 
-/// Keeps one frame's drops at `target` (largest first, [`blended_drop_volumes`]) when it
-/// has as many drops as `target` has volumes; returns each drop's offset (empty when the
-/// counts differ). See the module's documentation.
-pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, target: &[f64]) -> Vec<f32> {
+/// Keeps one frame's drops at the one of `targets` (each largest first,
+/// [`blended_drop_volumes`]) with as many volumes as the frame has drops; returns each
+/// drop's offset (empty when none has). See the module's documentation.
+pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, targets: &[Vec<f64>]) -> Vec<f32> {
     let r = Regions::of(frame, d);
-    if r.drops.len() != target.len() {
+    let Some(target) = targets.iter().find(|t| t.len() == r.drops.len()) else {
+        return Vec::new();
+    };
+    if r.drops.is_empty() {
         return Vec::new();
     }
     let mut offsets = Vec::with_capacity(target.len());
@@ -246,8 +274,7 @@ pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, target: &[f64]) -> Ve
     offsets
 }
 
-/// [`keep_drop_volumes_frame`] on every frame with a target; returns each frame's
-/// offsets.
+/// [`keep_drop_volumes_frame`] on every frame; returns each frame's offsets.
 ///
 /// ```
 /// use l0flow_core::{levelset::drops, Dims, Field4};
@@ -263,17 +290,14 @@ pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, target: &[f64]) -> Ve
 /// let got = drops::frame_drop_volumes(&small);
 /// assert!((got[0][0] - want[0][0]).abs() < 0.5);
 /// ```
-pub fn keep_drop_volumes(psi: &mut Field4, targets: &[Option<Vec<f64>>]) -> Vec<Vec<f32>> {
+pub fn keep_drop_volumes(psi: &mut Field4, targets: &[Vec<Vec<f64>>]) -> Vec<Vec<f32>> {
     let d = psi.dims();
     assert_eq!(targets.len(), d.nt, "keep_drop_volumes: one target a frame");
     let n = d.frame_len();
     psi.data_mut()
         .par_chunks_mut(n)
         .zip(targets.par_iter())
-        .map(|(frame, want)| match want {
-            Some(w) => keep_drop_volumes_frame(frame, d, w),
-            None => Vec::new(),
-        })
+        .map(|(frame, want)| keep_drop_volumes_frame(frame, d, want))
         .collect()
 }
 
@@ -324,18 +348,45 @@ mod tests {
         let b = frame_drop_volumes(&scene(d, &[([8.0, 10.0, 16.0], 4.0)]));
         let w = blended_drop_volumes(&[&a, &b], &[0.25, 0.75]);
         let expect = 0.25 * a[0][0] + 0.75 * b[0][0];
-        assert!((w[0].as_ref().unwrap()[0] - expect).abs() < 1e-9);
-        // A take with no drop at the frame (it has landed): no target, nothing changes.
+        assert!((w[0][0][0] - expect).abs() < 1e-9);
+        // A take of as much weight with no drop at the frame, nor at any other: no target.
         let none = frame_drop_volumes(&scene(d, &[]));
-        assert_eq!(blended_drop_volumes(&[&a, &none], &[0.5, 0.5]), vec![None]);
+        assert!(blended_drop_volumes(&[&a, &none], &[0.5, 0.5])[0].is_empty());
         // ... unless it weighs nothing.
-        assert!(blended_drop_volumes(&[&a, &none], &[1.0, 0.0])[0].is_some());
+        assert_eq!(
+            blended_drop_volumes(&[&a, &none], &[1.0, 0.0])[0],
+            vec![a[0].clone()]
+        );
         // An in-between with two drops where the takes have one is left as it is.
         let mut two = scene(d, &[([5.0, 10.0, 15.0], 2.5), ([15.0, 10.0, 15.0], 2.5)]);
         let before = two.clone();
         let offsets = keep_drop_volumes(&mut two, &w);
         assert!(offsets[0].is_empty());
         assert_eq!(two.data(), before.data());
+    }
+
+    #[test]
+    fn a_take_whose_drop_has_landed_lends_its_last_frames_volume() {
+        // a's drop falls through six frames; b's lands after frame 1 (none from 2 on).
+        let a: Vec<Vec<f64>> = (0..6).map(|t| vec![100.0 + t as f64]).collect();
+        let b: Vec<Vec<f64>> = (0..6)
+            .map(|t| if t < 2 { vec![60.0] } else { vec![] })
+            .collect();
+        let w = blended_drop_volumes(&[&a, &b], &[0.75, 0.25]);
+        assert_eq!(w[1], vec![vec![0.75 * 101.0 + 0.25 * 60.0]]);
+        // Frames 2..=4 read b's frame 1 (at most NEAREST_FRAMES away), frame 5 nothing.
+        for t in 2..=4 {
+            assert_eq!(
+                w[t],
+                vec![vec![0.75 * (100.0 + t as f64) + 0.25 * 60.0]],
+                "{t}"
+            );
+        }
+        assert!(w[5].is_empty());
+        // The same weighed the other way: an in-between that still has its drop there
+        // (the in-between's own count decides) gets the same blend.
+        let w = blended_drop_volumes(&[&a, &b], &[0.25, 0.75]);
+        assert_eq!(w[3], vec![vec![0.25 * 103.0 + 0.75 * 60.0]]);
     }
 
     #[test]

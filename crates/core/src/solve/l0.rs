@@ -88,6 +88,7 @@ fn step<B: Backend>(
     let p = OpParams {
         beta_t: params.beta_t,
         beta: beta_a,
+        beta_time: params.beta_time,
     };
     let s = if from_zero {
         linear_solve_from_zero(be, params, data.g, p, b, du, work)?

@@ -18,6 +18,7 @@ pub fn solve<B: Backend>(
     let p = OpParams {
         beta_t: params.beta_t,
         beta: params.beta_s(),
+        beta_time: params.beta_time,
     };
     linear_solve_from_zero(be, params, g, p, b, du, work)
 }

@@ -94,6 +94,7 @@ fn coarser(p: OpParams) -> OpParams {
     OpParams {
         beta_t: p.beta_t,
         beta: p.beta / 4.0,
+        beta_time: p.beta_time,
     }
 }
 

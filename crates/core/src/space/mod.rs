@@ -179,6 +179,26 @@ pub enum BuildEvent<'a> {
     Solve(Event<'a>),
 }
 
+/// The t component's extra Tikhonov weight a space registers with unless told otherwise
+/// ([`Params::beta_time`]). A space's takes share a clock — frame k of every take is the
+/// same simulated time — and the in-between at a point is the weighted average of where
+/// each take's material is: a take that differs in where its drop is at a frame (one
+/// dropped from lower) registered as the same fall shifted in time puts the in-between on
+/// the chord of an accelerating path, low and landing early. Weighing time makes the
+/// registration move material in space at the same frame where it can; it keeps time
+/// where an event only happens at another frame. docs/defaults.md §12 has the figures
+/// (seven 32³ droplets points and three dam-break points, 0 to 10).
+pub const SPACE_BETA_TIME: f32 = 0.3;
+
+/// The registration parameters a space is built with unless told otherwise:
+/// [`Params::default`] with [`SPACE_BETA_TIME`].
+pub fn default_params() -> Params {
+    Params {
+        beta_time: SPACE_BETA_TIME,
+        ..Params::default()
+    }
+}
+
 /// The registrations a space of `n` takes needs, (from, to): every ordered pair, the two
 /// directions of a pair one after the other.
 pub fn registrations(n: usize) -> Vec<(usize, usize)> {

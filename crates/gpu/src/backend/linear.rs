@@ -153,8 +153,8 @@ impl LinearOps for GpuBackend {
         inv_scale: f32,
         r: &mut GpuHalfVector,
     ) -> f64 {
-        let [beta_t, beta] = op_scalars(p);
-        let scalars = [beta_t, beta, ("inv_scale", inv_scale)];
+        let [beta_t, beta, beta_time] = op_scalars(p);
+        let scalars = [beta_t, beta, ("inv_scale", inv_scale), beta_time];
         let bufs = comp_bufs(&[g.refs(), x.refs(), b.refs(), r.refs()]);
         self.run_reduce_words("residual_half", g.dims, &scalars, &bufs)[0]
     }
@@ -265,11 +265,11 @@ impl LinearOps for GpuBackend {
         x: &GpuVector,
         out: &mut GpuVector,
     ) {
-        let [beta_t, beta] = op_scalars(p);
+        let [beta_t, beta, beta_time] = op_scalars(p);
         self.run(
             "jacobi_sweep",
             Params::grid(g.dims),
-            &[beta_t, beta, ("omega", omega)],
+            &[beta_t, beta, ("omega", omega), beta_time],
             &vec_bufs(&[g, x, b, out]),
         );
     }
@@ -281,6 +281,10 @@ impl LinearOps for GpuBackend {
 }
 
 /// The u-step operator's scalars, by the names its kernels give them.
-fn op_scalars(p: OpParams) -> [(&'static str, f32); 2] {
-    [("beta_t", p.beta_t), ("beta", p.beta)]
+fn op_scalars(p: OpParams) -> [(&'static str, f32); 3] {
+    [
+        ("beta_t", p.beta_t),
+        ("beta", p.beta),
+        ("beta_time", p.beta_time),
+    ]
 }

@@ -60,6 +60,7 @@ def register(
     band: float = 5.0,
     beta_s: float | None = None,
     beta_t: float = 0.01,
+    beta_time: float = 0.0,
     beta_a0: float = 0.5,
     beta_max: float = 2.0,
     kappa: float = 1.0,
