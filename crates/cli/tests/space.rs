@@ -161,7 +161,7 @@ fn a_built_space_makes_the_centre_an_edge_and_a_take() {
         .as_f64()
         .unwrap();
     assert!(
-        recall > 0.85 && half == 1.0,
+        recall >= 0.9 && half == 1.0,
         "centre pieces: recall {recall}, half covered {half}"
     );
     // Its drop holds the takes' weighted drop volume wherever every take has one.
