@@ -573,7 +573,10 @@ mod tests {
             // The per-lane form used by the row kernels.
             let (zl, _, _) = block_inverse_at(g.to_array(), a, a_t, y.to_array());
             let tol = 1e-6 * (1.0 + z.abs().max_element());
-            assert!((Vec4::from_array(zl) - z).abs().max_element() < tol, "{zl:?} {z}");
+            assert!(
+                (Vec4::from_array(zl) - z).abs().max_element() < tol,
+                "{zl:?} {z}"
+            );
         }
         // ρ = 1: the isotropic formula, to the bit.
         let (a, gy) = (1.7f32, g.to_array());
