@@ -258,9 +258,6 @@ pub fn keep_drop_volumes_frame(frame: &mut [f32], d: Dims, targets: &[Vec<f64>])
     let Some(target) = targets.iter().find(|t| t.len() == r.drops.len()) else {
         return Vec::new();
     };
-    if r.drops.is_empty() {
-        return Vec::new();
-    }
     let mut offsets = Vec::with_capacity(target.len());
     for (&id, &want) in r.drops.iter().zip(target) {
         let cells: Vec<usize> = (0..frame.len()).filter(|&i| r.owner[i] == id).collect();
