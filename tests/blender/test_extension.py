@@ -4,11 +4,14 @@ its bundled l0flow wheel imported from there, the panel and the operator used on
 baked domains. Run in a process of its own, with $L0FLOW_EXTENSION_ZIP set and no l0flow
 installed beside bpy (so that the bundled wheel is the one imported)."""
 
+import atexit
 import os
+import shutil
 import subprocess
 import tempfile
 
 USER = tempfile.mkdtemp(prefix="l0flow-blender-user-")
+atexit.register(shutil.rmtree, USER, ignore_errors=True)
 os.environ["BLENDER_USER_RESOURCES"] = USER  # before bpy is imported
 
 import bpy  # noqa: E402
@@ -109,8 +112,8 @@ def test_make_inbetween_from_a_script(scene, tmp_path):
 
 def test_a_space_point_from_the_panel_and_a_script(scene):
     """The Parameter space sub-panel's takes as the operator's arguments, and the point
-    half-way along a line of two domains: the pair in-between, the same level set as
-    Make In-between's at α = 0.5."""
+    half-way along a line of two domains: the library's space point there, near Make
+    In-between's at α = 0.5."""
     import importlib
 
     root, a, b = scene
@@ -136,13 +139,25 @@ def test_a_space_point_from_the_panel_and_a_script(scene):
         assert os.path.isfile(os.path.join(cache, "mesh", f"fluid_mesh_{f:04d}.bobj.gz")), f
     import l0flow
 
-    # The same level set as the two-take operator's in-between at α = 0.5.
+    point_psi = l0flow.load(os.path.join(cache, "data"), frames=(1, FRAMES))
+    # The library's own space of the two caches at 0.5 (`space build`'s defaults): the same
+    # level set.
+    ref = l0flow.Space.build(root / "reference space",
+                             [(0.0, root / "A" / "data"), (1.0, root / "B" / "data")],
+                             frames=(1, FRAMES))
+    assert np.array_equal(point_psi, ref.at(0.5))
+    # Near the two-take operator's in-between at α = 0.5: the same pair blend, by flows
+    # that do not weigh time (a space's weigh the t component, β_time 0.3, register's not).
     assert bpy.ops.l0flow.make_inbetween(take_a=a.name, take_b=b.name, alpha=0.5,
                                          result_name="Pair") == {"FINISHED"}
     pair = bpy.path.abspath(bpy.data.objects["Pair"].modifiers["Fluid"]
                             .domain_settings.cache_directory)
-    assert np.array_equal(l0flow.load(os.path.join(cache, "data"), frames=(1, FRAMES)),
-                          l0flow.load(os.path.join(pair, "data"), frames=(1, FRAMES)))
+    pair_psi = l0flow.load(os.path.join(pair, "data"), frames=(1, FRAMES))
+    take_a = l0flow.load(os.path.join(root, "A", "data"), frames=(1, FRAMES))
+    apart = l0flow.error(point_psi, pair_psi)["error"]
+    print(f"space point vs pair: {apart:.4f} %, pair vs take A: "
+          f"{l0flow.error(pair_psi, take_a)['error']:.4f} %")
+    assert apart < 0.2 * l0flow.error(pair_psi, take_a)["error"]
     # Bad takes are reports.
     for takes, point, why in (("Take A=0", "0.5", "two takes"),
                               ("Nope=0;Take B=1", "0.5", "no object"),
