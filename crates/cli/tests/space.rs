@@ -111,6 +111,8 @@ fn a_built_space_makes_the_centre_an_edge_and_a_take() {
     std::fs::write(sp.join("space.json"), serde_json::to_string(&j).unwrap()).unwrap();
     let out = ok(&l0flow(&[&["-v"], &args[..]].concat()));
     assert_eq!(out.matches("(made before)").count(), 11, "{out}");
+    // The droplets takes hold one volume of liquid (1.01×): no word on schemes.
+    assert!(!out.contains("note:"), "{out}");
 
     let out_dir = dir.join("out");
     let o = ok(&l0flow(&[
@@ -400,6 +402,56 @@ fn bad_spaces_fail_cleanly_and_write_nothing() {
         "not a space",
     );
     assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Takes that differ in how much liquid they hold (the dam break's blocks: B 1.34× A) and
+/// a point between three of them: `space build` says that nearest carries one take's
+/// liquid and which schemes carry every take's. Not on a line (pairs carry both takes).
+#[test]
+fn a_space_of_takes_with_more_and_less_liquid_names_the_schemes_that_carry_it() {
+    let dir = scratch("volumes");
+    let r = repo().join("data/dambreak");
+    let (a, b) = (r.join("A"), r.join("B"));
+    let triangle = [
+        format!("--take=0,0={}", a.display()),
+        format!("--take=1,0={}", b.display()),
+        format!("--take=0,1={}", a.display()),
+    ];
+    let cheap = ["--frames", "1..6", "--max-residual-iters", "1"];
+    let sp = dir.join("space");
+    let mut args = vec!["space", "build", "-o", s(&sp)];
+    args.extend(triangle.iter().map(String::as_str));
+    args.extend(cheap);
+    let out = ok(&l0flow(&args));
+    let note = out
+        .lines()
+        .find(|l| l.starts_with("l0flow: note:"))
+        .unwrap_or_else(|| panic!("no note in {out}"));
+    assert!(note.contains("the take at (1, 0) holds 1.3"), "{note}");
+    assert!(
+        note.contains("the take at (0, 0) (over its frames)"),
+        "{note}"
+    );
+    assert!(
+        note.contains("--scheme shared") && !note.contains("tensor"),
+        "{note}"
+    );
+    // Asked for shared, or on a line: nothing to say.
+    let shared = dir.join("shared");
+    let mut args = vec!["space", "build", "-o", s(&shared), "--scheme", "shared"];
+    args.extend(triangle.iter().map(String::as_str));
+    args.extend(cheap);
+    assert!(!ok(&l0flow(&args)).contains("note:"));
+    let line = dir.join("line");
+    let mut args = vec!["space", "build", "-o", s(&line)];
+    let pair = [
+        format!("--take=0={}", a.display()),
+        format!("--take=1={}", b.display()),
+    ];
+    args.extend(pair.iter().map(String::as_str));
+    args.extend(cheap);
+    assert!(!ok(&l0flow(&args)).contains("note:"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

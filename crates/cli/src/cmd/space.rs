@@ -415,6 +415,11 @@ fn build(
             );
         }
     }
+    if v != Verbosity::Quiet {
+        if let Some(note) = one_base_note(&layout, scheme, grid_dims.is_some(), &takes, &loaded) {
+            eprintln!("l0flow: note: {note}");
+        }
+    }
     let entries: Vec<TakeEntry> = takes
         .iter()
         .zip(&loaded)
@@ -565,6 +570,39 @@ fn build(
         );
     }
     Ok(())
+}
+
+/// Where the nearest scheme would carry every point's liquid from a take that holds much
+/// less than others ([`space::ONE_BASE_VOLUME_SPREAD`]), the schemes that carry each take's
+/// own, in a sentence. Points between two takes (a line) are pair in-betweens, which carry
+/// both, and a `--grid` space has no points between three, so neither needs it.
+fn one_base_note(
+    layout: &space::Layout,
+    scheme: Scheme,
+    coarse_grid: bool,
+    takes: &[(Point, PathBuf)],
+    fields: &[Field4],
+) -> Option<String> {
+    if scheme != Scheme::Nearest || coarse_grid || matches!(layout, space::Layout::Line(_)) {
+        return None;
+    }
+    let refs: Vec<&Field4> = fields.iter().collect();
+    let (spread, most, least) = space::volume_spread(&refs)?;
+    (spread > space::ONE_BASE_VOLUME_SPREAD).then(|| {
+        format!(
+            "the take at {} holds {spread:.2}× the liquid of the take at {} (over its frames): \
+             the nearest scheme carries a point's liquid from one take, so points near the \
+             emptier takes lack what the fuller ones hold; `space at --scheme shared`{} \
+             carries every take's own, 3 to 6 times slower",
+            takes[most].0,
+            takes[least].0,
+            if matches!(layout, space::Layout::Grid { .. }) {
+                " (or tensor)"
+            } else {
+                ""
+            }
+        )
+    })
 }
 
 fn build_bar(len: u64, v: Verbosity) -> indicatif::ProgressBar {

@@ -199,6 +199,29 @@ pub fn default_params() -> Params {
     }
 }
 
+/// How far apart the takes are in how much liquid they hold: the fullest take's volume over
+/// the emptiest's (each summed over its frames, [`crate::levelset::volume::frame_volumes`]),
+/// with the two takes' indices. 1 for takes of one volume; `None` when a take holds none.
+pub fn volume_spread(takes: &[&Field4]) -> Option<(f64, usize, usize)> {
+    let v: Vec<f64> = takes
+        .iter()
+        .map(|t| crate::levelset::volume::frame_volumes(t).iter().sum())
+        .collect();
+    let most = (0..v.len()).max_by(|&i, &j| v[i].total_cmp(&v[j]))?;
+    let least = (0..v.len()).min_by(|&i, &j| v[i].total_cmp(&v[j]))?;
+    (v[least] > 0.0).then(|| (v[most] / v[least], most, least))
+}
+
+/// The [`volume_spread`] above which a space's build says that the one-base schemes
+/// (nearest, merged) may miss liquid: they carry each base take's material, and at a
+/// point between takes that hold more than the base there is liquid no base has. The
+/// droplets space (the drop's place and shape over two parameters) spreads 1.004 and
+/// nearest is within 0.27× the cross-fade's error at all seven interior points; the
+/// dam-break space (the block's width and height) spreads 1.94, and nearest is further
+/// from the simulation than the cross-fade at two of its three points where shared, which
+/// splats every take's own material, is at 0.64–0.72× (docs/spaces.md).
+pub const ONE_BASE_VOLUME_SPREAD: f64 = 1.2;
+
 /// The registrations a space of `n` takes needs, (from, to): every ordered pair, the two
 /// directions of a pair one after the other.
 pub fn registrations(n: usize) -> Vec<(usize, usize)> {
@@ -707,4 +730,27 @@ pub fn weighted_volumes(volumes: &[Vec<f64>], w: &[f32]) -> Vec<f64> {
     (0..nt)
         .map(|t| live.iter().map(|&i| w[i] as f64 * volumes[i][t]).sum())
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pool `level` cells deep: ψ = z − level, so each column holds `level + ½` cells.
+    fn pool(d: Dims, level: f32) -> Field4 {
+        Field4::from_fn(d, |p| p[2] as f32 - level)
+    }
+
+    #[test]
+    fn volume_spread_is_the_fullest_take_over_the_emptiest() {
+        let d = Dims::new(6, 5, 8, 4);
+        let (a, b, c) = (pool(d, 4.0), pool(d, 2.0), pool(d, 6.0));
+        let (spread, most, least) = volume_spread(&[&a, &b, &c]).unwrap();
+        assert!((spread - 6.5 / 2.5).abs() < 1e-9, "{spread}");
+        assert_eq!((most, least), (2, 1));
+        assert_eq!(volume_spread(&[&a, &a]).unwrap().0, 1.0);
+        // A dry take: no ratio.
+        let dry = Field4::from_fn(d, |_| 5.0);
+        assert!(volume_spread(&[&a, &dry]).is_none());
+    }
 }
