@@ -407,7 +407,8 @@ fn bad_spaces_fail_cleanly_and_write_nothing() {
 
 /// Takes that differ in how much liquid they hold (the dam break's blocks: B 1.34× A) and
 /// a point between three of them: `space build` says that nearest carries one take's
-/// liquid and which schemes carry every take's. Not on a line (pairs carry both takes).
+/// liquid and which schemes carry every take's (not on a line: pairs carry both takes),
+/// and `space at` reports the base, the fuller of two takes of one weight.
 #[test]
 fn a_space_of_takes_with_more_and_less_liquid_names_the_schemes_that_carry_it() {
     let dir = scratch("volumes");
@@ -436,6 +437,46 @@ fn a_space_of_takes_with_more_and_less_liquid_names_the_schemes_that_carry_it() 
     assert!(
         note.contains("--scheme shared") && !note.contains("tensor"),
         "{note}"
+    );
+    // Nearest's base: the heaviest take, and of two of one weight the fuller (B).
+    let out = dir.join("out");
+    let o = ok(&l0flow(&[
+        "space",
+        "at",
+        s(&sp),
+        "--at",
+        "0.375,0.25",
+        "--at",
+        "0.25,0.25",
+        "-o",
+        s(&out),
+        "--format",
+        "npy",
+    ]));
+    assert!(
+        o.contains("(0.375, 0.25): ") && o.contains("(nearest from the take at (1, 0), "),
+        "{o}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("space_at.json")).unwrap()).unwrap();
+    let bases: Vec<_> = report["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["weights"].clone(), p["base"].clone()))
+        .collect();
+    assert_eq!(
+        bases,
+        [
+            (
+                serde_json::json!([0.375, 0.375, 0.25]),
+                serde_json::json!([1.0, 0.0])
+            ),
+            (
+                serde_json::json!([0.5, 0.25, 0.25]),
+                serde_json::json!([0.0, 0.0])
+            ),
+        ]
     );
     // Asked for shared, or on a line: nothing to say.
     let shared = dir.join("shared");

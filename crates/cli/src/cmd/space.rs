@@ -887,10 +887,19 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
             2 => "pair".to_string(),
             _ => sp.scheme.to_string(),
         };
+        // The take the nearest scheme carried the others onto, by its point.
+        let base = match (live.len(), sp.scheme) {
+            (3.., Scheme::Nearest) => Some(sp.points[sp.nearest_base_of(w)?].clone()),
+            _ => None,
+        };
         if v != Verbosity::Quiet {
             let (mean, worst) = volume::deviation(&volume::frame_volumes(&field), &want);
+            let how = match &base {
+                Some(b) => format!("{made} from the take at {b}"),
+                None => made.clone(),
+            };
             println!(
-                "{p}: {} ({made}, {seconds:.2} s)  volume vs Σ w·V: mean {:+.1} %, worst frame {:.1} %{}",
+                "{p}: {} ({how}, {seconds:.2} s)  volume vs Σ w·V: mean {:+.1} %, worst frame {:.1} %{}",
                 written.display(),
                 100.0 * mean,
                 100.0 * worst,
@@ -901,6 +910,7 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
             "at": p.0,
             "weights": w,
             "made_as": made,
+            "base": base.map(|b| b.0),
             "seconds": seconds,
             "written": written,
             "frames": only.clone().map(|t| first as usize + t).collect::<Vec<_>>(),

@@ -60,7 +60,8 @@ pub enum Scheme {
     /// Every take with weight a base, all bases' material in one splat (one carried field
     /// per take for all bases), as the two-way in-between carries both directions in one.
     Shared,
-    /// The take of the largest weight the only base (the first such take on a tie).
+    /// One take the only base: the one of the largest weight, of takes of one weight the
+    /// fullest ([`nearest_base`]).
     #[default]
     Nearest,
     /// Grid spaces: pair in-betweens along s on the cell's two h edges, one registration
@@ -222,6 +223,31 @@ pub fn volume_spread(takes: &[&Field4]) -> Option<(f64, usize, usize)> {
 /// splats every take's own material, is at 0.64–0.72× (docs/spaces.md).
 pub const ONE_BASE_VOLUME_SPREAD: f64 = 1.2;
 
+/// The nearest scheme's base among takes of weights `w` and liquid volumes `volume`: the
+/// heaviest, and of takes of one weight the fullest (then the first). A base's cells are
+/// the only ones moved to the point; where the map from the base spreads its liquid over
+/// more than it holds, its cells fall apart and leave holes, while the liquid of a fuller
+/// base is gathered. At the dam-break space's centre (four takes of weight ¼, the fullest
+/// 1.94× the emptiest's volume) this took nearest from 1.13 to 0.58 times the
+/// cross-fade's error, with the splash up the far wall the emptiest base lacked; making
+/// a lighter take the base where it is fuller lost where takes hold the same liquid (a
+/// point of a triangle of the dam-break pair, the pair's in-between at that point, 0.006 %
+/// apart with the heaviest base against 0.060 % with the fullest; docs/spaces.md).
+pub fn nearest_base(w: &[f32], volume: &[f64]) -> usize {
+    (0..w.len()).fold(0, |m, k| {
+        if w[k] > w[m] || (w[k] == w[m] && volume[k] > volume[m]) {
+            k
+        } else {
+            m
+        }
+    })
+}
+
+/// A take's liquid volume over all its frames, in cells.
+fn take_volume(t: &Field4) -> f64 {
+    crate::levelset::volume::frame_volumes(t).iter().sum()
+}
+
 /// The registrations a space of `n` takes needs, (from, to): every ordered pair, the two
 /// directions of a pair one after the other.
 pub fn registrations(n: usize) -> Vec<(usize, usize)> {
@@ -328,6 +354,14 @@ impl<S: Store> Space<S> {
         self.layout.weights(&self.points, at)
     }
 
+    /// The take the nearest scheme carries the others onto at weights `w` (three or more
+    /// non-zero): [`nearest_base`] of their weights and liquid volumes.
+    pub fn nearest_base_of(&self, w: &[f32]) -> Result<usize> {
+        let (live, wl, takes) = self.live_takes(w)?;
+        let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
+        Ok(live[nearest_base(&wl, &volumes)])
+    }
+
     /// The in-between at `at` by the space's scheme ([`Scheme::Tensor`] registers at
     /// the point with `Params::default()`; [`Space::at_with`] takes others).
     pub fn at<B: Backend>(&self, be: &B, at: &Point) -> Result<Field4> {
@@ -406,7 +440,8 @@ impl<S: Store> Space<S> {
             .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
             .collect::<Result<_>>()?;
         let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
-        let b = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
+        let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
+        let b = nearest_base(&wl, &volumes);
         let mut fields = Vec::with_capacity(live.len());
         let made = self.base_result(be, &live, &wl, &psi, &takes, b, d, Some(&mut fields))?;
         let made = be.download_scalar_owned(made)?;
@@ -469,7 +504,11 @@ impl<S: Store> Space<S> {
         let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
         let heaviest = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
         let out = match self.scheme {
-            Scheme::Nearest => self.base_result(be, &live, &wl, &psi, &takes, heaviest, d, None)?,
+            Scheme::Nearest => {
+                let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
+                let b = nearest_base(&wl, &volumes);
+                self.base_result(be, &live, &wl, &psi, &takes, b, d, None)?
+            }
             Scheme::Shared => self.shared_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
             Scheme::Merged | Scheme::Tensor => {
                 let mut acc = None;
@@ -752,5 +791,20 @@ mod tests {
         // A dry take: no ratio.
         let dry = Field4::from_fn(d, |_| 5.0);
         assert!(volume_spread(&[&a, &dry]).is_none());
+    }
+
+    #[test]
+    fn the_nearest_base_is_the_heaviest_then_the_fullest() {
+        assert_eq!(nearest_base(&[0.2, 0.5, 0.3], &[100.0, 90.0, 110.0]), 1);
+        // The dam-break space's centre: of four takes of weight ¼, the fullest.
+        let dam = [6738.0, 9061.0, 8984.0, 13085.0];
+        assert_eq!(nearest_base(&[0.25; 4], &dam), 3);
+        // Off the centre the heaviest, however much fuller another is.
+        assert_eq!(nearest_base(&[0.5625, 0.1875, 0.1875, 0.0625], &dam), 0);
+        // One weight and one volume: the first.
+        assert_eq!(nearest_base(&[0.25; 4], &[5.0; 4]), 0);
+        // The pool of volume_spread's test: 2.5 cells a column.
+        let d = Dims::new(3, 4, 6, 5);
+        assert!((take_volume(&pool(d, 2.0)) - 2.5 * 3.0 * 4.0 * 5.0).abs() < 1e-6);
     }
 }
