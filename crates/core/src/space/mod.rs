@@ -204,23 +204,19 @@ pub fn default_params() -> Params {
 /// the emptiest's (each summed over its frames, [`crate::levelset::volume::frame_volumes`]),
 /// with the two takes' indices. 1 for takes of one volume; `None` when a take holds none.
 pub fn volume_spread(takes: &[&Field4]) -> Option<(f64, usize, usize)> {
-    let v: Vec<f64> = takes
-        .iter()
-        .map(|t| crate::levelset::volume::frame_volumes(t).iter().sum())
-        .collect();
+    let v: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
     let most = (0..v.len()).max_by(|&i, &j| v[i].total_cmp(&v[j]))?;
     let least = (0..v.len()).min_by(|&i, &j| v[i].total_cmp(&v[j]))?;
     (v[least] > 0.0).then(|| (v[most] / v[least], most, least))
 }
 
-/// The [`volume_spread`] above which a space's build says that the one-base schemes
-/// (nearest, merged) may miss liquid: they carry each base take's material, and at a
-/// point between takes that hold more than the base there is liquid no base has. The
-/// droplets space (the drop's place and shape over two parameters) spreads 1.004 and
-/// nearest is within 0.27× the cross-fade's error at all seven interior points; the
-/// dam-break space (the block's width and height) spreads 1.94, and nearest is further
-/// from the simulation than the cross-fade at two of its three points where shared, which
-/// splats every take's own material, is at 0.64–0.72× (docs/spaces.md).
+/// The [`volume_spread`] above which a space's build says that the nearest scheme may miss
+/// liquid: it carries one base take's material, and at a point between takes that hold
+/// more than the base there is liquid the base has none of. The droplets space (the
+/// drop's place and shape over two parameters) spreads 1.004 and nearest is within 0.27×
+/// the cross-fade's error at all seven interior points; the dam-break space (the block's
+/// width and height) spreads 1.94, and nearest is 1.09× the cross-fade at (0.75, 0.25)
+/// where shared, which splats every take's own material, is at 0.72× (docs/spaces.md).
 pub const ONE_BASE_VOLUME_SPREAD: f64 = 1.2;
 
 /// The nearest scheme's base among takes of weights `w` and liquid volumes `volume`: the
