@@ -887,9 +887,14 @@ fn at(a: AtArgs, v: Verbosity) -> anyhow::Result<()> {
             2 => "pair".to_string(),
             _ => sp.scheme.to_string(),
         };
-        // The take the nearest scheme carried the others onto, by its point.
+        // The take the nearest scheme carried the others onto (space::nearest_base of the
+        // volumes read above), by its point.
         let base = match (live.len(), sp.scheme) {
-            (3.., Scheme::Nearest) => Some(sp.points[sp.nearest_base_of(w)?].clone()),
+            (3.., Scheme::Nearest) => {
+                let wl: Vec<f32> = live.iter().map(|&i| w[i]).collect();
+                let total: Vec<f64> = live.iter().map(|&i| vols[i].iter().sum()).collect();
+                Some(sp.points[live[space::nearest_base(&wl, &total)]].clone())
+            }
             _ => None,
         };
         if v != Verbosity::Quiet {

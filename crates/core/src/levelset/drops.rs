@@ -15,7 +15,7 @@
 //! (`Σ clamp(½ − ψ, 0, 1)`, as [`super::volume::volume_of`]), so a drop and its surface's
 //! partial cells count as they do in the frame's volume.
 //!
-//! Drops are matched by rank of volume: at a frame where the heaviest take has `m` drops
+//! Drops are matched by rank of volume: at a frame where a take of weight has `m` drops
 //! and so has the in-between, drop `j` (the `j`-th largest) should hold `Σ_i w_i V_ij`. A
 //! take with another count there (its drop landed a frame or two earlier, or has not
 //! broken off yet) lends its drops' volumes from its nearest frame with `m` of them, at

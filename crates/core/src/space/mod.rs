@@ -244,6 +244,12 @@ fn take_volume(t: &Field4) -> f64 {
     crate::levelset::volume::frame_volumes(t).iter().sum()
 }
 
+/// [`nearest_base`] of the takes with weight, from their fields.
+fn nearest_base_of(w: &[f32], takes: &[Cow<'_, Field4>]) -> usize {
+    let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
+    nearest_base(w, &volumes)
+}
+
 /// The registrations a space of `n` takes needs, (from, to): every ordered pair, the two
 /// directions of a pair one after the other.
 pub fn registrations(n: usize) -> Vec<(usize, usize)> {
@@ -350,14 +356,6 @@ impl<S: Store> Space<S> {
         self.layout.weights(&self.points, at)
     }
 
-    /// The take the nearest scheme carries the others onto at weights `w` (three or more
-    /// non-zero): [`nearest_base`] of their weights and liquid volumes.
-    pub fn nearest_base_of(&self, w: &[f32]) -> Result<usize> {
-        let (live, wl, takes) = self.live_takes(w)?;
-        let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
-        Ok(live[nearest_base(&wl, &volumes)])
-    }
-
     /// The in-between at `at` by the space's scheme ([`Scheme::Tensor`] registers at
     /// the point with `Params::default()`; [`Space::at_with`] takes others).
     pub fn at<B: Backend>(&self, be: &B, at: &Point) -> Result<Field4> {
@@ -436,8 +434,7 @@ impl<S: Store> Space<S> {
             .map(|t| be.lend_frames(t, 0..d.nt).map(|(l, _)| l))
             .collect::<Result<_>>()?;
         let psi: Vec<&B::Scalar> = lent.iter().map(|l| &**l).collect();
-        let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
-        let b = nearest_base(&wl, &volumes);
+        let b = nearest_base_of(&wl, &takes);
         let mut fields = Vec::with_capacity(live.len());
         let made = self.base_result(be, &live, &wl, &psi, &takes, b, d, Some(&mut fields))?;
         let made = be.download_scalar_owned(made)?;
@@ -501,8 +498,7 @@ impl<S: Store> Space<S> {
         let heaviest = (0..live.len()).fold(0, |m, k| if wl[k] > wl[m] { k } else { m });
         let out = match self.scheme {
             Scheme::Nearest => {
-                let volumes: Vec<f64> = takes.iter().map(|t| take_volume(t)).collect();
-                let b = nearest_base(&wl, &volumes);
+                let b = nearest_base_of(&wl, &takes);
                 self.base_result(be, &live, &wl, &psi, &takes, b, d, None)?
             }
             Scheme::Shared => self.shared_result(be, &live, &wl, &psi, &takes, heaviest, d)?,
